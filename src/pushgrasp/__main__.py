@@ -1,0 +1,5 @@
+import sys
+
+from pushgrasp.cli import main
+
+sys.exit(main())

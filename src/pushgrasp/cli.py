@@ -1,0 +1,182 @@
+"""The ``pushgrasp`` command line: ``pushgrasp run`` runs a policy in the simulated work cell."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from pushgrasp.evaluation.metrics import EpisodeStats, summarize
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def _object_count(text: str) -> int:
+    value = int(text)
+    if not 1 <= value <= 30:
+        raise argparse.ArgumentTypeError(f"expected 1..30 objects, got {text!r}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="pushgrasp", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    run = sub.add_parser("run", help="run a policy for a few episodes and print what happened")
+    run.add_argument("--policy", default="heuristic", choices=["heuristic", "random"])
+    run.add_argument("--scene", default="random", choices=["random", "same", "different", "case"])
+    run.add_argument("--objects", type=_object_count, default=10, help="objects per random scene (1–30)")
+    run.add_argument("--episodes", type=_positive_int, default=3)
+    run.add_argument("--robot", default="floating", help="robot by name: floating or ur5")
+    run.add_argument(
+        "--object-set", default="blocks", help="object set by name (blocks, unknown-train, unknown-test)"
+    )
+    run.add_argument("--case", type=Path, help="a test-case file in VPG's format (implies --scene case)")
+    run.add_argument("--mesh-dir", type=Path, help="directory with the meshes the objects or case file name")
+    run.add_argument(
+        "--resolution", type=float, default=0.002, help="heightmap cell in metres (0.002 or 0.004)"
+    )
+    run.add_argument(
+        "--max-actions", type=_positive_int, default=30, help="actions before an episode is cut off"
+    )
+    run.add_argument("--heightmap", default="ortho", choices=["ortho", "camera"], help="heightmap source")
+    run.add_argument("--seed", type=int, default=0)
+    run.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    run.add_argument("--save-gif", type=Path, help="write a GIF of the heightmaps with each action drawn")
+    run.add_argument("--gui", action="store_true", help="open PyBullet's window")
+    run.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    run.set_defaults(handler=cmd_run)
+    return parser
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from pushgrasp.agents import make_policy
+    from pushgrasp.evaluation.pictures import save_gif
+    from pushgrasp.evaluation.rollout import run_episode
+    from pushgrasp.sim.env import PushGraspEnv
+
+    scene = "case" if args.case else args.scene
+    if scene == "case":
+        if args.case is None:
+            raise SystemExit("pushgrasp run: --scene case needs --case FILE")
+        if not args.case.is_file():
+            raise SystemExit(f"pushgrasp run: case file {str(args.case)!r} does not exist")
+    if args.mesh_dir is not None and not args.mesh_dir.is_dir():
+        raise SystemExit(f"pushgrasp run: mesh directory {str(args.mesh_dir)!r} does not exist")
+    if args.resolution <= 0:
+        raise SystemExit(f"pushgrasp run: --resolution must be > 0 metres, got {args.resolution}")
+    if args.case is not None:
+        _check_case_file(args.case, args.mesh_dir)
+
+    try:
+        env = _make_env(PushGraspEnv, args, scene)
+    except (ValueError, KeyError, FileNotFoundError) as error:
+        raise SystemExit(f"pushgrasp run: {error}") from error
+    policy = make_policy(args.policy, resolution=args.resolution, num_rotations=env.num_rotations)
+    rng = np.random.default_rng(args.seed)
+    frames = [] if args.save_gif else None
+    episodes: list[EpisodeStats] = []
+    bar = tqdm(
+        total=args.episodes * args.max_actions,
+        desc=f"{args.policy} ({args.robot})",
+        unit="action",
+        disable=args.no_progress,
+        file=sys.stderr,
+        leave=False,
+    )
+    try:
+        for index in range(args.episodes):
+            stats = run_episode(
+                env,
+                policy,
+                seed=args.seed + index,
+                rng=rng,
+                frames=frames,
+                on_step=lambda _info: bar.update(1),
+            )
+            bar.update(args.max_actions * (index + 1) - bar.n)
+            episodes.append(stats)
+            if not args.json:
+                bar.write(_episode_line(index, stats))
+    finally:
+        bar.close()
+        env.close()
+    summary = summarize(episodes)
+    if args.save_gif and frames:
+        save_gif(frames, args.save_gif)
+    if args.json:
+        print(json.dumps({"episodes": [e.as_dict() for e in episodes], **summary}, indent=2))
+    else:
+        print(_totals(episodes, summary))
+        if args.save_gif:
+            print(f"GIF written to {args.save_gif}")
+    return 0
+
+
+def _make_env(env_class, args: argparse.Namespace, scene: str):
+    return env_class(
+        robot=args.robot,
+        object_set=args.object_set,
+        scene=scene,
+        num_objects=args.objects,
+        case_file=str(args.case) if args.case else None,
+        mesh_dir=str(args.mesh_dir) if args.mesh_dir else None,
+        resolution=args.resolution,
+        max_actions=args.max_actions,
+        heightmap_source=args.heightmap,
+        gui=args.gui,
+    )
+
+
+def _check_case_file(path: Path, mesh_dir: Path | None) -> None:
+    """Parse the case file before any simulator starts, so a bad line is reported at once."""
+    from pushgrasp.sim.objects import get_object_set, object_set_from_mesh_dir
+    from pushgrasp.sim.testcases import TestCaseError, load_test_case
+
+    specs = object_set_from_mesh_dir(mesh_dir) if mesh_dir else get_object_set("blocks")
+    try:
+        load_test_case(path, mesh_names={spec.name for spec in specs})
+    except TestCaseError as error:
+        raise SystemExit(f"pushgrasp run: {error}") from error
+
+
+def _episode_line(index: int, s: EpisodeStats) -> str:
+    return (
+        f"episode {index + 1}: objects {s.objects}, actions {s.actions}, grasps {s.grasp_successes}/{s.grasp_attempts}, "
+        f"pushes {s.pushes}, cleared {'yes' if s.cleared else 'no'}"
+        + (f", sim faults {s.sim_faults}" if s.sim_faults else "")
+        + f" ({s.wall_seconds:.1f} s)"
+    )
+
+
+def _totals(episodes: list[EpisodeStats], summary: dict[str, float]) -> str:
+    objects = sum(e.objects for e in episodes)
+    actions = sum(e.actions for e in episodes)
+    attempts = sum(e.grasp_attempts for e in episodes)
+    successes = sum(e.grasp_successes for e in episodes)
+    pushes = sum(e.pushes for e in episodes)
+    cleared = sum(e.cleared for e in episodes)
+    return (
+        f"total: {len(episodes)} episodes, objects {objects}, actions {actions}, grasps {successes}/{attempts}, "
+        f"pushes {pushes}, cleared {cleared}/{len(episodes)}\n"
+        f"completion {summary['completion']:.1f} %, grasp success {summary['grasp_success']:.1f} %, "
+        f"action efficiency {summary['action_efficiency']:.1f} %"
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return args.handler(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,24 @@
+"""Gymnasium registration: ``gymnasium.make("pushgrasp/PushGrasp-v0")`` and its variants."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+
+ENTRY_POINT = "pushgrasp.sim.env:PushGraspEnv"
+
+VARIANTS = {
+    "PushGrasp-v0": {},
+    "PushGraspUR5-v0": {"robot": "ur5"},
+    "PushGraspUnknown-v0": {"object_set": "unknown-train"},
+    "PushGraspUnknownTest-v0": {"object_set": "unknown-test"},
+    "PushGraspSame-v0": {"scene": "same"},
+    "PushGraspFast-v0": {"resolution": 0.004},
+}
+"""Registered ids (under the ``pushgrasp/`` namespace) and their keyword arguments."""
+
+
+def register_envs() -> None:
+    for name, kwargs in VARIANTS.items():
+        env_id = f"pushgrasp/{name}"
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point=ENTRY_POINT, kwargs=kwargs)

@@ -1,0 +1,131 @@
+"""Reward functions, pluggable by name.
+
+A reward function sees one executed primitive through a :class:`RewardContext` and returns a float.
+Functions with memory across steps (the paper's shaping term compares with the previous step) have a
+``reset()`` that the environment calls at every episode start.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+PUSH, GRASP = 0, 1
+PRIMITIVE_NAMES = ("push", "grasp")
+
+
+@dataclass(frozen=True)
+class RewardContext:
+    """What a reward function may look at after one primitive."""
+
+    primitive: int
+    """0 = push, 1 = grasp."""
+    grasp_success: bool
+    push_changed_scene: bool
+    action_xy: tuple[float, float]
+    """World (x, y) of the executed action, metres."""
+    object_centers_before: np.ndarray
+    """(N, 3) centres of the objects on the table before the action."""
+    objects_left: int
+    sim_fault: bool = False
+
+
+class RewardFunction(Protocol):
+    def reset(self) -> None: ...
+
+    def __call__(self, ctx: RewardContext) -> float: ...
+
+
+def nearest_object_distance(xy: tuple[float, float], centers: np.ndarray) -> float:
+    """Distance in the table plane from ``xy`` to the nearest object centre (inf when no object)."""
+    centers = np.asarray(centers, dtype=np.float64).reshape(-1, 3)
+    if len(centers) == 0:
+        return float("inf")
+    return float(np.min(np.hypot(centers[:, 0] - xy[0], centers[:, 1] - xy[1])))
+
+
+@dataclass
+class PaperReward:
+    """Zhang & Mo (2024) Eq. 7 with the shaping term of Eq. 8.
+
+    Eq. 7: +``success_reward`` for a successful grasp, else ``step_penalty`` (−0.01 in Sec. 3.3;
+    −2 in the paper's multi-object experiments, Sec. 5.2). Eq. 8 adds, on unsuccessful steps,
+    r_s = (d_{t−1} − d_t) / d_t clipped to ±``shaping_clip``, where d_t is the distance from step t's
+    action point to the nearest object centre: moving the end-effector toward objects is rewarded.
+    The first step of an episode has no d_{t−1} and gets no shaping.
+    """
+
+    success_reward: float = 10.0
+    step_penalty: float = -0.01
+    shaping: bool = True
+    shaping_clip: float = 0.08
+    _previous_distance: float | None = field(default=None, init=False, repr=False)
+
+    def reset(self) -> None:
+        self._previous_distance = None
+
+    def __call__(self, ctx: RewardContext) -> float:
+        distance = nearest_object_distance(ctx.action_xy, ctx.object_centers_before)
+        previous, self._previous_distance = self._previous_distance, distance
+        if ctx.primitive == GRASP and ctx.grasp_success:
+            return self.success_reward
+        reward = self.step_penalty
+        if self.shaping and previous is not None and np.isfinite(distance) and np.isfinite(previous):
+            # A tiny floor on d_t keeps an action exactly on an object centre finite before clipping.
+            shaped = (previous - distance) / max(distance, 1e-6)
+            reward += float(np.clip(shaped, -self.shaping_clip, self.shaping_clip))
+        return reward
+
+
+@dataclass
+class VPGReward:
+    """VPG (Zeng et al. 2018): grasp success 1, a push that changed the scene 0.5, else 0."""
+
+    grasp_reward: float = 1.0
+    push_reward: float = 0.5
+
+    def reset(self) -> None:
+        pass
+
+    def __call__(self, ctx: RewardContext) -> float:
+        if ctx.primitive == GRASP:
+            return self.grasp_reward if ctx.grasp_success else 0.0
+        return self.push_reward if ctx.push_changed_scene else 0.0
+
+
+REWARDS: dict[str, Callable[[], RewardFunction]] = {
+    "paper": PaperReward,
+    "paper-multi": lambda: PaperReward(step_penalty=-2.0),
+    "paper-sparse": lambda: PaperReward(shaping=False),
+    "vpg": VPGReward,
+}
+"""Reward functions by name: the paper's (Eq. 7 + 8), its multi-object variant, Eq. 7 alone, VPG's."""
+
+
+def make_reward(name: str) -> RewardFunction:
+    if name not in REWARDS:
+        raise ValueError(f"unknown reward {name!r}; expected one of {sorted(REWARDS)}")
+    return REWARDS[name]()
+
+
+def scene_changed(
+    depth_before: np.ndarray,
+    depth_after: np.ndarray,
+    resolution: float = 0.002,
+    pixel_threshold: int = 300,
+    min_change: float = 0.01,
+    max_change: float = 0.3,
+) -> bool:
+    """VPG's change detector: more than 300 heightmap cells changed by 1–30 cm.
+
+    VPG's threshold is for 2 mm cells; it is scaled by cell area at other resolutions so the same
+    table area must change.
+    """
+    if depth_before.shape != depth_after.shape:
+        raise ValueError(f"heightmap shapes differ: {depth_before.shape} vs {depth_after.shape}")
+    diff = np.abs(np.nan_to_num(depth_after - depth_before))
+    changed = int(np.count_nonzero((diff >= min_change) & (diff <= max_change)))
+    return changed > pixel_threshold * (0.002 / resolution) ** 2

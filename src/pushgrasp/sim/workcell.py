@@ -1,0 +1,235 @@
+"""The simulated work cell: table, robot, camera and objects in one PyBullet client.
+
+The cell is built once (client, table, robot) and re-populated on every ``reset_scene``; objects are
+the only bodies that come and go (ManiSkill's habit: build once, randomise on reset). Every primitive
+runs inside a health check: a snapshot is taken before it, and if it leaves the simulation broken —
+an object off the table or through it, a NaN pose, the gripper outside the workspace — the snapshot
+is restored and the fault is reported, so a policy can never crash the simulator.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pushgrasp.perception.camera import CameraConfig, realsense_d435i
+from pushgrasp.sim import primitives
+from pushgrasp.sim.camera_render import heightmap_from_camera, render_orthographic_heightmap
+from pushgrasp.sim.client import SIM_TIMESTEP, create_client
+from pushgrasp.sim.objects import ObjectSpec, get_object_set, object_set_from_mesh_dir
+from pushgrasp.sim.robots import make_robot
+from pushgrasp.sim.scenes import SceneObject, arrange, drop_random, remove_objects, settle
+from pushgrasp.sim.table import create_table
+from pushgrasp.sim.testcases import load_test_case
+from pushgrasp.sim.workspace import Workspace
+
+SCENES = ("random", "same", "different", "case")
+"""Scene kinds: ``random``/``different`` mixed shapes dropped at random, ``same`` one shape, ``case`` a file."""
+HEIGHTMAP_SOURCES = ("ortho", "camera")
+
+
+@dataclass(frozen=True)
+class WorkCellConfig:
+    """How the work cell is built. Everything here is fixed for the cell's lifetime."""
+
+    robot: str = "floating"
+    """Robot by name from ``pushgrasp.sim.robots.ROBOTS``: ``floating`` (gripper only) or ``ur5``."""
+    object_set: str = "blocks"
+    """Object set by name from ``pushgrasp.sim.objects`` (``blocks``, ``unknown-train``, ...)."""
+    mesh_dir: str | None = None
+    """A directory of the user's meshes; overrides ``object_set`` and resolves test-case mesh names."""
+    resolution: float = 0.002
+    """Heightmap cell in metres: 0.002 → 224×224, 0.004 → 112×112."""
+    heightmap_source: str = "ortho"
+    """``ortho``: one orthographic render from above (fast); ``camera``: the RGB-D camera, back-projected."""
+    camera: CameraConfig | None = None
+    """The RGB-D camera for ``heightmap_source="camera"``; ``None`` gives the RealSense D435i default."""
+    gui: bool = False
+    settle_steps: int = 240
+    """Physics steps allowed for the scene to come to rest after a primitive."""
+    off_table_margin: float = 0.05
+    """Metres beyond the workspace edge at which an object counts as off the table (a fault)."""
+    gripper_margin: float = 0.15
+    """Metres beyond the workspace at which the tool counts as outside the work cell (a fault)."""
+
+    def __post_init__(self) -> None:
+        if self.heightmap_source not in HEIGHTMAP_SOURCES:
+            raise ValueError(
+                f"heightmap_source must be one of {HEIGHTMAP_SOURCES}, got {self.heightmap_source!r}"
+            )
+        if self.settle_steps < 0:
+            raise ValueError(f"settle_steps must be ≥ 0, got {self.settle_steps}")
+
+
+@dataclass
+class PrimitiveOutcome:
+    """What one executed primitive did."""
+
+    primitive: int
+    executed: bool
+    grasp_success: bool = False
+    grasped_body: int | None = None
+    reason: str = ""
+    sim_fault: str | None = None
+    steps: int = 0
+
+    @property
+    def sim_seconds(self) -> float:
+        return self.steps * SIM_TIMESTEP
+
+
+@dataclass
+class WorkCell:
+    """One simulator: build it once, ``reset_scene`` per episode, ``observe`` and ``execute`` per step."""
+
+    config: WorkCellConfig = field(default_factory=WorkCellConfig)
+
+    def __post_init__(self) -> None:
+        cfg = self.config
+        self.workspace = Workspace(resolution=cfg.resolution)
+        self.camera = cfg.camera or realsense_d435i(self.workspace)
+        self.object_specs: list[ObjectSpec] = list(
+            object_set_from_mesh_dir(cfg.mesh_dir) if cfg.mesh_dir else get_object_set(cfg.object_set)
+        )
+        self.robot = make_robot(cfg.robot)
+        self.client = create_client(gui=cfg.gui)
+        self.table_id = create_table(self.client, self.workspace)
+        self.robot.load(self.client, self.workspace)
+        self.robot.park()
+        self.objects: list[SceneObject] = []
+
+    # -- scenes -----------------------------------------------------------------------------------
+    def reset_scene(
+        self,
+        rng: np.random.Generator,
+        scene: str = "random",
+        num_objects: int = 10,
+        case_file: str | Path | None = None,
+    ) -> None:
+        """Clear the table and lay out a new scene."""
+        if scene not in SCENES:
+            raise ValueError(f"scene must be one of {SCENES}, got {scene!r}")
+        if scene == "case" and case_file is None:
+            raise ValueError("scene 'case' needs a case_file")
+        case = None
+        if scene == "case":
+            case = load_test_case(case_file, mesh_names={s.name for s in self.object_specs})
+        remove_objects(self.client, self.objects)
+        self.objects = []
+        self.robot.park()
+        if case is not None:
+            self.objects = arrange(self.client, self.workspace, case, self.object_specs)
+        else:
+            structure = "same" if scene == "same" else "different"
+            self.objects = drop_random(
+                self.client, self.workspace, self.object_specs, num_objects, rng, structure
+            )
+        self._drop_objects_outside()
+
+    def object_ids(self) -> list[int]:
+        return [o.body_id for o in self.objects]
+
+    def object_centers(self) -> np.ndarray:
+        """(N, 3) base positions of the objects on the table."""
+        if not self.objects:
+            return np.zeros((0, 3))
+        return np.array([self.client.getBasePositionAndOrientation(i)[0] for i in self.object_ids()])
+
+    @property
+    def objects_left(self) -> int:
+        return len(self.objects)
+
+    # -- perception -------------------------------------------------------------------------------
+    def observe(self, rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Colour (uint8 H×W×3) and depth (float32 H×W, metres above the table) heightmaps.
+
+        The robot is parked out of view first. ``rng`` draws the camera's depth noise, if it has any.
+        """
+        self.robot.park()
+        if self.config.heightmap_source == "ortho":
+            return render_orthographic_heightmap(self.client, self.workspace)
+        return heightmap_from_camera(self.client, self.camera, self.workspace, rng=rng)
+
+    # -- acting -----------------------------------------------------------------------------------
+    def execute(
+        self, primitive: int, rotation: int, row: int, col: int, depth: np.ndarray, num_rotations: int = 16
+    ) -> PrimitiveOutcome:
+        """Run one primitive at heightmap cell (row, col), rotation k (angle k·2π/R).
+
+        A successful grasp takes the object out of the scene. Faults restore the scene as it was.
+        """
+        height, width = self.workspace.shape
+        if primitive not in (0, 1):
+            raise ValueError(f"primitive must be 0 (push) or 1 (grasp), got {primitive!r}")
+        if not 0 <= rotation < num_rotations:
+            raise ValueError(f"rotation must be in [0, {num_rotations}), got {rotation!r}")
+        if not (0 <= row < height and 0 <= col < width):
+            raise ValueError(f"pixel (row={row}, col={col}) outside the {height}×{width} heightmap")
+        x, y = self.workspace.pixel_to_world(row, col)
+        angle = rotation * 2 * math.pi / num_rotations
+        ids = self.object_ids()
+        snapshot = self.client.saveState()
+        try:
+            if primitive == 1:
+                grasp = primitives.grasp(self.client, self.robot, self.workspace, depth, (x, y), angle, ids)
+                held = grasp.body_id if grasp.success else None
+                outcome = PrimitiveOutcome(1, True, held is not None, held, grasp.reason, None, grasp.steps)
+            else:
+                push = primitives.push(self.client, self.robot, self.workspace, depth, (x, y), angle)
+                outcome = PrimitiveOutcome(0, bool(push.executed), reason=push.reason, steps=push.steps)
+            # Settle while the gripper still holds what it grasped, so the snapshot stays restorable
+            # until the scene is known to be sound.
+            outcome.steps += settle(self.client, ids, max_steps=self.config.settle_steps)
+            fault = self.check_health()
+        except Exception as error:  # a simulator error must never end an episode
+            outcome = PrimitiveOutcome(primitive, False, reason="exception")
+            fault = f"exception: {type(error).__name__}: {error}"
+        if fault is not None:
+            self.client.restoreState(stateId=snapshot)
+            outcome.sim_fault, outcome.grasp_success, outcome.grasped_body = fault, False, None
+        elif outcome.grasped_body is not None:
+            self._remove_body(outcome.grasped_body)
+        self.client.removeState(snapshot)
+        self.robot.park()
+        return outcome
+
+    def check_health(self) -> str | None:
+        """A description of what is wrong with the simulation, or ``None`` when it is sound."""
+        ws = self.workspace
+        for obj in self.objects:
+            position, orientation = self.client.getBasePositionAndOrientation(obj.body_id)
+            if not all(math.isfinite(v) for v in (*position, *orientation)):
+                return f"object {obj.body_id} has a NaN pose"
+            if position[2] < ws.z_min - 0.02:
+                return f"object {obj.body_id} fell through the table (z = {position[2]:.3f} m)"
+            if not ws.contains(position[0], position[1], margin=self.config.off_table_margin):
+                return f"object {obj.body_id} left the table at ({position[0]:.3f}, {position[1]:.3f})"
+        tool = np.asarray(self.robot.tool_position(), dtype=float)
+        if not np.all(np.isfinite(tool)):
+            return "gripper pose is NaN"
+        return None
+
+    def _remove_body(self, body_id: int) -> None:
+        kept = [o for o in self.objects if o.body_id != body_id]
+        removed = [o for o in self.objects if o.body_id == body_id]
+        remove_objects(self.client, removed)
+        self.objects = kept
+
+    def _drop_objects_outside(self) -> None:
+        """Objects that settled outside the workspace are not part of the task: take them away."""
+        outside = [
+            o
+            for o in self.objects
+            if not self.workspace.contains(*self.client.getBasePositionAndOrientation(o.body_id)[0][:2])
+        ]
+        if outside:
+            remove_objects(self.client, outside)
+            self.objects = [o for o in self.objects if o not in outside]
+
+    def close(self) -> None:
+        if getattr(self, "client", None) is not None:
+            self.client.disconnect()
+            self.client = None

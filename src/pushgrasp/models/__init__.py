@@ -1,1 +1,34 @@
-"""models."""
+"""The fully convolutional Q-network: trunks, CBAM attention, rotations, dueling heads."""
+
+from pushgrasp.models.attention import CBAM, ChannelAttention, SpatialAttention
+from pushgrasp.models.qnetwork import QNetwork, QNetworkConfig, QOutput, select_q
+from pushgrasp.models.rotation import (
+    CanvasGeometry,
+    action_direction,
+    minimal_canvas,
+    rotate_in,
+    rotate_out,
+    rotation_angle,
+)
+from pushgrasp.models.trunks import TRUNKS, Trunk, WeightLoadReport, load_imagenet_weights, make_trunk
+
+__all__ = [
+    "CBAM",
+    "TRUNKS",
+    "CanvasGeometry",
+    "ChannelAttention",
+    "QNetwork",
+    "QNetworkConfig",
+    "QOutput",
+    "SpatialAttention",
+    "Trunk",
+    "WeightLoadReport",
+    "action_direction",
+    "load_imagenet_weights",
+    "make_trunk",
+    "minimal_canvas",
+    "rotate_in",
+    "rotate_out",
+    "rotation_angle",
+    "select_q",
+]

@@ -1,0 +1,319 @@
+"""The fully convolutional Q-network of VPG / ME-DQN: heightmaps in, push and grasp Q-maps out.
+
+For each requested rotation ``k`` (see :mod:`pushgrasp.models.rotation` for the convention) the colour and
+depth heightmaps are rotated onto the canvas, normalised as VPG does, passed through one colour and one depth
+trunk (features concatenated), and through a push head and a grasp head (BN-ReLU-conv1×1, BN-ReLU-dropout-
+conv1×1). Each head gives one advantage channel, which is rotated back and sampled at every heightmap pixel.
+
+Dueling (ME-DQN Eq. 22): ``Q = V + A − mean(A)``. ``V`` is a small MLP on the globally pooled features of
+that rotation's forward pass, and the mean runs over both primitives and all ``H×W`` pixels of that rotation's
+map, so a training step that forwards only the executed rotation gets the same Q-values as a decision that
+forwards all ``R`` (DESIGN.md, "Dueling with rotations").
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from pushgrasp.models.rotation import CanvasGeometry, minimal_canvas, rotate_in, rotate_out
+from pushgrasp.models.trunks import Trunk, WeightLoadReport, load_imagenet_weights, make_trunk
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+DEPTH_MEAN = 0.01
+"""VPG's depth normalisation, metres: depth replicated to three channels, ``(d − 0.01) / 0.03``."""
+DEPTH_STD = 0.03
+
+PRECISIONS = ("fp32", "bf16")
+INTERPOLATIONS = ("bilinear", "nearest")
+
+
+@dataclass(frozen=True)
+class QNetworkConfig:
+    """Everything that fixes a :class:`QNetwork`'s architecture and numerics (not its device)."""
+
+    trunk: str = "fast"
+    """Name in ``trunks.TRUNKS``; one instance for colour, one for depth."""
+    rotations: int = 16
+    attention: bool = True
+    """CBAM inside the trunks."""
+    dueling: bool = True
+    """``Q = V + A − mean A``; off: ``Q = A``."""
+    canvas: int | None = None
+    """Side of the square canvas in (zoomed) pixels; ``None``: the smallest multiple of the trunk stride
+    that holds the heightmap under rotation (112² → 160)."""
+    zoom: int = 1
+    """Integer upscaling of the heightmap before padding (VPG: 2, with canvas 640 for 224²)."""
+    head_hidden: int = 64
+    dropout: float = 0.2
+    value_hidden: int = 128
+    precision: str = "fp32"
+    """``"fp32"`` or ``"bf16"`` (autocast; outputs stay fp32)."""
+    channels_last: bool = False
+    interpolation: str = "bilinear"
+    """``grid_sample`` mode for rotating the inputs (VPG used ``"nearest"``)."""
+    trunk_kwargs: dict[str, Any] = field(default_factory=dict)
+    """Extra keyword arguments for the trunk factory (e.g. ``widths`` for ``fast``)."""
+
+    def __post_init__(self) -> None:
+        if self.rotations < 1:
+            raise ValueError(f"rotations must be >= 1, got {self.rotations}")
+        if self.zoom < 1:
+            raise ValueError(f"zoom must be an integer >= 1, got {self.zoom}")
+        if self.canvas is not None and self.canvas < 1:
+            raise ValueError(f"canvas must be None or >= 1 pixels, got {self.canvas}")
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
+        if self.interpolation not in INTERPOLATIONS:
+            raise ValueError(f"interpolation must be one of {INTERPOLATIONS}, got {self.interpolation!r}")
+        if not 0.0 <= self.dropout < 1.0:
+            raise ValueError(f"dropout must lie in [0, 1), got {self.dropout}")
+        if self.head_hidden < 1 or self.value_hidden < 1:
+            raise ValueError(f"hidden sizes must be >= 1, got {self.head_hidden}, {self.value_hidden}")
+
+
+@dataclass(frozen=True)
+class QOutput:
+    """A forward pass, in parts. ``B`` images, ``n`` rotations."""
+
+    q: Tensor
+    """``[B, 2, n, H, W]``: channel 0 push, 1 grasp."""
+    advantage: Tensor
+    """``[B, 2, n, H, W]``: the heads' output (equal to ``q`` without dueling)."""
+    value: Tensor | None
+    """``[B, n]`` state values, ``None`` without dueling."""
+
+
+def _head(in_channels: int, hidden: int, dropout: float) -> nn.Sequential:
+    # VPG's push/grasp head (2048→64→1 for two DenseNet-121), with ME-DQN's dropout before the last conv.
+    # The last conv has a bias so that Q = A (dueling off) can shift freely.
+    return nn.Sequential(
+        OrderedDict(
+            [
+                ("norm0", nn.BatchNorm2d(in_channels)),
+                ("relu0", nn.ReLU(inplace=True)),
+                ("conv0", nn.Conv2d(in_channels, hidden, kernel_size=1, bias=False)),
+                ("norm1", nn.BatchNorm2d(hidden)),
+                ("relu1", nn.ReLU(inplace=True)),
+                ("drop", nn.Dropout(dropout)),
+                ("conv1", nn.Conv2d(hidden, 1, kernel_size=1)),
+            ]
+        )
+    )
+
+
+def select_q(
+    q: Tensor,
+    primitive: Tensor | Sequence[int],
+    row: Tensor | Sequence[int],
+    col: Tensor | Sequence[int],
+    rotation: int = 0,
+) -> Tensor:
+    """``[B]`` Q-values of each batch element's executed pixel, picked by indexing so that a loss on them
+    sends gradient to those pixels only. ``q`` is ``[B, 2, n, H, W]``; ``rotation`` indexes its ``n`` axis."""
+    b = q.shape[0]
+    idx = [torch.as_tensor(v, dtype=torch.long, device=q.device).reshape(-1) for v in (primitive, row, col)]
+    if any(v.numel() != b for v in idx):
+        raise ValueError(
+            f"primitive, row and col need one entry per batch element ({b}), got {[v.numel() for v in idx]}"
+        )
+    return q[torch.arange(b, device=q.device), idx[0], rotation, idx[1], idx[2]]
+
+
+class QNetwork(nn.Module):
+    """Push and grasp Q-maps for ``rotations`` orientations from a colour and a depth heightmap."""
+
+    def __init__(
+        self,
+        trunk: str = "fast",
+        rotations: int = 16,
+        attention: bool = True,
+        dueling: bool = True,
+        canvas: int | None = None,
+        zoom: int = 1,
+        head_hidden: int = 64,
+        dropout: float = 0.2,
+        value_hidden: int = 128,
+        precision: str = "fp32",
+        channels_last: bool = False,
+        interpolation: str = "bilinear",
+        trunk_kwargs: dict[str, Any] | None = None,
+        device: str | torch.device = "cpu",
+    ) -> None:
+        super().__init__()
+        self.config = QNetworkConfig(
+            trunk=trunk,
+            rotations=rotations,
+            attention=attention,
+            dueling=dueling,
+            canvas=canvas,
+            zoom=zoom,
+            head_hidden=head_hidden,
+            dropout=dropout,
+            value_hidden=value_hidden,
+            precision=precision,
+            channels_last=channels_last,
+            interpolation=interpolation,
+            trunk_kwargs=dict(trunk_kwargs or {}),
+        )
+        cfg = self.config
+        self.color_trunk: Trunk = make_trunk(cfg.trunk, attention=cfg.attention, **cfg.trunk_kwargs)
+        self.depth_trunk: Trunk = make_trunk(cfg.trunk, attention=cfg.attention, **cfg.trunk_kwargs)
+        features = self.color_trunk.out_channels + self.depth_trunk.out_channels
+        self.push_head = _head(features, cfg.head_hidden, cfg.dropout)
+        self.grasp_head = _head(features, cfg.head_hidden, cfg.dropout)
+        self.value_head: nn.Module | None = None
+        if cfg.dueling:
+            self.value_head = nn.Sequential(
+                nn.AdaptiveAvgPool2d(1),
+                nn.Flatten(),
+                nn.Linear(features, cfg.value_hidden),
+                nn.ReLU(inplace=True),
+                nn.Linear(cfg.value_hidden, 1),
+            )
+        for head in (self.push_head, self.grasp_head):
+            for m in head.modules():
+                if isinstance(m, nn.Conv2d):
+                    nn.init.kaiming_normal_(m.weight)  # as VPG
+                    if m.bias is not None:
+                        nn.init.zeros_(m.bias)
+        self.register_buffer("color_mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("color_std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+        self.to(torch.device(device))
+        if cfg.channels_last:
+            self.to(memory_format=torch.channels_last)
+        self._geometries: dict[tuple[int, int], CanvasGeometry] = {}
+
+    @classmethod
+    def from_config(cls, config: QNetworkConfig, device: str | torch.device = "cpu") -> QNetwork:
+        """Build from a :class:`QNetworkConfig` (e.g. one stored with a checkpoint)."""
+        return cls(**asdict(config), device=device)
+
+    @property
+    def device(self) -> torch.device:
+        """Where the parameters live (inputs are moved there)."""
+        return self.push_head.conv0.weight.device
+
+    @property
+    def num_rotations(self) -> int:
+        return self.config.rotations
+
+    def geometry(self, height: int, width: int) -> CanvasGeometry:
+        """Canvas placement for ``height×width`` heightmaps (raises ``ValueError`` if the canvas is too small)."""
+        key = (height, width)
+        if key not in self._geometries:
+            cfg = self.config
+            canvas = cfg.canvas
+            if canvas is None:
+                canvas = minimal_canvas(height, width, cfg.zoom, multiple=self.color_trunk.stride)
+            self._geometries[key] = CanvasGeometry(height, width, canvas, cfg.zoom)
+        return self._geometries[key]
+
+    def load_imagenet_weights(self, path: str) -> tuple[WeightLoadReport, WeightLoadReport]:
+        """Load a torchvision DenseNet checkpoint into both trunks (VPG starts both from ImageNet)."""
+        reports = (
+            load_imagenet_weights(self.color_trunk, path),
+            load_imagenet_weights(self.depth_trunk, path),
+        )
+        if self.config.channels_last:
+            self.to(memory_format=torch.channels_last)
+        return reports
+
+    # ------------------------------------------------------------------------------------------- forward
+
+    def _inputs(self, color: Tensor | np.ndarray, depth: Tensor | np.ndarray) -> tuple[Tensor, Tensor]:
+        color = torch.as_tensor(color)
+        depth = torch.as_tensor(depth)
+        if color.dtype != torch.uint8 or color.ndim != 4 or color.shape[-1] != 3:
+            raise ValueError(f"color must be uint8 [B, H, W, 3], got {color.dtype} {tuple(color.shape)}")
+        if not depth.is_floating_point() or tuple(depth.shape) != tuple(color.shape[:3]):
+            raise ValueError(
+                f"depth must be floating-point metres [B, H, W] = {tuple(color.shape[:3])}, "
+                f"got {depth.dtype} {tuple(depth.shape)}"
+            )
+        color = color.to(self.device).permute(0, 3, 1, 2).float().div_(255.0)
+        depth = torch.nan_to_num(depth.to(self.device, torch.float32), nan=0.0).unsqueeze(1)
+        return color, depth
+
+    def _rotation_list(self, rotations: Sequence[int] | None) -> list[int]:
+        r = self.config.rotations
+        if rotations is None:
+            return list(range(r))
+        ks = list(rotations)
+        bad = [k for k in ks if isinstance(k, bool) or not isinstance(k, int | np.integer) or not 0 <= k < r]
+        if not ks or bad:
+            raise ValueError(f"rotations must be a non-empty list of ints in [0, {r}), got {rotations!r}")
+        return [int(k) for k in ks]
+
+    def forward_parts(
+        self, color: Tensor | np.ndarray, depth: Tensor | np.ndarray, rotations: Sequence[int] | None = None
+    ) -> QOutput:
+        """Like :meth:`forward`, also returning the advantage maps and state values."""
+        ks = self._rotation_list(rotations)
+        color, depth = self._inputs(color, depth)
+        b, _, h, w = color.shape
+        n = len(ks)
+        geom = self.geometry(h, w)
+        cfg = self.config
+
+        # Rotating the raw heightmaps with zero fill, then normalising, pads with VPG's black / zero depth.
+        canvas = rotate_in(torch.cat([color, depth], dim=1), ks, cfg.rotations, geom, cfg.interpolation)
+        color_in = (canvas[:, :3] - self.color_mean) / self.color_std
+        depth_in = ((canvas[:, 3:] - DEPTH_MEAN) / DEPTH_STD).expand(-1, 3, -1, -1)
+        fmt = torch.channels_last if cfg.channels_last else torch.contiguous_format
+        color_in = color_in.contiguous(memory_format=fmt)
+        depth_in = depth_in.contiguous(memory_format=fmt)
+
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=cfg.precision == "bf16"):
+            feat = torch.cat([self.color_trunk(color_in), self.depth_trunk(depth_in)], dim=1)
+            adv_low = torch.cat([self.push_head(feat), self.grasp_head(feat)], dim=1)
+            value = self.value_head(feat) if self.value_head is not None else None
+
+        trunk = self.color_trunk
+        adv = rotate_out(adv_low.float().contiguous(), ks, cfg.rotations, geom, trunk.stride, trunk.offset)
+        if value is not None:
+            value = value.float()  # [B·n, 1]
+            q = value.view(-1, 1, 1, 1) + adv - adv.mean(dim=(1, 2, 3), keepdim=True)
+        else:
+            q = adv
+
+        def layout(x: Tensor) -> Tensor:  # [B·n, 2, H, W] → [B, 2, n, H, W]
+            return x.view(b, n, 2, h, w).transpose(1, 2)
+
+        return QOutput(
+            q=layout(q), advantage=layout(adv), value=value.view(b, n) if value is not None else None
+        )
+
+    def forward(
+        self, color: Tensor | np.ndarray, depth: Tensor | np.ndarray, rotations: Sequence[int] | None = None
+    ) -> Tensor:
+        """Q-maps ``[B, 2, n, H, W]`` (fp32) for colour ``uint8 [B, H, W, 3]`` and depth ``[B, H, W]`` metres,
+        at rotation indices ``rotations`` (default all ``R``, as one batch). Train on ``rotations=[k]``."""
+        return self.forward_parts(color, depth, rotations).q
+
+    @torch.no_grad()
+    def q_maps(self, color_hm: np.ndarray, depth_hm: np.ndarray, max_batch: int | None = None) -> np.ndarray:
+        """``[2, R, H, W]`` float32 Q-maps of one state for action selection (eval mode, no gradients).
+        ``max_batch`` caps the rotations per forward pass (memory); default all at once."""
+        if max_batch is not None and max_batch < 1:
+            raise ValueError(f"max_batch must be None or >= 1, got {max_batch}")
+        color = np.asarray(color_hm)[None]
+        depth = np.asarray(depth_hm)[None]
+        r = self.config.rotations
+        step = r if max_batch is None else max_batch
+        was_training = self.training
+        self.eval()
+        try:
+            parts = [
+                self.forward(color, depth, list(range(i, min(i + step, r))))[0] for i in range(0, r, step)
+            ]
+        finally:
+            self.train(was_training)
+        return torch.cat(parts, dim=1).cpu().numpy()

@@ -1,0 +1,232 @@
+"""QNetwork: shapes, dueling identity, rotation batching, one-pixel gradients, bf16, inputs, weights."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from pushgrasp.models.qnetwork import QNetwork, QNetworkConfig, select_q
+from pushgrasp.models.trunks import DenseNetTrunk
+
+H = W = 32
+
+
+def _state(
+    rng: np.random.Generator, b: int | None = None, h: int = H, w: int = W
+) -> tuple[np.ndarray, np.ndarray]:
+    """A colour/depth heightmap pair with a few boxes on a table."""
+    shape = (h, w) if b is None else (b, h, w)
+    color = np.full((*shape, 3), 40, dtype=np.uint8)
+    depth = np.zeros(shape, dtype=np.float32)
+    for _ in range(3):
+        r, c = rng.integers(2, h - 10), rng.integers(2, w - 10)
+        color[..., r : r + 8, c : c + 6, :] = rng.integers(0, 256, 3, dtype=np.uint8)
+        depth[..., r : r + 8, c : c + 6] = rng.uniform(0.02, 0.06)
+    color = (color.astype(np.int16) + rng.integers(-10, 10, color.shape)).clip(0, 255).astype(np.uint8)
+    return color, depth
+
+
+@pytest.fixture(scope="module")
+def net() -> QNetwork:
+    torch.manual_seed(0)
+    return QNetwork(trunk="fast", rotations=4).eval()
+
+
+def test_q_maps_shape_and_determinism(net: QNetwork) -> None:
+    color, depth = _state(np.random.default_rng(0))
+    q = net.q_maps(color, depth)
+    assert q.shape == (2, 4, H, W) and q.dtype == np.float32
+    assert np.isfinite(q).all() and q.std() > 0
+    np.testing.assert_allclose(net.q_maps(color, depth, max_batch=3), q, rtol=1e-4, atol=1e-5)
+    assert not net.training
+
+
+def test_q_maps_restores_training_mode() -> None:
+    torch.manual_seed(1)
+    net = QNetwork(rotations=2).train()
+    net.q_maps(*_state(np.random.default_rng(1)))
+    assert net.training
+
+
+def test_one_rotation_equals_batched(net: QNetwork) -> None:
+    # Training forwards rotation k alone, decisions forward all R: in eval mode they must agree.
+    color, depth = _state(np.random.default_rng(2))
+    q_all = net.q_maps(color, depth)
+    with torch.no_grad():
+        for k in (1, 3):
+            q_k = net(color[None], depth[None], [k])
+            assert q_k.shape == (1, 2, 1, H, W)
+            np.testing.assert_allclose(q_k[0, :, 0].numpy(), q_all[:, k], rtol=1e-4, atol=1e-4)
+
+
+def test_forward_batch_layout(net: QNetwork) -> None:
+    rng = np.random.default_rng(3)
+    color, depth = _state(rng, b=2)
+    with torch.no_grad():
+        q = net(torch.from_numpy(color), torch.from_numpy(depth), [2, 0])
+        assert q.shape == (2, 2, 2, H, W) and q.dtype == torch.float32
+        single = net(color[1:], depth[1:], [0])
+    torch.testing.assert_close(q[1:, :, 1:], single, rtol=1e-4, atol=1e-4)
+
+
+def test_rotations_actually_differ(net: QNetwork) -> None:
+    q = net.q_maps(*_state(np.random.default_rng(4)))
+    assert np.abs(q[:, 0] - q[:, 1]).mean() > 1e-3
+
+
+def test_dueling_identity(net: QNetwork) -> None:
+    color, depth = _state(np.random.default_rng(5), b=2)
+    with torch.no_grad():
+        out = net.forward_parts(color, depth, [0, 1, 3])
+    assert out.value is not None and out.value.shape == (2, 3)
+    centred = out.q - out.value[:, None, :, None, None]
+    # mean of Q − V over both primitives and all pixels of each rotation's map is 0
+    mean = centred.mean(dim=(1, 3, 4))
+    torch.testing.assert_close(mean, torch.zeros_like(mean), atol=1e-5, rtol=0)
+    assert centred.abs().mean() > 1e-4  # and the maps are not trivially flat
+    # Q − V is the advantage minus its per-rotation mean
+    adv = out.advantage
+    torch.testing.assert_close(centred, adv - adv.mean(dim=(1, 3, 4), keepdim=True), atol=1e-5, rtol=1e-5)
+
+
+def test_dueling_off() -> None:
+    torch.manual_seed(2)
+    net = QNetwork(rotations=2, dueling=False).eval()
+    assert net.value_head is None
+    color, depth = _state(np.random.default_rng(6), b=1)
+    with torch.no_grad():
+        out = net.forward_parts(color, depth)
+    assert out.value is None
+    torch.testing.assert_close(out.q, out.advantage)
+    assert out.q.mean(dim=(1, 3, 4)).abs().max() > 1e-4  # no centring without dueling
+
+
+def test_attention_switch() -> None:
+    with_cbam = QNetwork(rotations=2)
+    without = QNetwork(rotations=2, attention=False)
+    names = {type(m).__name__ for m in without.modules()}
+    assert "CBAM" not in names and "CBAM" in {type(m).__name__ for m in with_cbam.modules()}
+    assert without.q_maps(*_state(np.random.default_rng(7))).shape == (2, 2, H, W)
+
+
+def test_gradient_only_from_executed_pixel() -> None:
+    torch.manual_seed(3)
+    net = QNetwork(rotations=4).train()
+    color, depth = _state(np.random.default_rng(8), b=1)
+    q = net(color, depth, [2])
+    q.retain_grad()
+    value = select_q(q, primitive=[1], row=[11], col=[19])
+    assert value.shape == (1,)
+    loss = torch.nn.functional.smooth_l1_loss(value, torch.ones(1))
+    loss.backward()
+    assert q.grad is not None
+    mask = torch.zeros_like(q, dtype=torch.bool)
+    mask[0, 1, 0, 11, 19] = True
+    assert q.grad[mask].abs().item() > 0
+    assert (q.grad[~mask] == 0).all()
+    for module in (net.color_trunk.stem, net.depth_trunk.stem, net.grasp_head, net.value_head):
+        assert module is not None
+        grads = [p.grad for p in module.parameters()]
+        assert all(g is not None for g in grads) and sum(g.abs().sum() for g in grads) > 0
+    with pytest.raises(ValueError, match="one entry per batch element"):
+        select_q(q, [0, 1], [1], [1])
+
+
+def test_training_after_inference_mode() -> None:
+    # Rotation grids are cached; one first built under inference mode must still work for a training step.
+    torch.manual_seed(9)
+    net = QNetwork(rotations=2)
+    color, depth = _state(np.random.default_rng(15), b=1)
+    with torch.inference_mode():
+        net(color, depth, [1])
+    net.train()
+    net(color, depth, [1]).sum().backward()
+    assert net.push_head.conv1.weight.grad is not None
+
+
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_bf16_close_to_fp32(channels_last: bool) -> None:
+    torch.manual_seed(4)
+    ref = QNetwork(rotations=2).eval()
+    fast = QNetwork(rotations=2, precision="bf16", channels_last=channels_last).eval()
+    fast.load_state_dict(ref.state_dict())
+    color, depth = _state(np.random.default_rng(9))
+    q32 = ref.q_maps(color, depth)
+    q16 = fast.q_maps(color, depth)
+    assert q16.dtype == np.float32
+    corr = np.corrcoef(q32.ravel(), q16.ravel())[0, 1]
+    assert corr > 0.98
+    assert np.abs(q16 - q32).max() < 0.1 * (q32.max() - q32.min())
+    assert not np.array_equal(q16, q32)  # bf16 really ran
+
+
+def test_densenet121_small_forward() -> None:
+    torch.manual_seed(5)
+    net = QNetwork(trunk="densenet121", rotations=2)
+    assert net.push_head.conv0.in_channels == 2048 and net.push_head.conv0.out_channels == 64
+    assert net.geometry(H, W).canvas == 64  # smallest multiple of 32 ≥ 32·√2
+    q = net.q_maps(*_state(np.random.default_rng(10)))
+    assert q.shape == (2, 2, H, W) and np.isfinite(q).all()
+
+
+def test_canvas_and_zoom() -> None:
+    torch.manual_seed(6)
+    net = QNetwork(rotations=2, canvas=96, zoom=2)
+    assert net.geometry(H, W).canvas == 96
+    assert net.q_maps(*_state(np.random.default_rng(11))).shape == (2, 2, H, W)
+    small = QNetwork(rotations=2, canvas=40)
+    with pytest.raises(ValueError, match="too small"):
+        small.q_maps(*_state(np.random.default_rng(12)))
+    assert QNetwork(rotations=2).geometry(112, 112).canvas == 160  # CPU preset
+
+
+def test_input_validation(net: QNetwork) -> None:
+    color, depth = _state(np.random.default_rng(13), b=1)
+    with pytest.raises(ValueError, match="uint8"):
+        net(color.astype(np.float32), depth)
+    with pytest.raises(ValueError, match="depth"):
+        net(color, depth[:, :-1])
+    with pytest.raises(ValueError, match="depth"):
+        net(color, (depth * 1000).astype(np.int32))
+    with pytest.raises(ValueError, match=r"\[0, 4\)"):
+        net(color, depth, [4])
+    with pytest.raises(ValueError, match=r"\[0, 4\)"):
+        net(color, depth, [])
+    with pytest.raises(ValueError, match="precision"):
+        QNetwork(precision="fp16")
+    with pytest.raises(ValueError, match="unknown trunk"):
+        QNetwork(trunk="vgg")
+
+
+def test_nan_depth_is_zero(net: QNetwork) -> None:
+    color, depth = _state(np.random.default_rng(14))
+    holes = depth.copy()
+    holes[holes == 0] = np.nan
+    np.testing.assert_allclose(net.q_maps(color, holes), net.q_maps(color, depth), rtol=1e-5, atol=1e-6)
+
+
+def test_config_round_trip() -> None:
+    torch.manual_seed(7)
+    net = QNetwork(rotations=2, trunk_kwargs={"widths": (16, 32, 32, 64), "blocks": (1, 1, 1)})
+    clone = QNetwork.from_config(net.config)
+    assert isinstance(clone.config, QNetworkConfig) and clone.config == net.config
+    clone.load_state_dict(net.state_dict())  # same architecture, same keys
+
+
+def test_imagenet_weights_into_both_trunks(tmp_path: Path) -> None:
+    torch.manual_seed(8)
+    donor = QNetwork(trunk="densenet121", rotations=1, attention=False)
+    state = {f"features.{k}": v for k, v in donor.color_trunk.features.state_dict().items()}
+    state["classifier.weight"] = torch.zeros(1000, 1024)
+    path = tmp_path / "densenet121.pth"
+    torch.save(state, path)
+    net = QNetwork(trunk="densenet121", rotations=1, channels_last=True)
+    reports = net.load_imagenet_weights(str(path))
+    assert [r.loaded for r in reports] == [len(donor.color_trunk.features.state_dict())] * 2
+    for trunk in (net.color_trunk, net.depth_trunk):
+        assert isinstance(trunk, DenseNetTrunk)
+        torch.testing.assert_close(trunk.features.conv0.weight, donor.color_trunk.features.conv0.weight)
+    assert net.color_trunk.features.conv0.weight.is_contiguous(memory_format=torch.channels_last)

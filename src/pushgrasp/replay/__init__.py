@@ -1,1 +1,23 @@
-"""replay."""
+"""Prioritized experience replay: a float64 sum tree in RAM, observations in memory-mapped files on disk."""
+
+from pushgrasp.replay.prioritized import PrioritizedReplay, PriorityConfig, ReplaySample
+from pushgrasp.replay.storage import (
+    DEPTH_UNIT_M,
+    InsufficientDiskSpaceError,
+    ReplayStorage,
+    StorageCounters,
+    StorageSpec,
+)
+from pushgrasp.replay.sum_tree import SumTree
+
+__all__ = [
+    "DEPTH_UNIT_M",
+    "InsufficientDiskSpaceError",
+    "PrioritizedReplay",
+    "PriorityConfig",
+    "ReplaySample",
+    "ReplayStorage",
+    "StorageCounters",
+    "StorageSpec",
+    "SumTree",
+]

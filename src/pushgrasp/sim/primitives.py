@@ -1,0 +1,285 @@
+"""The two motion primitives of VPG: a top-down grasp and a straight push, for any ``Robot``.
+
+Both read heights from the depth heightmap the agent saw (metres above the table, VPG's
+``valid_depth_heightmap``, pixel ``[row, col]`` as in ``Workspace``), so a primitive acts on the scene as
+observed. Both end with the tool lifted over the action: the caller removes a grasped object, then parks the
+robot before the next render. Bad arguments raise ``ValueError`` before anything moves; what goes wrong
+physically (unreachable pose, blocked motion, a dropped object) is reported in the result.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from pybullet_utils.bullet_client import BulletClient
+
+from pushgrasp.sim.robots.base import DEFAULT_ACCELERATION, Robot
+from pushgrasp.sim.workspace import Workspace
+
+
+@dataclass(frozen=True)
+class PrimitiveConfig:
+    """Heights, speeds and step budgets of the primitives (metres, m/s, steps)."""
+
+    grasp_depth: float = 0.03
+    """The fingertips go this far below the local top of the heightmap."""
+    min_height: float = 0.01
+    """Lowest fingertip height above the table."""
+    local_window: float = 0.01
+    """Half-width of the square whose heightmap maximum is the local top (VPG: half a finger width)."""
+    clearance: float = 0.02
+    """Free-space placement: this high over the tallest thing under the gripper's footprint."""
+    lift_height: float = 0.15
+    """The tool rises this far after closing."""
+    lift_success: float = 0.10
+    """A grasp succeeds when a held object rose at least this much."""
+    push_clearance: float = 0.005
+    """The pushing fingertips start this far above the local top at the push start."""
+    push_lift: float = 0.05
+    """The tool rises this far after a push."""
+    descend_speed: float = 0.4
+    lift_speed: float = 0.6
+    push_speed: float = 0.3
+    hold_steps: int = 12
+    """Steps after the lift for a badly held object to slip before success is judged."""
+    gripper_steps: int = 80
+    """Budget of an open or close."""
+    slack_steps: int = 60
+    """Budget of a move beyond its planned duration (the servo settling, a slow arm joint)."""
+
+    def __post_init__(self) -> None:
+        for name in (
+            "grasp_depth",
+            "local_window",
+            "clearance",
+            "lift_height",
+            "lift_success",
+            "push_lift",
+            "descend_speed",
+            "lift_speed",
+            "push_speed",
+        ):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"PrimitiveConfig.{name} must be a finite number > 0, got {value!r}")
+        if not (self.min_height >= 0 and self.push_clearance >= 0):
+            raise ValueError(f"min_height and push_clearance must be >= 0, got {self}")
+        if self.lift_success > self.lift_height:
+            raise ValueError(f"lift_success {self.lift_success} exceeds lift_height {self.lift_height}")
+        if min(self.hold_steps, self.gripper_steps, self.slack_steps) < 1:
+            raise ValueError(f"step budgets must be >= 1, got {self}")
+
+
+DEFAULT_PRIMITIVES = PrimitiveConfig()
+
+
+@dataclass(frozen=True)
+class GraspResult:
+    """What a grasp did. ``reason``: "ok", "empty" (fingers closed on nothing), "dropped" (something
+    between the fingers but no object lifted), "unreachable" (nothing moved)."""
+
+    executed: bool
+    success: bool
+    reason: str
+    body_id: int | None
+    """The grasped object on success, else None."""
+    steps: int
+    """Simulation steps used."""
+    position: tuple[float, float, float]
+    """Tool point where the fingers closed (planned, if not executed)."""
+    gripper_width: float
+    """Gap between the pads after the lift."""
+
+
+@dataclass(frozen=True)
+class PushResult:
+    """What a push did. ``reason``: "ok", "blocked" (stopped short), "unreachable" (nothing moved)."""
+
+    executed: bool
+    success: bool
+    """The fingers travelled the whole push."""
+    reason: str
+    steps: int
+    start: tuple[float, float, float]
+    end: tuple[float, float, float]
+    """Planned end of the push (clipped to the workspace)."""
+
+
+def _check_action(
+    workspace: Workspace, heightmap: np.ndarray, position_xy: Sequence[float], angle: float
+) -> tuple[np.ndarray, float, float, float]:
+    hm = np.asarray(heightmap)
+    if hm.shape != workspace.shape:
+        raise ValueError(f"depth_heightmap must have the workspace's shape {workspace.shape}, got {hm.shape}")
+    xy = np.asarray(position_xy, dtype=float)
+    if xy.shape != (2,) or not np.all(np.isfinite(xy)):
+        raise ValueError(f"position_xy must be 2 finite numbers, got {position_xy!r}")
+    x, y = float(xy[0]), float(xy[1])
+    if not workspace.contains(x, y):
+        raise ValueError(f"position_xy {(x, y)} lies outside the workspace {workspace}")
+    angle = float(angle)
+    if not math.isfinite(angle):
+        raise ValueError(f"angle must be finite radians, got {angle!r}")
+    return hm, x, y, angle
+
+
+def _window_max(workspace: Workspace, heightmap: np.ndarray, x: float, y: float, half: float) -> float:
+    """Largest height (metres above the table, ≥ 0) in the square of half-width ``half`` around (x, y)."""
+    row, col = workspace.world_to_pixel(x, y)
+    k = math.ceil(half / workspace.resolution - 1e-9)
+    rows, cols = heightmap.shape
+    patch = heightmap[max(row - k, 0) : min(row + k + 1, rows), max(col - k, 0) : min(col + k + 1, cols)]
+    if patch.size == 0:
+        return 0.0
+    # Missing depth (NaN) reads as the table, as VPG's valid_depth_heightmap does.
+    return max(float(np.nanmax(patch)) if np.any(np.isfinite(patch)) else 0.0, 0.0)
+
+
+def _footprint(robot: Robot) -> float:
+    """Half-width of the square the open gripper covers seen from above, with a little margin."""
+    px, py, _ = robot.spec.palm_size
+    return 0.5 * math.hypot(px, py) + 0.01
+
+
+def _budget(client: BulletClient, distance: float, speed: float, config: PrimitiveConfig) -> int:
+    dt = client.getPhysicsEngineParameters()["fixedTimeStep"]
+    planned = (distance / speed + speed / DEFAULT_ACCELERATION) / dt
+    # Arms may stretch a move to respect joint speed limits: allow twice the Cartesian plan.
+    return int(2 * math.ceil(planned)) + config.slack_steps
+
+
+def grasp(
+    client: BulletClient,
+    robot: Robot,
+    workspace: Workspace,
+    depth_heightmap: np.ndarray,
+    position_xy: Sequence[float],
+    angle: float,
+    object_ids: Iterable[int],
+    config: PrimitiveConfig = DEFAULT_PRIMITIVES,
+) -> GraspResult:
+    """Top-down grasp at ``position_xy`` with the fingers closing along (cos angle, sin angle).
+
+    Teleports the open gripper above the spot, descends to ``grasp_depth`` below the local top (not lower
+    than ``min_height`` over the table), closes, lifts by ``lift_height``. Success: one of ``object_ids``
+    touches both pads, rose ≥ ``lift_success`` and the fingers are not fully closed. On failure the fingers
+    open again so nothing stays pinched; on success the object stays held for the caller to remove.
+    """
+    hm, x, y, angle = _check_action(workspace, depth_heightmap, position_xy, angle)
+    objects = [int(b) for b in object_ids]
+    z_table = workspace.z_min
+    z_top = _window_max(workspace, hm, x, y, config.local_window)
+    z_grasp = z_table + max(z_top - config.grasp_depth, config.min_height)
+    z_above = z_table + max(
+        _window_max(workspace, hm, x, y, _footprint(robot)) + config.clearance,
+        z_grasp - z_table + config.clearance,
+    )
+    target = (x, y, z_grasp)
+    steps0 = robot.steps
+
+    def result(
+        reason: str, body: int | None = None, at: Sequence[float] = target, extra: int = 0
+    ) -> GraspResult:
+        executed = reason != "unreachable"
+        return GraspResult(
+            executed,
+            reason == "ok",
+            reason,
+            body,
+            robot.steps - steps0 + extra,
+            tuple(float(v) for v in at),
+            robot.gripper_width(),
+        )
+
+    poses = [(x, y, z_above), target, (x, y, z_grasp + config.lift_height)]
+    if not all(robot.reachable(p, angle) for p in poses):
+        return result("unreachable")
+    if not robot.teleport_tool(poses[0], angle, gripper_width=robot.spec.stroke):
+        return result("unreachable")
+    heights = {b: client.getBasePositionAndOrientation(b)[0][2] for b in objects}
+    # A blocked descent (fingers landing on something) still closes and lifts: that is the physical outcome.
+    robot.move_tool(
+        target, angle, config.descend_speed, _budget(client, z_above - z_grasp, config.descend_speed, config)
+    )
+    robot.close_gripper(config.gripper_steps)
+    closed_at = robot.tool_position()
+    robot.move_tool(
+        (x, y, float(closed_at[2]) + config.lift_height),
+        angle,
+        config.lift_speed,
+        _budget(client, config.lift_height, config.lift_speed, config),
+    )
+    for _ in range(config.hold_steps):
+        client.stepSimulation()
+    if robot.gripper_width() <= robot.spec.closed_width:
+        return result("empty", at=closed_at, extra=config.hold_steps)
+    held = robot.held_bodies()
+    lifted = [(client.getBasePositionAndOrientation(b)[0][2] - heights[b], b) for b in objects if b in held]
+    lifted = [(dz, b) for dz, b in lifted if dz >= config.lift_success]
+    if lifted:
+        return result("ok", max(lifted)[1], at=closed_at, extra=config.hold_steps)
+    # Something is pinched but nothing counts as grasped: let it go rather than carry it off.
+    robot.open_gripper(config.gripper_steps)
+    return result("dropped", at=closed_at, extra=config.hold_steps)
+
+
+def push(
+    client: BulletClient,
+    robot: Robot,
+    workspace: Workspace,
+    depth_heightmap: np.ndarray,
+    position_xy: Sequence[float],
+    angle: float,
+    length: float = 0.10,
+    config: PrimitiveConfig = DEFAULT_PRIMITIVES,
+) -> PushResult:
+    """Push with closed fingers from ``position_xy`` for ``length`` metres along (cos angle, sin angle).
+
+    The fingertips run ``push_clearance`` above the local top at the start (VPG: over what the start pixel
+    shows, so they slide into the object ahead rather than land on it), at least ``min_height`` over the
+    table; the end is clipped to the workspace. Descend, push, lift by ``push_lift``.
+    """
+    hm, x, y, angle = _check_action(workspace, depth_heightmap, position_xy, angle)
+    length = float(length)
+    if not (math.isfinite(length) and length > 0):
+        raise ValueError(f"length must be a finite number > 0 m, got {length!r}")
+    z_table = workspace.z_min
+    pad = 0.5 * max(robot.spec.finger_width, 2 * robot.spec.finger_thickness)
+    z_local = _window_max(workspace, hm, x, y, max(config.local_window, pad))
+    z_push = z_table + max(z_local + config.push_clearance, config.min_height)
+    z_above = z_table + max(
+        _window_max(workspace, hm, x, y, _footprint(robot)) + config.clearance,
+        z_push - z_table + config.clearance,
+    )
+    ex = float(np.clip(x + length * math.cos(angle), workspace.x_min, workspace.x_max))
+    ey = float(np.clip(y + length * math.sin(angle), workspace.y_min, workspace.y_max))
+    start, end = (x, y, z_push), (ex, ey, z_push)
+    steps0 = robot.steps
+
+    def result(executed: bool, success: bool, reason: str) -> PushResult:
+        return PushResult(executed, success, reason, robot.steps - steps0, start, end)
+
+    lift_to = (ex, ey, z_push + config.push_lift)
+    if not all(robot.reachable(p, angle) for p in ((x, y, z_above), start, end, lift_to)):
+        return result(False, False, "unreachable")
+    if not robot.teleport_tool((x, y, z_above), angle, gripper_width=0.0):
+        return result(False, False, "unreachable")
+    reached = robot.move_tool(
+        start, angle, config.descend_speed, _budget(client, z_above - z_push, config.descend_speed, config)
+    )
+    distance = math.hypot(ex - x, ey - y)
+    if reached and distance > 0:
+        reached = robot.move_tool(
+            end, angle, config.push_speed, _budget(client, distance, config.push_speed, config)
+        )
+    here = robot.tool_position()
+    robot.move_tool(
+        (here[0], here[1], here[2] + config.push_lift),
+        angle,
+        config.lift_speed,
+        _budget(client, config.push_lift, config.lift_speed, config),
+    )
+    return result(True, reached, "ok" if reached else "blocked")

@@ -1,0 +1,243 @@
+"""Grasp and push primitives on both robots, with cubes and VPG's block meshes built here."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pushgrasp.sim.client import create_client
+from pushgrasp.sim.primitives import DEFAULT_PRIMITIVES, PrimitiveConfig, grasp, push
+from pushgrasp.sim.robots import ROBOTS, make_robot
+from pushgrasp.sim.table import create_table
+from pushgrasp.sim.workspace import VPG_WORKSPACE, Workspace
+
+WS = VPG_WORKSPACE
+CENTRE = (-0.5, 0.0)
+BLOCKS = Path(__file__).resolve().parents[2].parent / "shared" / "reference" / "vpg" / "blocks"
+
+
+@pytest.fixture(params=sorted(ROBOTS))
+def scene(request):
+    client = create_client()
+    create_table(client, WS)
+    robot = make_robot(request.param)
+    robot.load(client, WS)
+    yield client, robot
+    client.disconnect()
+
+
+def add_cube(client, xy=CENTRE, yaw=0.0, size=0.05, friction=1.0) -> int:
+    shape = client.createCollisionShape(client.GEOM_BOX, halfExtents=[size / 2] * 3)
+    body = client.createMultiBody(
+        0.1, shape, -1, [xy[0], xy[1], size / 2], client.getQuaternionFromEuler((0.0, 0.0, yaw))
+    )
+    client.changeDynamics(body, -1, lateralFriction=friction)
+    return body
+
+
+def settle(client, steps=30) -> None:
+    for _ in range(steps):
+        client.stepSimulation()
+
+
+def heightmap(client, bodies, workspace=WS) -> np.ndarray:
+    """Heights of the bodies' bounding boxes: a stand-in for the camera's heightmap."""
+    hm = np.zeros(workspace.shape)
+    for body in bodies:
+        lo, hi = client.getAABB(body)
+        r0, c0 = workspace.world_to_pixel(lo[0], lo[1])
+        r1, c1 = workspace.world_to_pixel(hi[0], hi[1])
+        cells = np.s_[max(r0, 0) : max(r1 + 1, 0), max(c0, 0) : max(c1 + 1, 0)]
+        hm[cells] = np.maximum(hm[cells], hi[2] - workspace.z_min)
+    return hm
+
+
+def position(client, body) -> np.ndarray:
+    return np.array(client.getBasePositionAndOrientation(body)[0])
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.6, 2.5])
+def test_grasp_cube_at_centroid(scene, yaw):
+    client, robot = scene
+    cube = add_cube(client, yaw=yaw)
+    settle(client)
+    z0 = position(client, cube)[2]
+    result = grasp(client, robot, WS, heightmap(client, [cube]), CENTRE, yaw, [cube])
+    assert result.executed and result.success and result.reason == "ok"
+    assert result.body_id == cube
+    assert position(client, cube)[2] - z0 >= 0.10
+    assert result.gripper_width == pytest.approx(0.05, abs=0.004)  # squeezed, not crushed through
+    assert cube in robot.held_bodies()
+    assert 50 < result.steps < 600
+    # The fingers closed 3 cm below the cube's top.
+    assert result.position[2] == pytest.approx(0.05 - DEFAULT_PRIMITIVES.grasp_depth, abs=0.004)
+
+
+def test_grasp_empty_table_fails_fully_closed(scene):
+    client, robot = scene
+    result = grasp(client, robot, WS, np.zeros(WS.shape), CENTRE, 0.3, [])
+    assert result.executed and not result.success
+    assert result.reason == "empty" and result.body_id is None
+    assert result.gripper_width <= robot.spec.closed_width
+    assert result.position[2] == pytest.approx(DEFAULT_PRIMITIVES.min_height, abs=0.003)
+
+
+def test_grasp_of_an_unlisted_body_is_released(scene):
+    client, robot = scene
+    cube = add_cube(client)
+    settle(client)
+    result = grasp(client, robot, WS, heightmap(client, [cube]), CENTRE, 0.0, object_ids=[])
+    assert not result.success and result.reason == "dropped"
+    assert robot.gripper_width() > 0.08  # opened again
+    settle(client, 240)
+    assert position(client, cube)[2] == pytest.approx(0.025, abs=0.003)  # fell back onto the table
+
+
+@pytest.mark.parametrize("k", [0, 5, 10, 13])
+def test_push_moves_cube_along_the_push(scene, k):
+    client, robot = scene
+    angle = k * math.pi / 8
+    cube = add_cube(client)
+    settle(client)
+    start = (CENTRE[0] - 0.06 * math.cos(angle), CENTRE[1] - 0.06 * math.sin(angle))
+    result = push(client, robot, WS, heightmap(client, [cube]), start, angle)
+    assert result.executed and result.success and result.reason == "ok"
+    assert result.start[2] == pytest.approx(DEFAULT_PRIMITIVES.min_height)  # start pixel is bare table
+    travel = np.subtract(result.end, result.start)[:2]
+    assert np.linalg.norm(travel) == pytest.approx(0.10)
+    assert abs(math.remainder(math.atan2(travel[1], travel[0]) - angle, 2 * math.pi)) < 1e-9
+    # The tool went there and then straight up.
+    np.testing.assert_allclose(robot.tool_position()[:2], result.end[:2], atol=3e-3)
+    assert robot.tool_position()[2] == pytest.approx(result.end[2] + DEFAULT_PRIMITIVES.push_lift, abs=3e-3)
+    robot.park()
+    settle(client, 120)
+    moved = position(client, cube)[:2] - CENTRE
+    assert np.linalg.norm(moved) >= 0.03
+    assert abs(math.remainder(math.atan2(moved[1], moved[0]) - angle, 2 * math.pi)) < math.radians(20)
+
+
+def test_push_starting_on_an_object_passes_over_it(scene):
+    client, robot = scene
+    cube = add_cube(client)
+    settle(client)
+    result = push(client, robot, WS, heightmap(client, [cube]), CENTRE, 0.0)
+    assert result.start[2] == pytest.approx(0.05 + DEFAULT_PRIMITIVES.push_clearance, abs=1e-3)
+    assert result.success
+
+
+def test_push_end_is_clipped_to_workspace(scene):
+    client, robot = scene
+    start = (WS.x_min + 0.03, WS.y_max - 0.02)
+    result = push(client, robot, WS, np.zeros(WS.shape), start, 3 * math.pi / 4)
+    assert result.executed
+    assert WS.contains(result.end[0], result.end[1])
+    assert result.end[0] == pytest.approx(WS.x_min) and result.end[1] == pytest.approx(WS.y_max)
+
+
+@pytest.mark.parametrize(
+    ("primitive", "kwargs"),
+    [
+        (grasp, {"angle": math.nan}),
+        (grasp, {"angle": math.inf}),
+        (grasp, {"position_xy": (0.5, 0.0)}),
+        (grasp, {"position_xy": (-0.5, 0.0, 0.1)}),
+        (grasp, {"depth_heightmap": np.zeros((10, 10))}),
+        (push, {"angle": math.nan}),
+        (push, {"position_xy": (-0.5, 0.3)}),
+        (push, {"length": 0.0}),
+        (push, {"length": math.nan}),
+    ],
+)
+def test_invalid_inputs_raise_before_moving(scene, primitive, kwargs):
+    client, robot = scene
+    args = {"depth_heightmap": np.zeros(WS.shape), "position_xy": CENTRE, "angle": 0.0}
+    if primitive is grasp:
+        args["object_ids"] = []
+    args.update(kwargs)
+    steps = robot.steps
+    with pytest.raises(ValueError):
+        primitive(client, robot, WS, **args)
+    assert robot.steps == steps
+
+
+def test_config_is_validated():
+    with pytest.raises(ValueError, match="push_speed"):
+        PrimitiveConfig(push_speed=0.0)
+    with pytest.raises(ValueError, match="lift_success"):
+        replace(DEFAULT_PRIMITIVES, lift_success=0.2, lift_height=0.15)
+
+
+def test_unreachable_is_reported_not_raised():
+    client = create_client()
+    far = Workspace(x_min=-1.9, x_max=-1.5, y_min=-0.2, y_max=0.2)
+    robot = make_robot("ur5")
+    robot.load(client, far)
+    before = robot.tool_position()
+    hm = np.zeros(far.shape)
+    g = grasp(client, robot, far, hm, (-1.7, 0.0), 0.0, [])
+    p = push(client, robot, far, hm, (-1.7, 0.0), 0.0)
+    assert (g.executed, g.success, g.reason, g.steps) == (False, False, "unreachable", 0)
+    assert (p.executed, p.success, p.reason, p.steps) == (False, False, "unreachable", 0)
+    np.testing.assert_allclose(robot.tool_position(), before, atol=1e-9)
+    client.disconnect()
+
+
+def test_primitives_are_deterministic():
+    def run() -> tuple:
+        client = create_client()
+        create_table(client, WS)
+        robot = make_robot("floating")
+        robot.load(client, WS)
+        cubes = [add_cube(client, (x, y), yaw) for x, y, yaw in [(-0.5, 0.0, 0.3), (-0.44, 0.02, 1.0)]]
+        settle(client)
+        p = push(client, robot, WS, heightmap(client, cubes), (-0.58, 0.0), 0.0)
+        g = grasp(client, robot, WS, heightmap(client, cubes), (-0.44, 0.02), 1.0, cubes)
+        state = [position(client, b).tolist() for b in cubes]
+        client.disconnect()
+        return p, g, state
+
+    assert run() == run()
+
+
+def _obj_vertices(path: Path) -> np.ndarray:
+    return np.array([[float(v) for v in line.split()[1:4]] for line in path.open() if line.startswith("v ")])
+
+
+def _minor_axis(points: np.ndarray) -> float:
+    """Direction (radians) across which the points' horizontal extent is smallest."""
+    angles = np.radians(np.arange(0.0, 180.0, 1.0))
+    extents = [np.ptp(points[:, :2] @ (math.cos(a), math.sin(a))) for a in angles]
+    return float(angles[int(np.argmin(extents))])
+
+
+@pytest.mark.skipif(not BLOCKS.is_dir(), reason=f"VPG's block meshes are not at {BLOCKS}")
+def test_grasp_vpg_blocks_at_centroid(scene):
+    """Each of VPG's 8 blocks, at 3 headings, grasped at its centroid across its narrowest side."""
+    client, robot = scene
+    outcomes = {}
+    for mesh in sorted(BLOCKS.glob("*.obj")):
+        vertices = _obj_vertices(mesh)
+        shape = client.createCollisionShape(client.GEOM_MESH, fileName=str(mesh))
+        for heading in (0.1, 1.2, 2.3):
+            body = client.createMultiBody(
+                0.1,
+                shape,
+                -1,
+                [*CENTRE, -vertices[:, 2].min() + 0.002],
+                client.getQuaternionFromEuler((0.0, 0.0, heading)),
+            )
+            settle(client, 120)
+            where, orientation = client.getBasePositionAndOrientation(body)
+            rotation = np.array(client.getMatrixFromQuaternion(orientation)).reshape(3, 3)
+            angle = _minor_axis(vertices @ rotation.T)
+            result = grasp(client, robot, WS, heightmap(client, [body]), where[:2], angle, [body])
+            outcomes[(mesh.name, heading)] = result.reason
+            client.removeBody(body)
+            robot.park()
+    assert len(outcomes) == 24
+    failures = {k: v for k, v in outcomes.items() if v != "ok"}
+    assert len(failures) <= 1, failures  # ≥ 95 %

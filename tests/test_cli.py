@@ -97,7 +97,7 @@ def test_bad_case_file_is_a_clear_error(tmp_path):
     bad.write_text("0.obj 0.1 0.2 0.3 -0.5 0.0 0.03 0 0\n")
     result = pushgrasp("run", "--case", str(bad), "--episodes", "1", check=False)
     assert result.returncode != 0
-    assert "bad.txt" in result.stderr and "line 1" in result.stderr
+    assert "bad.txt:1:" in result.stderr and "expected 10 fields" in result.stderr
     missing = pushgrasp("run", "--case", str(tmp_path / "nope.txt"), check=False)
     assert missing.returncode != 0 and "nope.txt" in missing.stderr
 

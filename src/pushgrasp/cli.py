@@ -144,7 +144,7 @@ def _check_case_file(path: Path, mesh_dir: Path | None) -> None:
 
     specs = object_set_from_mesh_dir(mesh_dir) if mesh_dir else get_object_set("blocks")
     try:
-        load_test_case(path, mesh_names={spec.name for spec in specs})
+        load_test_case(path, mesh_names=set(specs.names))
     except TestCaseError as error:
         raise SystemExit(f"pushgrasp run: {error}") from error
 

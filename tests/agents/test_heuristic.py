@@ -43,7 +43,7 @@ def test_push_chosen_when_nothing_is_graspable_and_points_at_the_object():
     assert depth[action.row, action.col] < 0.02, "a push starts beside the object"
     dx, dy = rotation_directions(16)[action.rotation]
     steps = 0.05 / RES
-    ahead = depth[int(round(action.row + dy * steps)), int(round(action.col + dx * steps))]
+    ahead = depth[round(action.row + dy * steps), round(action.col + dx * steps)]
     assert ahead > 0.02, "the object lies within 5 cm ahead along the push direction"
 
 

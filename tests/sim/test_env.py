@@ -45,7 +45,7 @@ def test_observation_and_step_contract(env):
     assert info["objects_left"] == 4
     assert obs["depth"].max() > 0.02, "objects are visible in the heightmap"
     row, col = np.unravel_index(int(np.argmax(obs["depth"])), obs["depth"].shape)
-    obs, reward, terminated, truncated, info = env.step(np.array([1, 0, row, col]))
+    obs, reward, terminated, _truncated, info = env.step(np.array([1, 0, row, col]))
     assert INFO_KEYS <= set(info)
     assert isinstance(reward, float) and not terminated
     assert info["objects_left"] in (3, 4)

@@ -24,6 +24,14 @@ def create_client(
     """A fresh physics client with gravity, in DIRECT mode unless ``gui``."""
     with _quiet_stdout():
         client = BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
+    reset_world(client, timestep, solver_iterations)
+    if gui:
+        client.configureDebugVisualizer(pybullet.COV_ENABLE_GUI, 0)
+    return client
+
+
+def reset_world(client: BulletClient, timestep: float = SIM_TIMESTEP, solver_iterations: int = 50) -> None:
+    """Remove every body and set the physics parameters again (``resetSimulation`` forgets them)."""
     client.resetSimulation()
     client.setGravity(0.0, 0.0, -9.81)
     client.setPhysicsEngineParameter(
@@ -31,9 +39,6 @@ def create_client(
         numSolverIterations=solver_iterations,
         deterministicOverlappingPairs=1,
     )
-    if gui:
-        client.configureDebugVisualizer(pybullet.COV_ENABLE_GUI, 0)
-    return client
 
 
 @contextlib.contextmanager

@@ -8,7 +8,6 @@ An episode terminates when the table is clear and is truncated after ``max_actio
 
 from __future__ import annotations
 
-import time
 from dataclasses import replace
 from typing import Any, ClassVar
 
@@ -111,7 +110,6 @@ class PushGraspEnv(gym.Env):
         primitive, rotation, row, col = (int(v) for v in np.asarray(action).reshape(4))
         if not self.action_space.contains(np.array([primitive, rotation, row, col], dtype=np.int64)):
             raise ValueError(f"action {action!r} is outside {self.action_space}")
-        wall_start = time.perf_counter()
         centers_before = self.cell.object_centers()
         depth_before = self._obs["depth"]
         outcome = self.cell.execute(primitive, rotation, row, col, depth_before, self.num_rotations)
@@ -145,7 +143,6 @@ class PushGraspEnv(gym.Env):
             "executed": outcome.executed,
             "reason": outcome.reason,
             "sim_seconds": outcome.sim_seconds,
-            "wall_seconds": time.perf_counter() - wall_start,
             "success": terminated,
         }
         return obs, float(reward), terminated, truncated, info

@@ -41,8 +41,8 @@ class Workspace:
     @property
     def shape(self) -> tuple[int, int]:
         """Heightmap shape ``(rows, cols)`` = ``(H, W)``."""
-        rows = int(round((self.y_max - self.y_min) / self.resolution))
-        cols = int(round((self.x_max - self.x_min) / self.resolution))
+        rows = round((self.y_max - self.y_min) / self.resolution)
+        cols = round((self.x_max - self.x_min) / self.resolution)
         return rows, cols
 
     @property
@@ -69,7 +69,8 @@ class Workspace:
     def contains(self, x: float, y: float, margin: float = 0.0) -> bool:
         """Whether (x, y) lies inside the workspace grown by ``margin`` (negative shrinks)."""
         return (
-            self.x_min - margin <= x <= self.x_max + margin and self.y_min - margin <= y <= self.y_max + margin
+            self.x_min - margin <= x <= self.x_max + margin
+            and self.y_min - margin <= y <= self.y_max + margin
         )
 
     def pixel_to_world(self, row: float | np.ndarray, col: float | np.ndarray) -> tuple:

@@ -191,7 +191,7 @@ class WorkCell:
             # Settle while the gripper still holds what it grasped, so the snapshot stays restorable
             # until the scene is known to be sound.
             outcome.steps += settle(self.client, ids, max_steps=self.config.settle_steps)
-            fault = self.check_health()
+            fault = self.check_health(gripper_in_cell=True)
         except Exception as error:  # a simulator error must never end an episode
             outcome = PrimitiveOutcome(primitive, False, reason="exception")
             fault = f"exception: {type(error).__name__}: {error}"
@@ -204,20 +204,26 @@ class WorkCell:
         self.robot.park()
         return outcome
 
-    def check_health(self) -> str | None:
-        """A description of what is wrong with the simulation, or ``None`` when it is sound."""
+    def check_health(self, gripper_in_cell: bool = False) -> str | None:
+        """A description of what is wrong with the simulation, or ``None`` when it is sound.
+
+        ``gripper_in_cell`` also requires the tool to be over the work cell: true right after a
+        primitive, false once the robot is parked out of the camera's view.
+        """
         ws = self.workspace
         for obj in self.objects:
             position, orientation = self.client.getBasePositionAndOrientation(obj.body_id)
             if not all(math.isfinite(v) for v in (*position, *orientation)):
                 return f"object {obj.body_id} has a NaN pose"
-            if position[2] < ws.z_min - 0.02:
-                return f"object {obj.body_id} fell through the table (z = {position[2]:.3f} m)"
             if not ws.contains(position[0], position[1], margin=self.config.off_table_margin):
                 return f"object {obj.body_id} left the table at ({position[0]:.3f}, {position[1]:.3f})"
+            if position[2] < ws.z_min - 0.02:
+                return f"object {obj.body_id} fell through the table (z = {position[2]:.3f} m)"
         tool = np.asarray(self.robot.tool_position(), dtype=float)
         if not np.all(np.isfinite(tool)):
             return "gripper pose is NaN"
+        if gripper_in_cell and not ws.contains(tool[0], tool[1], margin=self.config.gripper_margin):
+            return f"gripper left the work cell at ({tool[0]:.3f}, {tool[1]:.3f})"
         return None
 
     def _remove_body(self, body_id: int) -> None:

@@ -1,0 +1,104 @@
+"""The work cell's health checks: a broken simulation is restored and reported, never a crash."""
+
+import numpy as np
+import pytest
+
+from pushgrasp.sim import primitives
+from pushgrasp.sim.workcell import WorkCell, WorkCellConfig
+
+
+@pytest.fixture(scope="module")
+def cell():
+    work_cell = WorkCell(WorkCellConfig(resolution=0.004))
+    yield work_cell
+    work_cell.close()
+
+
+def poses(cell):
+    return np.array([cell.client.getBasePositionAndOrientation(i)[0] for i in cell.object_ids()])
+
+
+def test_object_pushed_off_the_table_is_restored(cell, monkeypatch):
+    cell.reset_scene(np.random.default_rng(0), num_objects=3)
+    before = poses(cell)
+    victim = cell.object_ids()[0]
+
+    def push_off_the_table(client, *args, **kwargs):
+        client.resetBasePositionAndOrientation(victim, [0.5, 0.5, 0.02], [0, 0, 0, 1])
+        return primitives.PushResult(
+            executed=True, success=True, reason="ok", steps=1, start=(0, 0), end=(0, 0)
+        )
+
+    monkeypatch.setattr(primitives, "push", push_off_the_table)
+    _, depth = cell.observe()
+    outcome = cell.execute(0, 0, 10, 10, depth)
+    assert outcome.sim_fault is not None and "left the table" in outcome.sim_fault
+    assert cell.objects_left == 3
+    np.testing.assert_allclose(poses(cell), before, atol=1e-6)
+    assert cell.check_health() is None
+
+
+def test_object_through_the_table_and_nan_are_faults(cell, monkeypatch):
+    cell.reset_scene(np.random.default_rng(1), num_objects=2)
+    victim = cell.object_ids()[1]
+
+    def sink(client, *args, **kwargs):
+        client.resetBasePositionAndOrientation(victim, [-0.5, 0.0, -0.3], [0, 0, 0, 1])
+        return primitives.GraspResult(
+            executed=True,
+            success=False,
+            reason="empty",
+            body_id=None,
+            steps=1,
+            position=(0, 0, 0),
+            gripper_width=0.0,
+        )
+
+    monkeypatch.setattr(primitives, "grasp", sink)
+    _, depth = cell.observe()
+    outcome = cell.execute(1, 0, 10, 10, depth)
+    assert "through the table" in outcome.sim_fault
+    assert not outcome.grasp_success and cell.objects_left == 2
+
+
+def test_an_exception_inside_a_primitive_is_reported_not_raised(cell, monkeypatch):
+    cell.reset_scene(np.random.default_rng(2), num_objects=2)
+    before = poses(cell)
+
+    def explode(*args, **kwargs):
+        raise FloatingPointError("solver diverged")
+
+    monkeypatch.setattr(primitives, "grasp", explode)
+    _, depth = cell.observe()
+    outcome = cell.execute(1, 3, 20, 20, depth)
+    assert outcome.sim_fault.startswith("exception: FloatingPointError")
+    np.testing.assert_allclose(poses(cell), before, atol=1e-6)
+
+
+def test_successful_grasp_removes_the_object(cell):
+    cell.reset_scene(np.random.default_rng(3), num_objects=1)
+    _, depth = cell.observe()
+    row, col = np.unravel_index(int(np.argmax(depth)), depth.shape)
+    results = [cell.execute(1, k, row, col, depth) for k in (0, 4)]
+    assert any(r.grasp_success for r in results)
+    assert cell.objects_left == 0
+    _, depth = cell.observe()
+    assert depth.max() < 0.005, "the grasped object has left the scene"
+
+
+def test_bad_actions_are_rejected_before_anything_moves(cell):
+    cell.reset_scene(np.random.default_rng(4), num_objects=1)
+    _, depth = cell.observe()
+    with pytest.raises(ValueError, match="primitive"):
+        cell.execute(2, 0, 0, 0, depth)
+    with pytest.raises(ValueError, match="rotation"):
+        cell.execute(0, 16, 0, 0, depth)
+    with pytest.raises(ValueError, match="outside"):
+        cell.execute(0, 0, 112, 0, depth)
+
+
+def test_unknown_scene_and_missing_case_file(cell):
+    with pytest.raises(ValueError, match="scene"):
+        cell.reset_scene(np.random.default_rng(0), scene="pyramid")
+    with pytest.raises(ValueError, match="case_file"):
+        cell.reset_scene(np.random.default_rng(0), scene="case")

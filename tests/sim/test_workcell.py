@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from pushgrasp.sim import primitives
+from pushgrasp.sim.camera_render import render_orthographic_heightmap
 from pushgrasp.sim.workcell import WorkCell, WorkCellConfig
 
 
@@ -102,3 +103,22 @@ def test_unknown_scene_and_missing_case_file(cell):
         cell.reset_scene(np.random.default_rng(0), scene="pyramid")
     with pytest.raises(ValueError, match="case_file"):
         cell.reset_scene(np.random.default_rng(0), scene="case")
+
+
+def test_parked_ur5_stays_out_of_both_heightmaps():
+    cell = WorkCell(WorkCellConfig(robot="ur5", resolution=0.004, heightmap_source="camera"))
+    try:
+        cell.reset_scene(np.random.default_rng(5), num_objects=4)
+        _, camera_depth = cell.observe()
+        cell.config = WorkCellConfig(robot="ur5", resolution=0.004, heightmap_source="ortho")
+        _, ortho_depth = cell.observe()
+        cell.client.removeBody(cell.robot.body_id)  # without the arm at all
+        _, armless = render_orthographic_heightmap(cell.client, cell.workspace)
+    finally:
+        cell.close()
+    np.testing.assert_array_equal(ortho_depth, armless)
+    occupied = (ortho_depth > 0.005) & (camera_depth > 0.005)
+    assert occupied.sum() > 50
+    # The perspective camera sees object sides the top-down render does not; the medians agree.
+    assert np.median(np.abs(camera_depth - ortho_depth)[occupied]) < 0.002
+    assert camera_depth.max() < 0.15, "nothing tall (an arm) in the camera's heightmap"

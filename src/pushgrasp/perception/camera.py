@@ -207,3 +207,20 @@ def add_depth_noise(depth: np.ndarray, std: float, rng: np.random.Generator) -> 
     noisy = out[valid] + rng.normal(0.0, std, size=int(valid.sum()))
     out[valid] = np.maximum(noisy, np.finfo(out.dtype).tiny)
     return out
+
+
+def dual_view_rig(
+    workspace: Workspace, separation: float = 0.5, camera_height: float = 0.6, **kwargs
+) -> tuple[CameraConfig, CameraConfig]:
+    """Two D435i-like cameras on opposite sides of the workspace (along x), both looking at its centre.
+
+    Their heightmaps are fused (``fuse_heightmaps``: max height, mean colour), so what one camera
+    cannot see behind an object the other can.
+    """
+    if not separation > 0:
+        raise ValueError(f"separation must be > 0 metres, got {separation!r}")
+    half = separation / 2
+    return (
+        realsense_d435i(workspace, camera_height=camera_height, offset=(-half, 0.0), **kwargs),
+        realsense_d435i(workspace, camera_height=camera_height, offset=(+half, 0.0), **kwargs),
+    )

@@ -10,6 +10,7 @@ Heights are metres above ``workspace.z_min``; cells that no point falls in are h
 from __future__ import annotations
 
 import functools
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -178,3 +179,27 @@ def _world_rays(camera: CameraConfig) -> np.ndarray:
     rays = camera.pose[:3, :3] @ np.stack([cam_x, cam_y, np.ones_like(cam_x)])
     rays.flags.writeable = False
     return rays
+
+
+def fuse_heightmaps(views: Sequence[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    """Fuse heightmaps of one workspace seen from several cameras: max height, mean colour.
+
+    A cell counts as seen by a view when that view put a point in it (non-zero colour or height);
+    its colour is the mean over the views that saw it, and 0 where none did. The height is the
+    maximum over all views, so what one camera saw of an object's side is kept.
+    """
+    if not views:
+        raise ValueError("fuse_heightmaps needs at least one (color, depth) view")
+    shape = views[0][1].shape
+    for color, depth in views:
+        if depth.shape != shape or color.shape != (*shape, 3):
+            raise ValueError(
+                f"every view must be (H×W×3 colour, H×W depth) of one shape {shape}, got {color.shape} and {depth.shape}"
+            )
+    colors = np.stack([np.asarray(c, np.float32) for c, _ in views])
+    depths = np.stack([np.asarray(d, np.float32) for _, d in views])
+    seen = (colors.max(axis=-1) > 0) | (depths > 0)
+    count = seen.sum(axis=0)
+    color_sum = (colors * seen[..., None]).sum(axis=0)
+    fused_color = np.where(count[..., None] > 0, color_sum / np.maximum(count, 1)[..., None], 0.0)
+    return np.round(fused_color).astype(np.uint8), depths.max(axis=0)

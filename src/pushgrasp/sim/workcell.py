@@ -18,7 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pushgrasp.perception.camera import CameraConfig, realsense_d435i
+from pushgrasp.perception.camera import CameraConfig, dual_view_rig, realsense_d435i
+from pushgrasp.perception.heightmap import fuse_heightmaps
 from pushgrasp.sim import primitives
 from pushgrasp.sim.camera_render import heightmap_from_camera, render_orthographic_heightmap
 from pushgrasp.sim.client import SIM_TIMESTEP, create_client, reset_world
@@ -31,7 +32,7 @@ from pushgrasp.sim.workspace import Workspace
 
 SCENES = ("random", "same", "different", "case")
 """Scene kinds: ``random``/``different`` mixed shapes dropped at random, ``same`` one shape, ``case`` a file."""
-HEIGHTMAP_SOURCES = ("ortho", "camera")
+HEIGHTMAP_SOURCES = ("ortho", "camera", "rig")
 
 
 @dataclass(frozen=True)
@@ -47,9 +48,12 @@ class WorkCellConfig:
     resolution: float = 0.002
     """Heightmap cell in metres: 0.002 → 224×224, 0.004 → 112×112."""
     heightmap_source: str = "ortho"
-    """``ortho``: one orthographic render from above (fast); ``camera``: the RGB-D camera, back-projected."""
+    """``ortho``: one orthographic render from above (fast); ``camera``: the RGB-D camera, back-projected;
+    ``rig``: every camera of ``rig`` back-projected and fused (max height, mean colour)."""
     camera: CameraConfig | None = None
     """The RGB-D camera for ``heightmap_source="camera"``; ``None`` gives the RealSense D435i default."""
+    rig: tuple[CameraConfig, ...] | None = None
+    """The cameras for ``heightmap_source="rig"``; ``None`` gives two D435i on opposite sides."""
     gui: bool = False
     settle_steps: int = 240
     """Physics steps allowed for the scene to come to rest after a primitive."""
@@ -94,6 +98,7 @@ class WorkCell:
         cfg = self.config
         self.workspace = Workspace(resolution=cfg.resolution)
         self.camera = cfg.camera or realsense_d435i(self.workspace)
+        self.rig = tuple(cfg.rig) if cfg.rig else dual_view_rig(self.workspace)
         self.object_set: ObjectSet = (
             object_set_from_mesh_dir(cfg.mesh_dir) if cfg.mesh_dir else get_object_set(cfg.object_set)
         )
@@ -159,6 +164,11 @@ class WorkCell:
         self.robot.park()
         if self.config.heightmap_source == "ortho":
             return render_orthographic_heightmap(self.client, self.workspace)
+        if self.config.heightmap_source == "rig":
+            views = [
+                heightmap_from_camera(self.client, camera, self.workspace, rng=rng) for camera in self.rig
+            ]
+            return fuse_heightmaps(views)
         return heightmap_from_camera(self.client, self.camera, self.workspace, rng=rng)
 
     # -- acting -----------------------------------------------------------------------------------

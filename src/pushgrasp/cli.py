@@ -48,7 +48,12 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--max-actions", type=_positive_int, default=30, help="actions before an episode is cut off"
     )
-    run.add_argument("--heightmap", default="ortho", choices=["ortho", "camera"], help="heightmap source")
+    run.add_argument(
+        "--heightmap",
+        default="ortho",
+        choices=["ortho", "camera", "rig"],
+        help="heightmap source: orthographic render, the RGB-D camera, or two cameras fused",
+    )
     run.add_argument("--seed", type=int, default=0)
     run.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     run.add_argument("--save-gif", type=Path, help="write a GIF of the heightmaps with each action drawn")

@@ -1,0 +1,814 @@
+"""The ME-DQN agent (Zhang & Mo 2024, §4.2): soft (maximum-entropy) double DQN on pixel-wise Q-maps.
+
+The agent owns the online and target :class:`~pushgrasp.models.QNetwork`, the temperature η (fixed or tuned),
+the Adam optimizer, the ε schedule and its own torch random stream; the training loop owns the environment,
+the replay, sampling, priority updates and checkpoint files. The action space of a state is every
+primitive × rotation × pixel of its Q-map, ``|A| = 2·R·H·W``.
+
+**Bootstrap targets** (:func:`soft_target`). ``Q_on`` / ``Q_tg``: online / target network, both evaluated on
+the full ``[2, R, H, W]`` map of ``s′`` (all rotations in one batch, eval mode, no gradients); ``d`` =
+``terminated`` (``truncated`` never cuts bootstrapping); ``y = r + γ·(1 − d)·V(s′)`` with
+
+==========  ===========  =====================================================================  ==========
+``eta``     ``double``   ``V(s′)``                                                              config
+==========  ===========  =====================================================================  ==========
+0           False        ``max_a Q_tg(s′, a)`` (DQN, Eq. 16/19)
+0           True         ``Q_tg(s′, argmax_a Q_on(s′, a))`` (double DQN, Eq. 4)                  ``dqn``
+η > 0       False        ``η·log Σ_a exp(Q_tg(s′, a)/η)`` (soft Bellman, Eq. 14–15)
+η > 0       True         ``Σ_a π(a)·(Q_tg(s′, a) − η·log π(a))``, ``π = softmax(Q_on(s′, ·)/η)``  ``medqn``
+==========  ===========  =====================================================================  ==========
+
+The soft-double form is soft Q-learning's value ``E_π[Q] + η·H(π)`` with the online network's Boltzmann
+policy and the target network's values; with ``Q_on = Q_tg`` it equals the single form exactly, and as
+η → 0 both tend to their hard rows (``η = 0`` takes the hard branch exactly, no division). Note that the soft
+value exceeds the hard one by up to ``η·log|A|`` (e.g. 0.13 for η = 0.01 at 112², 16 rotations).
+With ``auto_eta``, η is the current value (before this step's temperature update).
+
+**Loss** (Eq. 20, with VPG's Huber instead of the square): for sample ``i`` with importance weight ``w_i``,
+``ℓ_i = Σ_k huber(Q_on(s_i, p_i, k, row_i, col_i) − y_i)`` over ``k`` = the executed rotation and, for grasps
+with ``grasp_opposite_rotation``, also ``(k + R/2) mod R`` (a parallel-jaw grasp is symmetric; VPG sums
+both terms too). ``L = (1/B)·Σ_i w_i·ℓ_i``. Priorities: ``|δ_i| = |y_i − Q_on(s_i, a_i)|`` at the executed
+rotation only, from the same forward pass as the loss (before the update).
+
+**Batch norm** (``batchnorm``). The training forward runs only the executed rotation(s) of ``s`` (DESIGN.md,
+"dueling with rotations"), grouped by rotation set, so BN sees 1–2 canvases per group. ``BatchNorm2d``
+averages over batch *and* pixels, so even one canvas gives ≥ 100 samples per channel and per layer; VPG trains
+exactly so (batch 1, train mode). ``"batch"`` (default): online network in train mode for the loss (batch
+statistics, running statistics updated, dropout on); decisions and targets use eval mode (running
+statistics, no dropout). ``"frozen"``: BN layers stay in eval mode in the loss too (running statistics
+neither used from the batch nor updated; dropout still on) — consistent train/eval numerics, sensible only
+when the running statistics are already good (e.g. ImageNet DenseNet weights).
+
+**Policy** (:meth:`MEDQNAgent.act`): with probability ε a uniformly random primitive, rotation and pixel
+(or, ``epsilon_action="boltzmann"``, a Boltzmann sample); otherwise a sample from ``π ∝ exp(Q/η)`` over the
+whole map (argmax when η = 0); ``greedy=True`` takes the argmax. Softmax sampling subtracts the max and runs
+in float64.
+
+**Temperature** (``auto_eta``; our addition — the paper claims no tuning): ``log η`` follows Adam on
+``log η·(H(π) − H_target)`` (SAC's dual), ``H(π)`` the mean entropy of the Boltzmann policy on the batch's
+next states (the maps the target already computed: the online network's with ``double``, else the target
+network's, a lagged proxy), ``H_target = target_entropy`` or ``target_entropy_fraction·log|A|``; η is
+clamped to ``[eta_min, eta_max]``. Too random (H > H_target) lowers η, too greedy raises it.
+
+**Determinism.** The agent seeds its networks' initialisation from ``seed`` and drives dropout from its own
+torch random stream (saved in :meth:`MEDQNAgent.state_dict`), forking torch's global generator around
+every use, so the trainer needs no global torch seeding for the agent and a resumed run is bit-exact on CPU
+(same thread count; ``torch.use_deterministic_algorithms(True)`` for GPUs). Action sampling uses the
+``np.random.Generator`` passed to ``act``.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+from torch.nn import functional as F
+
+from pushgrasp.agents.exploration import ExponentialSchedule, LinearSchedule, make_schedule
+from pushgrasp.agents.policy import GRASP, PUSH, Action
+from pushgrasp.models.qnetwork import QNetwork, QNetworkConfig, select_q
+from pushgrasp.replay.prioritized import ReplaySample
+from pushgrasp.replay.storage import DEPTH_UNIT_M
+
+__all__ = [
+    "MEDQN_VARIANTS",
+    "MEDQNAgent",
+    "MEDQNConfig",
+    "MEDQNVariant",
+    "TemperatureTuner",
+    "boltzmann_entropy",
+    "medqn_config",
+    "sample_boltzmann",
+    "soft_target",
+    "soft_value",
+    "weighted_huber",
+]
+
+_FORMAT = "pushgrasp.medqn/1"
+_TARGET_UPDATES = ("hard", "polyak")
+_EPSILON_SCHEDULES = ("linear", "exponential")
+_EPSILON_ACTIONS = ("uniform", "boltzmann")
+_BATCHNORM = ("batch", "frozen")
+
+
+# ------------------------------------------------------------------------------------------------- config
+
+
+def _finite(name: str, value: Any, low: float | None = None, high: float | None = None) -> None:
+    ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+    if ok and low is not None:
+        ok = value >= low
+    if ok and high is not None:
+        ok = value <= high
+    if not ok:
+        lo = "-inf" if low is None else low
+        hi = "inf" if high is None else high
+        raise ValueError(f"{name} must be a finite number in [{lo}, {hi}], got {value!r}")
+
+
+def _positive(name: str, value: Any) -> None:
+    _finite(name, value, 0.0)
+    if value <= 0:
+        raise ValueError(f"{name} must be > 0, got {value!r}")
+
+
+def _int_at_least(name: str, value: Any, low: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class MEDQNConfig:
+    """Hyper-parameters of :class:`MEDQNAgent` (the network's architecture lives in ``network``)."""
+
+    network: QNetworkConfig = field(default_factory=QNetworkConfig)
+    """Trunk, rotations, attention, dueling, precision, … of the online (and target) network."""
+    gamma: float = 0.5
+    """Discount γ. The paper does not give one; VPG's 0.5 (short-horizon push-then-grasp credit)."""
+    eta: float = 0.01
+    """Temperature η of the soft target and the Boltzmann policy; 0 gives the hard max and greedy policy.
+    With ``auto_eta``, the initial value (> 0)."""
+    auto_eta: bool = False
+    """Tune η toward ``target_entropy`` (SAC-style dual on log η)."""
+    target_entropy: float | None = None
+    """Target policy entropy in nats; ``None``: ``target_entropy_fraction·log|A|``."""
+    target_entropy_fraction: float = 0.5
+    """Fraction of the maximum entropy ``log|A|`` used when ``target_entropy`` is ``None`` (0.5 at 112²×16
+    rotations: as random as a uniform choice among ≈630 actions)."""
+    eta_lr: float = 3e-3
+    """Adam learning rate of log η (≈ the change of log η per step)."""
+    eta_min: float = 1e-4
+    """Lower clamp of a tuned η."""
+    eta_max: float = 10.0
+    """Upper clamp of a tuned η."""
+    double: bool = True
+    """Online network chooses (π or argmax on s′), target network evaluates."""
+    target_update: str = "hard"
+    """``"hard"``: copy every ``target_sync_every`` gradient steps; ``"polyak"``: ``θ′ ← (1−τ)θ′ + τθ`` each step."""
+    target_sync_every: int = 100
+    """Gradient steps between hard target syncs."""
+    polyak_tau: float = 0.005
+    """τ of Polyak averaging (also applied to float buffers such as BN running statistics)."""
+    lr: float = 1e-4
+    """Adam learning rate (paper: 1e-4)."""
+    adam_betas: tuple[float, float] = (0.95, 0.999)
+    """Adam β; β1 = 0.95 reads the paper's "momentum coefficient 0.95"."""
+    weight_decay: float = 0.0
+    """Adam L2 weight decay (VPG's SGD used 2e-5)."""
+    grad_clip: float | None = 10.0
+    """Max global gradient norm; ``None``: no clipping (the norm is still reported)."""
+    huber_delta: float = 1.0
+    """δ of the Huber loss (1: VPG's smooth-L1)."""
+    batch_size: int = 2
+    """Transitions per ``train_step`` the trainer should sample (the agent accepts any batch)."""
+    epsilon_schedule: str = "linear"
+    """``"linear"`` or ``"exponential"`` (see :mod:`pushgrasp.agents.exploration`)."""
+    epsilon_start: float = 0.99
+    """ε at step 0 (paper: 0.99)."""
+    epsilon_end: float = 0.01
+    """Final ε (paper: 0.01)."""
+    epsilon_decay_steps: int = 2000
+    """Steps (the ``step`` passed to ``act``) until ε reaches ``epsilon_end``; for exponential decay it fixes
+    the factor unless ``epsilon_decay_factor`` is given."""
+    epsilon_decay_factor: float | None = None
+    """Per-step factor of exponential decay (overrides ``epsilon_decay_steps``); unused for linear."""
+    epsilon_action: str = "uniform"
+    """What the ε branch does: ``"uniform"`` random primitive/rotation/pixel, or a ``"boltzmann"`` sample."""
+    grasp_opposite_rotation: bool = True
+    """Also train a grasp at rotation ``(k + R/2) mod R`` with the same target (needs even R)."""
+    batchnorm: str = "batch"
+    """BN in the loss's forward: ``"batch"`` (train mode, as VPG) or ``"frozen"`` (eval mode); see the module."""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.network, QNetworkConfig):
+            raise ValueError(f"network must be a QNetworkConfig, got {type(self.network).__name__}")
+        _finite("gamma", self.gamma, 0.0, 1.0)
+        _finite("eta", self.eta, 0.0)
+        for name in ("auto_eta", "double", "grasp_opposite_rotation"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
+        if self.target_entropy is not None:
+            _finite("target_entropy", self.target_entropy, 0.0)
+        _finite("target_entropy_fraction", self.target_entropy_fraction, 0.0, 1.0)
+        _positive("eta_lr", self.eta_lr)
+        _positive("eta_min", self.eta_min)
+        _finite("eta_max", self.eta_max, self.eta_min)
+        if self.auto_eta and not self.eta_min <= self.eta <= self.eta_max:
+            raise ValueError(
+                f"eta must lie in [eta_min, eta_max] = [{self.eta_min}, {self.eta_max}] with auto_eta, "
+                f"got {self.eta}"
+            )
+        if self.target_update not in _TARGET_UPDATES:
+            raise ValueError(f"target_update must be one of {_TARGET_UPDATES}, got {self.target_update!r}")
+        _int_at_least("target_sync_every", self.target_sync_every, 1)
+        _finite("polyak_tau", self.polyak_tau, 0.0, 1.0)
+        if self.polyak_tau <= 0:
+            raise ValueError(f"polyak_tau must lie in (0, 1], got {self.polyak_tau}")
+        _positive("lr", self.lr)
+        betas = tuple(self.adam_betas)
+        if len(betas) != 2:
+            raise ValueError(f"adam_betas must be two numbers in [0, 1), got {self.adam_betas!r}")
+        for b in betas:
+            _finite("adam_betas", b, 0.0, 1.0)
+            if b >= 1.0:
+                raise ValueError(f"adam_betas must lie in [0, 1), got {self.adam_betas!r}")
+        object.__setattr__(self, "adam_betas", (float(betas[0]), float(betas[1])))  # JSON gives a list
+        _finite("weight_decay", self.weight_decay, 0.0)
+        if self.grad_clip is not None:
+            _positive("grad_clip", self.grad_clip)
+        _positive("huber_delta", self.huber_delta)
+        _int_at_least("batch_size", self.batch_size, 1)
+        if self.epsilon_schedule not in _EPSILON_SCHEDULES:
+            raise ValueError(
+                f"epsilon_schedule must be one of {_EPSILON_SCHEDULES}, got {self.epsilon_schedule!r}"
+            )
+        _finite("epsilon_start", self.epsilon_start, 0.0, 1.0)
+        _finite("epsilon_end", self.epsilon_end, 0.0, 1.0)
+        _int_at_least("epsilon_decay_steps", self.epsilon_decay_steps, 0)
+        if self.epsilon_decay_factor is not None:
+            _finite("epsilon_decay_factor", self.epsilon_decay_factor, 0.0, 1.0)
+            if self.epsilon_decay_factor <= 0:
+                raise ValueError(f"epsilon_decay_factor must lie in (0, 1], got {self.epsilon_decay_factor}")
+        if self.epsilon_schedule == "exponential":
+            if self.epsilon_end > self.epsilon_start:
+                raise ValueError(
+                    f"epsilon_end ({self.epsilon_end}) must not exceed epsilon_start ({self.epsilon_start}) "
+                    "for exponential decay"
+                )
+            if self.epsilon_decay_factor is None and (self.epsilon_end <= 0 or self.epsilon_decay_steps < 1):
+                raise ValueError(
+                    "exponential epsilon decay without epsilon_decay_factor needs epsilon_end > 0 and "
+                    f"epsilon_decay_steps >= 1, got {self.epsilon_end}, {self.epsilon_decay_steps}"
+                )
+        if self.epsilon_action not in _EPSILON_ACTIONS:
+            raise ValueError(f"epsilon_action must be one of {_EPSILON_ACTIONS}, got {self.epsilon_action!r}")
+        if self.epsilon_action == "boltzmann" and self.eta == 0 and not self.auto_eta:
+            raise ValueError("epsilon_action='boltzmann' needs eta > 0 (eta = 0 has no Boltzmann policy)")
+        if self.grasp_opposite_rotation and self.network.rotations % 2:
+            raise ValueError(
+                f"grasp_opposite_rotation needs an even number of rotations, got network.rotations="
+                f"{self.network.rotations}"
+            )
+        if self.batchnorm not in _BATCHNORM:
+            raise ValueError(f"batchnorm must be one of {_BATCHNORM}, got {self.batchnorm!r}")
+
+    @property
+    def uses_soft_target(self) -> bool:
+        """Whether the bootstrap is soft (η > 0 or tuned)."""
+        return self.auto_eta or self.eta > 0
+
+    def epsilon(self) -> LinearSchedule | ExponentialSchedule:
+        """The ε schedule these fields describe."""
+        return make_schedule(  # type: ignore[return-value]
+            self.epsilon_schedule,
+            self.epsilon_start,
+            self.epsilon_end,
+            self.epsilon_decay_steps,
+            self.epsilon_decay_factor,
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain, JSON-able form (``from_dict`` inverts it)."""
+        d = asdict(self)
+        d["adam_betas"] = list(self.adam_betas)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> MEDQNConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"unknown MEDQNConfig fields {unknown}; expected some of {sorted(known)}")
+        d = dict(d)
+        if isinstance(d.get("network"), dict):
+            net = dict(d["network"])
+            # JSON turns tuples (e.g. the fast trunk's widths) into lists; the trunks are declared with tuples.
+            net["trunk_kwargs"] = {
+                k: tuple(v) if isinstance(v, list) else v for k, v in net.get("trunk_kwargs", {}).items()
+            }
+            d["network"] = QNetworkConfig(**net)
+        if "adam_betas" in d:
+            d["adam_betas"] = tuple(d["adam_betas"])
+        return cls(**d)
+
+
+# ------------------------------------------------------------------------------------------------ variants
+
+
+@dataclass(frozen=True)
+class MEDQNVariant:
+    """An ablation: what it forces on the network and the agent."""
+
+    attention: bool
+    dueling: bool
+    eta: float
+    double: bool = True
+    auto_eta: bool = False
+    description: str = ""
+
+
+MEDQN_VARIANTS: dict[str, MEDQNVariant] = {
+    "medqn": MEDQNVariant(True, True, 0.01, description="attention + dueling + soft double target"),
+    "medqn-auto": MEDQNVariant(True, True, 0.01, auto_eta=True, description="medqn with η tuned (ours)"),
+    "medqn-noattention": MEDQNVariant(False, True, 0.01, description="medqn without CBAM"),
+    "medqn-noadvantage": MEDQNVariant(True, False, 0.01, description="medqn without dueling (Q = A)"),
+    "dqn": MEDQNVariant(False, False, 0.0, description="double DQN, hard max (η = 0), ε-greedy only"),
+}
+"""The paper's ablations (Table 5) plus ``medqn-auto``."""
+
+
+def medqn_config(name: str, network: QNetworkConfig | None = None, **overrides: Any) -> MEDQNConfig:
+    """The config of variant ``name``: ``network`` (default ``QNetworkConfig()``) with the variant's attention
+    and dueling, the variant's η/double/auto_eta, then ``overrides`` (any ``MEDQNConfig`` field but network)."""
+    if name not in MEDQN_VARIANTS:
+        raise ValueError(f"unknown ME-DQN variant {name!r}; expected one of {sorted(MEDQN_VARIANTS)}")
+    allowed = {f.name for f in fields(MEDQNConfig)} - {"network"}
+    unknown = sorted(set(overrides) - allowed)
+    if unknown:
+        raise ValueError(f"unknown MEDQNConfig override(s) {unknown}; expected some of {sorted(allowed)}")
+    v = MEDQN_VARIANTS[name]
+    net = replace(network or QNetworkConfig(), attention=v.attention, dueling=v.dueling)
+    kw: dict[str, Any] = {"eta": v.eta, "double": v.double, "auto_eta": v.auto_eta}
+    kw.update(overrides)
+    return MEDQNConfig(network=net, **kw)
+
+
+# ----------------------------------------------------------------------------------------- pure functions
+
+
+def _flat(q: Tensor, name: str) -> Tensor:
+    if q.ndim < 2:
+        raise ValueError(f"{name} must be [B, ...] with at least 2 dims, got shape {tuple(q.shape)}")
+    return q.reshape(q.shape[0], -1).double()
+
+
+def _check_eta(eta: float) -> float:
+    eta = float(eta)
+    if not (math.isfinite(eta) and eta >= 0):
+        raise ValueError(f"eta must be finite and >= 0, got {eta}")
+    return eta
+
+
+def soft_value(q_online: Tensor | None, q_target: Tensor, eta: float, double: bool) -> Tensor:
+    """``[B]`` float64 state values ``V(s′)`` from next-state maps ``[B, ...]`` (all actions); the table in
+    the module docstring. ``q_online`` is only needed (and required) with ``double``."""
+    eta = _check_eta(eta)
+    qt = _flat(q_target, "q_target")
+    if not double:
+        if eta == 0.0:
+            return qt.max(dim=1).values
+        return eta * torch.logsumexp(qt / eta, dim=1)
+    if q_online is None:
+        raise ValueError("double=True needs q_online (the online network's next-state map)")
+    qo = _flat(q_online, "q_online")
+    if qo.shape != qt.shape:
+        raise ValueError(f"q_online {tuple(q_online.shape)} and q_target {tuple(q_target.shape)} must match")
+    if eta == 0.0:
+        return qt.gather(1, qo.argmax(dim=1, keepdim=True)).squeeze(1)
+    log_pi = torch.log_softmax(qo / eta, dim=1)  # finite for finite Q, so 0·log π never gives NaN
+    return (log_pi.exp() * (qt - eta * log_pi)).sum(dim=1)
+
+
+def soft_target(
+    q_next_online: Tensor | None,
+    q_next_target: Tensor,
+    rewards: Tensor,
+    terminated: Tensor,
+    gamma: float,
+    eta: float,
+    double: bool,
+) -> Tensor:
+    """``[B]`` float64 bootstrap targets ``y = r + γ·(1 − terminated)·V(s′)`` (:func:`soft_value`)."""
+    v = soft_value(q_next_online, q_next_target, eta, double)
+    r = torch.as_tensor(rewards, device=v.device).double().reshape(-1)
+    d = torch.as_tensor(terminated, device=v.device).bool().reshape(-1)
+    if r.numel() != v.numel() or d.numel() != v.numel():
+        raise ValueError(
+            f"rewards ({r.numel()}) and terminated ({d.numel()}) need one entry per map ({v.numel()})"
+        )
+    # where(), not multiplication: a terminated sample's s′ value never enters, even if it were inf/NaN.
+    return r + torch.where(d, torch.zeros_like(v), float(gamma) * v)
+
+
+def boltzmann_entropy(q: Tensor, eta: float) -> Tensor:
+    """``[B]`` float64 entropy (nats) of ``softmax(q/η)`` over all non-batch dims; 0 for η = 0 (argmax)."""
+    eta = _check_eta(eta)
+    qf = _flat(q, "q")
+    if eta == 0.0:
+        return torch.zeros(qf.shape[0], dtype=torch.float64, device=qf.device)
+    log_p = torch.log_softmax(qf / eta, dim=1)
+    return -(log_p.exp() * log_p).sum(dim=1)
+
+
+def sample_boltzmann(q: np.ndarray, eta: float, rng: np.random.Generator) -> tuple[int, float]:
+    """Flat index of a sample from ``π ∝ exp(q/η)`` over all of ``q``, and ``π``'s entropy (nats).
+
+    Float64 with the max subtracted, so any finite ``q/η`` is safe; η = 0 returns the (first) argmax."""
+    eta = _check_eta(eta)
+    flat = np.asarray(q, dtype=np.float64).ravel()
+    if flat.size == 0 or not np.isfinite(flat).all():
+        raise ValueError("q must be a non-empty array of finite values")
+    if eta == 0.0:
+        return int(np.argmax(flat)), 0.0
+    z = (flat - flat.max()) / eta
+    p = np.exp(z)
+    cum = np.cumsum(p)
+    total = cum[-1]  # ≥ 1: the max contributes exp(0)
+    index = int(np.searchsorted(cum, rng.random() * total, side="right"))
+    index = min(index, flat.size - 1)  # guard the last ulp
+    log_p = z - math.log(total)
+    entropy = float(-(p / total * log_p).sum())
+    return index, entropy
+
+
+def weighted_huber(q_pred: Tensor, targets: Tensor, weights: Tensor, delta: float, batch: int) -> Tensor:
+    """``Σ_i w_i·Σ_k huber(q_pred[i, k] − y_i) / batch`` for ``q_pred [b, n]`` (n rotations per sample)."""
+    per = F.huber_loss(q_pred, targets[:, None].expand_as(q_pred), reduction="none", delta=delta).sum(dim=1)
+    return (weights * per).sum() / batch
+
+
+class TemperatureTuner:
+    """Adam on ``log η`` for the loss ``log η·(H − H_target)``; η clamped to ``[eta_min, eta_max]``."""
+
+    def __init__(self, eta: float, target_entropy: float, lr: float, eta_min: float, eta_max: float) -> None:
+        if not 0 < eta_min <= eta <= eta_max:
+            raise ValueError(f"need 0 < eta_min <= eta <= eta_max, got {eta_min}, {eta}, {eta_max}")
+        _finite("target_entropy", target_entropy, 0.0)
+        _positive("eta_lr", lr)
+        self.target_entropy = float(target_entropy)
+        self._bounds = (math.log(eta_min), math.log(eta_max))
+        self.log_eta = torch.tensor(math.log(eta), dtype=torch.float64, requires_grad=True)
+        self.optimizer = torch.optim.Adam([self.log_eta], lr=lr)
+
+    @property
+    def eta(self) -> float:
+        return math.exp(float(self.log_eta.detach()))
+
+    def update(self, entropy: float) -> float:
+        """One dual step given the current policy's entropy; returns the new η."""
+        if not math.isfinite(entropy):
+            raise ValueError(f"entropy must be finite, got {entropy}")
+        self.optimizer.zero_grad(set_to_none=True)
+        loss = self.log_eta * (float(entropy) - self.target_entropy)
+        loss.backward()
+        self.optimizer.step()
+        with torch.no_grad():
+            self.log_eta.clamp_(*self._bounds)
+        return self.eta
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "log_eta": self.log_eta.detach().clone(),
+            "optimizer": copy.deepcopy(self.optimizer.state_dict()),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        with torch.no_grad():
+            self.log_eta.copy_(state["log_eta"])
+        self.optimizer.load_state_dict(state["optimizer"])
+
+
+# -------------------------------------------------------------------------------------------------- agent
+
+
+def _color_uint8(color: np.ndarray) -> np.ndarray:
+    """Replay colour (uint8 raw, or decoded float in [0, 1]) → uint8 for the network."""
+    color = np.asarray(color)
+    if color.dtype == np.uint8:
+        return color
+    if np.issubdtype(color.dtype, np.floating):
+        return np.rint(np.clip(color, 0.0, 1.0) * 255.0).astype(np.uint8)
+    raise ValueError(f"colour must be uint8 or float in [0, 1], got {color.dtype}")
+
+
+def _depth_metres(depth: np.ndarray) -> np.ndarray:
+    """Replay depth (raw uint16 0.1 mm units, float16 or float32 metres) → float32 metres."""
+    depth = np.asarray(depth)
+    if depth.dtype == np.uint16:
+        return depth.astype(np.float32) * np.float32(DEPTH_UNIT_M)
+    if np.issubdtype(depth.dtype, np.floating):
+        return depth.astype(np.float32, copy=False)
+    raise ValueError(f"depth must be uint16 (0.1 mm units) or float metres, got {depth.dtype}")
+
+
+class MEDQNAgent:
+    """ME-DQN: online + target Q-networks, soft double-DQN updates, Boltzmann + ε-greedy decisions."""
+
+    name = "medqn"
+
+    def __init__(
+        self,
+        config: MEDQNConfig,
+        heightmap_shape: tuple[int, int],
+        device: str | torch.device = "cpu",
+        seed: int = 0,
+    ) -> None:
+        if not isinstance(config, MEDQNConfig):
+            raise ValueError(f"config must be a MEDQNConfig, got {type(config).__name__}")
+        shape = tuple(heightmap_shape)
+        if len(shape) != 2 or any(
+            isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1 for v in shape
+        ):
+            raise ValueError(f"heightmap_shape must be two positive ints (H, W), got {heightmap_shape!r}")
+        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+            raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+        self.config = config
+        self.heightmap_shape: tuple[int, int] = (int(shape[0]), int(shape[1]))
+        self.device = torch.device(device)
+        self.num_rotations = config.network.rotations
+        self.num_actions = 2 * self.num_rotations * self.heightmap_shape[0] * self.heightmap_shape[1]
+        self._rng_devices = [self.device] if self.device.type == "cuda" else []
+
+        with torch.random.fork_rng(devices=self._rng_devices):
+            torch.manual_seed(int(seed))
+            self.online = QNetwork.from_config(config.network, device=self.device)
+            self._rng_state = self._get_rng()  # the rest of this stream drives dropout
+        self.online.geometry(*self.heightmap_shape)  # raises now if the canvas cannot hold the heightmap
+        self.target = copy.deepcopy(self.online).eval()
+        self.target.requires_grad_(False)
+        self.optimizer = torch.optim.Adam(
+            self.online.parameters(), lr=config.lr, betas=config.adam_betas, weight_decay=config.weight_decay
+        )
+        self.epsilon_schedule = config.epsilon()
+        self.target_entropy = (
+            config.target_entropy
+            if config.target_entropy is not None
+            else config.target_entropy_fraction * math.log(self.num_actions)
+        )
+        self.eta_tuner: TemperatureTuner | None = None
+        if config.auto_eta:
+            self.eta_tuner = TemperatureTuner(
+                config.eta, self.target_entropy, config.eta_lr, config.eta_min, config.eta_max
+            )
+        self.num_updates = 0
+        """Gradient steps taken (drives hard target syncs)."""
+        self.last_q_maps: np.ndarray | None = None
+        """``[2, R, H, W]`` Q-maps of the latest ``act`` (for pictures and logs)."""
+
+    # -- small state -----------------------------------------------------------------------------------
+    @property
+    def eta(self) -> float:
+        """Current temperature η."""
+        return self.eta_tuner.eta if self.eta_tuner is not None else float(self.config.eta)
+
+    def epsilon(self, step: int) -> float:
+        """ε at environment step ``step``."""
+        return self.epsilon_schedule.value(step)
+
+    def _get_rng(self) -> dict[str, Tensor | None]:
+        cuda = torch.cuda.get_rng_state(self.device) if self.device.type == "cuda" else None
+        return {"cpu": torch.get_rng_state(), "cuda": cuda}
+
+    def _set_rng(self, state: dict[str, Any]) -> None:
+        torch.set_rng_state(state["cpu"])
+        if self.device.type == "cuda" and state.get("cuda") is not None:
+            torch.cuda.set_rng_state(state["cuda"], self.device)
+
+    @contextmanager
+    def _own_rng(self) -> Iterator[None]:
+        """Run with the agent's torch random stream, leaving the global one untouched."""
+        with torch.random.fork_rng(devices=self._rng_devices):
+            self._set_rng(self._rng_state)
+            yield
+            self._rng_state = self._get_rng()
+
+    def _check_hw(self, what: str, shape: tuple[int, ...]) -> None:
+        if tuple(shape) != self.heightmap_shape:
+            raise ValueError(
+                f"{what} heightmaps are {tuple(shape)}, the agent was built for {self.heightmap_shape}"
+            )
+
+    # -- acting ----------------------------------------------------------------------------------------
+    def act(
+        self, obs: dict[str, np.ndarray], rng: np.random.Generator, step: int, greedy: bool = False
+    ) -> tuple[Action, dict[str, float]]:
+        """Choose an action for ``obs`` (``color`` uint8 H×W×3, ``depth`` float32 H×W metres).
+
+        Info: ``epsilon`` (0 when greedy), ``eta``, ``policy_entropy`` (of the Boltzmann part, nats),
+        ``max_q``, ``push_max_q``, ``grasp_max_q``, ``action_q``, ``explored`` (1 if the ε branch acted),
+        ``is_argmax`` (1 if the action is the map's argmax)."""
+        color = np.asarray(obs["color"])
+        depth = np.asarray(obs["depth"], dtype=np.float32)
+        if color.dtype != np.uint8 or color.ndim != 3 or color.shape[-1] != 3:
+            raise ValueError(f"obs['color'] must be uint8 (H, W, 3), got {color.dtype} {color.shape}")
+        self._check_hw("obs['color']", color.shape[:2])
+        self._check_hw("obs['depth']", depth.shape)
+        epsilon = 0.0 if greedy else self.epsilon(step)
+        q = self.online.q_maps(color, depth)  # eval mode, no grad, all rotations in one batch
+        self.last_q_maps = q
+        if not np.isfinite(q).all():
+            raise FloatingPointError("the online network's Q-maps are not finite; cannot choose an action")
+        eta = self.eta
+        argmax = int(np.argmax(q))
+        entropy = 0.0
+        explored = False
+        if greedy:
+            index = argmax
+        elif rng.random() < epsilon:
+            explored = True
+            if self.config.epsilon_action == "uniform":
+                index = int(rng.integers(q.size))
+            else:
+                index, entropy = sample_boltzmann(q, eta, rng)
+        else:
+            index, entropy = sample_boltzmann(q, eta, rng)  # argmax when η = 0
+        if entropy == 0.0 and eta > 0:  # report the policy's entropy whichever branch acted
+            entropy = float(boltzmann_entropy(torch.from_numpy(q[None]), eta)[0])
+        p, k, r, c = (int(v) for v in np.unravel_index(index, q.shape))
+        info = {
+            "epsilon": float(epsilon),
+            "eta": float(eta),
+            "policy_entropy": entropy,
+            "max_q": float(q.flat[argmax]),
+            "push_max_q": float(q[PUSH].max()),
+            "grasp_max_q": float(q[GRASP].max()),
+            "action_q": float(q[p, k, r, c]),
+            "explored": float(explored),
+            "is_argmax": float(index == argmax),
+        }
+        return Action(p, k, r, c), info
+
+    # -- learning --------------------------------------------------------------------------------------
+    def _train_mode(self) -> None:
+        self.online.train()
+        if self.config.batchnorm == "frozen":
+            for m in self.online.modules():
+                if isinstance(m, nn.modules.batchnorm._BatchNorm):
+                    m.eval()
+
+    def _rotation_sets(self, actions: np.ndarray) -> dict[tuple[int, ...], list[int]]:
+        """Samples grouped by the rotations their loss needs (executed first, then the opposite grasp)."""
+        r = self.num_rotations
+        groups: dict[tuple[int, ...], list[int]] = {}
+        for i, (p, k, _, _) in enumerate(actions):
+            rots = (int(k),)
+            if p == GRASP and self.config.grasp_opposite_rotation:
+                rots = (int(k), (int(k) + r // 2) % r)
+            groups.setdefault(rots, []).append(i)
+        return groups
+
+    def compute_targets(self, batch: ReplaySample) -> tuple[Tensor, dict[str, float]]:
+        """``[B]`` float32 targets ``y`` for ``batch`` (no gradients) and ``next_entropy`` (mean Boltzmann
+        entropy on the non-terminal next states, NaN if none or η = 0). Terminal samples skip the forward."""
+        cfg = self.config
+        b = len(batch)
+        rewards = torch.as_tensor(np.asarray(batch.rewards, dtype=np.float32).reshape(b), device=self.device)
+        terminated = np.asarray(batch.terminated, dtype=bool).reshape(b)
+        live = np.flatnonzero(~terminated)
+        eta = self.eta
+        y = rewards.double().clone()
+        entropy = float("nan")
+        if live.size:
+            color = _color_uint8(batch.next_obs_color)[live]
+            depth = _depth_metres(batch.next_obs_depth)[live]
+            self._check_hw("next_obs", depth.shape[1:])
+            was_training = self.online.training
+            with torch.inference_mode():
+                q_tg = self.target(color, depth)  # target is always in eval mode
+                q_on = None
+                if cfg.double:
+                    self.online.eval()
+                    try:
+                        q_on = self.online(color, depth)
+                    finally:
+                        self.online.train(was_training)
+                v = soft_value(q_on, q_tg, eta, cfg.double)
+                if eta > 0:
+                    entropy = float(boltzmann_entropy(q_on if q_on is not None else q_tg, eta).mean())
+            y[torch.as_tensor(live, device=self.device)] += cfg.gamma * v.clone()
+        return y.float(), {"next_entropy": entropy, "eta": eta}
+
+    def train_step(self, batch: ReplaySample) -> tuple[np.ndarray, dict[str, float]]:
+        """One gradient step on ``batch`` (decoded or ``raw=True`` replay samples).
+
+        Returns ``|δ|`` per sample (float64, for ``update_priorities``) and metrics ``loss``, ``mean_q``
+        (executed Q before the step), ``target_q`` (mean y), ``td_abs``, ``eta`` (used for the targets),
+        ``next_entropy``, ``grad_norm`` (before clipping), ``num_updates``. Raises ``FloatingPointError``,
+        leaving the weights unchanged, if the loss or gradient is not finite."""
+        cfg = self.config
+        b = len(batch)
+        if b < 1:
+            raise ValueError("batch must hold at least one transition")
+        actions = np.asarray(batch.actions, dtype=np.int64).reshape(b, 4)
+        h, w = self.heightmap_shape
+        limits = np.array([2, self.num_rotations, h, w])
+        if (actions < 0).any() or (actions >= limits).any():
+            bad = actions[((actions < 0) | (actions >= limits)).any(axis=1)][0]
+            raise ValueError(
+                f"action {bad.tolist()} out of range [0, {limits.tolist()}) (primitive, rotation, row, col)"
+            )
+        color = _color_uint8(batch.obs_color)
+        depth = _depth_metres(batch.obs_depth)
+        self._check_hw("obs", depth.shape[1:])
+        weights = torch.as_tensor(np.asarray(batch.weights, dtype=np.float32).reshape(b), device=self.device)
+
+        with self._own_rng():
+            y, info = self.compute_targets(batch)
+            self._train_mode()
+            self.optimizer.zero_grad(set_to_none=True)
+            q_exec = torch.empty(b, device=self.device)
+            total = 0.0
+            act_t = torch.as_tensor(actions, device=self.device)
+            for rots, idx_list in self._rotation_sets(actions).items():
+                idx = torch.as_tensor(idx_list, device=self.device)
+                q = self.online(color[idx_list], depth[idx_list], list(rots))  # [g, 2, n, H, W]
+                a = act_t[idx]
+                q_sel = torch.stack(
+                    [select_q(q, a[:, 0], a[:, 2], a[:, 3], rotation=j) for j in range(len(rots))], dim=1
+                )  # [g, n]
+                loss = weighted_huber(q_sel, y[idx], weights[idx], cfg.huber_delta, b)
+                loss.backward()  # per group: frees that group's graph before the next forward
+                total += float(loss.detach())
+                q_exec[idx] = q_sel[:, 0].detach()
+            params = [p for p in self.online.parameters() if p.grad is not None]
+            max_norm = cfg.grad_clip if cfg.grad_clip is not None else float("inf")
+            grad_norm = float(torch.nn.utils.clip_grad_norm_(params, max_norm))
+            if not (math.isfinite(total) and math.isfinite(grad_norm)):
+                self.optimizer.zero_grad(set_to_none=True)
+                raise FloatingPointError(
+                    f"non-finite loss {total} or gradient norm {grad_norm}; no step taken"
+                )
+            self.optimizer.step()
+        self.num_updates += 1
+        self._update_target()
+        next_entropy = info["next_entropy"]
+        if self.eta_tuner is not None and math.isfinite(next_entropy):
+            self.eta_tuner.update(next_entropy)
+        td = (y - q_exec).double()
+        td_abs = td.abs().cpu().numpy()
+        metrics = {
+            "loss": total,
+            "mean_q": float(q_exec.mean()),
+            "target_q": float(y.mean()),
+            "td_abs": float(td_abs.mean()),
+            "eta": info["eta"],
+            "next_entropy": next_entropy,
+            "grad_norm": grad_norm,
+            "num_updates": float(self.num_updates),
+        }
+        return td_abs, metrics
+
+    @torch.no_grad()
+    def _update_target(self) -> None:
+        cfg = self.config
+        if cfg.target_update == "hard":
+            if self.num_updates % cfg.target_sync_every == 0:
+                self.sync_target()
+            return
+        tau = cfg.polyak_tau
+        for pt, po in zip(self.target.parameters(), self.online.parameters(), strict=True):
+            pt.lerp_(po, tau)
+        for bt, bo in zip(self.target.buffers(), self.online.buffers(), strict=True):
+            if bt.is_floating_point():
+                bt.lerp_(bo, tau)
+            else:
+                bt.copy_(bo)  # e.g. BN's num_batches_tracked
+
+    @torch.no_grad()
+    def sync_target(self) -> None:
+        """Copy the online network (parameters and buffers) into the target network."""
+        self.target.load_state_dict(self.online.state_dict())
+
+    # -- checkpoints -----------------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        """Everything a bit-exact resume needs, as copies (safe to keep while training goes on)."""
+        state = {
+            "format": _FORMAT,
+            "config": self.config.to_dict(),
+            "heightmap_shape": list(self.heightmap_shape),
+            "online": self.online.state_dict(),
+            "target": self.target.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "eta_tuner": self.eta_tuner.state_dict() if self.eta_tuner is not None else None,
+            "num_updates": self.num_updates,
+            "rng": self._rng_state,
+        }
+        return copy.deepcopy(state)
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore a :meth:`state_dict` into an agent built with a compatible config and heightmap shape."""
+        if state.get("format") != _FORMAT:
+            raise ValueError(f"state has format {state.get('format')!r}, expected {_FORMAT!r}")
+        if tuple(state["heightmap_shape"]) != self.heightmap_shape:
+            raise ValueError(
+                f"state is for heightmap_shape {tuple(state['heightmap_shape'])}, agent has {self.heightmap_shape}"
+            )
+        saved_auto = state["eta_tuner"] is not None
+        if saved_auto != (self.eta_tuner is not None):
+            raise ValueError(
+                f"state has auto_eta={saved_auto}, this agent's config has auto_eta={not saved_auto}"
+            )
+        self.online.load_state_dict(state["online"])
+        self.target.load_state_dict(state["target"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        if self.eta_tuner is not None:
+            self.eta_tuner.load_state_dict(state["eta_tuner"])
+        self.num_updates = int(state["num_updates"])
+        self._rng_state = {k: (None if v is None else v.clone()) for k, v in state["rng"].items()}

@@ -1,1 +1,1 @@
-"""evaluation."""
+"""Evaluation: VPG's metrics, rollouts, protocols, reports, plots and pictures."""

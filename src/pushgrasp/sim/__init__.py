@@ -1,1 +1,1 @@
-"""sim."""
+"""The simulated work cell (PyBullet): table, robots, objects, scenes, primitives and the Gymnasium env."""

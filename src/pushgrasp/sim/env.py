@@ -86,18 +86,26 @@ class PushGraspEnv(gym.Env):
         return self.cell.workspace
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        """Lay out a new scene. ``options`` may override ``scene``, ``num_objects`` and ``case_file``."""
+        """Lay out a new scene. ``options`` may override ``scene``, ``num_objects`` and ``case_file``,
+        or give ``object_names`` (a list of names in the object set) to drop exactly those objects."""
         super().reset(seed=seed)
         options = dict(options or {})
-        unknown = set(options) - {"scene", "num_objects", "case_file"}
+        unknown = set(options) - {"scene", "num_objects", "case_file", "object_names"}
         if unknown:
             raise ValueError(
-                f"unknown reset options {sorted(unknown)}; expected scene, num_objects, case_file"
+                f"unknown reset options {sorted(unknown)}; expected scene, num_objects, case_file, object_names"
             )
         scene = options.get("scene", self.scene)
         case_file = options.get("case_file", self.case_file)
         num_objects = int(options.get("num_objects", self.num_objects))
-        self.cell.reset_scene(self.np_random, scene=scene, num_objects=num_objects, case_file=case_file)
+        object_names = options.get("object_names")
+        self.cell.reset_scene(
+            self.np_random,
+            scene=scene,
+            num_objects=num_objects,
+            case_file=case_file,
+            object_names=object_names,
+        )
         self.reward_fn.reset()
         self._actions = 0
         self._obs = self._observe()

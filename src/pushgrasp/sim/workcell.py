@@ -13,6 +13,7 @@ is restored and the fault is reported, so a policy can never crash the simulator
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -20,10 +21,16 @@ import numpy as np
 
 from pushgrasp.perception.camera import CameraConfig, dual_view_rig, realsense_d435i
 from pushgrasp.perception.heightmap import fuse_heightmaps
-from pushgrasp.sim import primitives
+from pushgrasp.sim import primitives, scenes
 from pushgrasp.sim.camera_render import heightmap_from_camera, render_orthographic_heightmap
 from pushgrasp.sim.client import SIM_TIMESTEP, create_client, reset_world
-from pushgrasp.sim.objects import ObjectSet, clear_shape_cache, get_object_set, object_set_from_mesh_dir
+from pushgrasp.sim.objects import (
+    ObjectSet,
+    clear_shape_cache,
+    get_object_set,
+    object_set_from_mesh_dir,
+    spawn_object,
+)
 from pushgrasp.sim.robots import make_robot
 from pushgrasp.sim.scenes import SceneObject, arrange, drop_random, remove_objects, settle
 from pushgrasp.sim.table import create_table
@@ -123,17 +130,31 @@ class WorkCell:
         scene: str = "random",
         num_objects: int = 10,
         case_file: str | Path | None = None,
+        object_names: Sequence[str] | None = None,
     ) -> None:
-        """Clear the table and lay out a new scene."""
+        """Clear the table and lay out a new scene.
+
+        ``object_names`` (names in the object set, repeats allowed) drops exactly those objects at
+        random, as a random scene drops its own picks; it replaces ``scene`` and ``num_objects``.
+        """
         if scene not in SCENES:
             raise ValueError(f"scene must be one of {SCENES}, got {scene!r}")
         if scene == "case" and case_file is None:
             raise ValueError("scene 'case' needs a case_file")
+        specs = None
+        if object_names is not None:
+            if isinstance(object_names, str) or not 1 <= len(object_names) <= scenes.MAX_OBJECTS:
+                raise ValueError(
+                    f"object_names must be a list of 1..{scenes.MAX_OBJECTS} names, got {object_names!r}"
+                )
+            specs = [self.object_set.get(name) for name in object_names]  # unknown names fail here
         case = None
-        if scene == "case":
+        if scene == "case" and specs is None:
             case = load_test_case(case_file, mesh_names=set(self.object_set.names))
         self._build_world()
-        if case is not None:
+        if specs is not None:
+            self.objects = self._drop_specs(specs, rng)
+        elif case is not None:
             self.objects = arrange(self.client, self.workspace, case, self.object_set)
         else:
             structure = "same" if scene == "same" else "different"
@@ -141,6 +162,33 @@ class WorkCell:
                 self.client, self.workspace, self.object_set, num_objects, rng, structure
             )
         self._drop_objects_outside()
+
+    def _drop_specs(
+        self, specs: Sequence, rng: np.random.Generator, max_redrops: int = 3
+    ) -> list[SceneObject]:
+        """Drop the given specs one after another, with :func:`scenes.drop_random`'s rules and budgets."""
+        # drop_random draws its own picks from the set; this is its loop with the picks given.
+        area = self.workspace.shrunk(scenes.DROP_MARGIN)
+        start = [self.workspace.center[0], self.workspace.center[1], 5.0]
+        placed: list[SceneObject] = []
+        for i, spec in enumerate(specs):
+            rgba = (*(float(c) for c in scenes.VPG_COLORS[i % len(scenes.VPG_COLORS)]), 1.0)
+            body = spawn_object(self.client, spec, start, rgba=rgba)
+            scenes._drop(self.client, body, area, rng, [o.body_id for o in placed])
+            placed.append(SceneObject(body, spec, rgba))
+            settle(self.client, [o.body_id for o in placed], max_steps=60)
+        bodies = [o.body_id for o in placed]
+        scenes._settle_on_table(self.client, bodies, 480)
+        for _ in range(max_redrops):  # bounded: rolling objects may leave the table
+            strays = [b for b in bodies if scenes._outside(self.client, b, self.workspace)]
+            if not strays:
+                break
+            for body in strays:
+                others = [b for b in bodies if b != body and b not in strays]
+                scenes._drop(self.client, body, area, rng, others)
+                settle(self.client, bodies, max_steps=60)
+            scenes._settle_on_table(self.client, bodies, 480)
+        return placed
 
     def object_ids(self) -> list[int]:
         return [o.body_id for o in self.objects]

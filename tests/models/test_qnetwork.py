@@ -230,3 +230,64 @@ def test_imagenet_weights_into_both_trunks(tmp_path: Path) -> None:
         assert isinstance(trunk, DenseNetTrunk)
         torch.testing.assert_close(trunk.features.conv0.weight, donor.color_trunk.features.conv0.weight)
     assert net.color_trunk.features.conv0.weight.is_contiguous(memory_format=torch.channels_last)
+
+
+# ------------------------------------------------------------------------- inputs and trunk layouts
+
+
+def test_depth_only_ignores_colour() -> None:
+    torch.manual_seed(10)
+    net = QNetwork(rotations=4, inputs="depth").eval()
+    assert net.color_trunk is None and set(net.trunks) == {"depth_trunk"}
+    assert not any(k.startswith("color_trunk") for k in net.state_dict())
+    rgbd = QNetwork(rotations=4)
+    assert net.push_head.conv0.in_channels * 2 == rgbd.push_head.conv0.in_channels
+    color, depth = _state(np.random.default_rng(16))
+    q = net.q_maps(color, depth)
+    assert q.shape == (2, 4, H, W) and np.isfinite(q).all()
+    other_color = np.random.default_rng(17).integers(0, 256, color.shape, dtype=np.uint8)
+    np.testing.assert_array_equal(net.q_maps(other_color, depth), q)
+    _, other_depth = _state(np.random.default_rng(18))
+    assert np.abs(net.q_maps(color, other_depth) - q).max() > 1e-4  # depth still matters
+    # ... whereas the RGB-D network does read the colour (so the check above can fail).
+    assert np.abs(rgbd.eval().q_maps(other_color, depth) - rgbd.q_maps(color, depth)).max() > 1e-4
+    with torch.no_grad():
+        out = net(color[None], depth[None], [1, 3])
+    assert out.shape == (1, 2, 2, H, W)
+    np.testing.assert_allclose(out[0, :, 1].numpy(), q[:, 3], rtol=1e-4, atol=1e-4)
+
+
+@pytest.mark.parametrize("inputs", ["rgbd", "depth"])
+def test_separate_trunks_per_primitive(inputs: str) -> None:
+    torch.manual_seed(11)
+    net = QNetwork(rotations=2, inputs=inputs, separate_trunks=True, dueling=False).train()
+    expected = {"depth_trunk", "grasp_depth_trunk"} | (
+        {"color_trunk", "grasp_color_trunk"} if inputs == "rgbd" else set()
+    )
+    assert set(net.trunks) == expected
+    color, depth = _state(np.random.default_rng(19), b=1)
+    q = net(color, depth, [1])
+    assert q.shape == (1, 2, 1, H, W)
+    # A loss on a push pixel reaches the push trunks only, one on a grasp pixel the grasp trunks only.
+    select_q(q, [0], [5], [6]).sum().backward()
+    for name, trunk in net.trunks.items():
+        grads = [p.grad for p in trunk.parameters() if p.grad is not None]
+        assert (sum(g.abs().sum() for g in grads) > 0) == (not name.startswith("grasp")), name
+    dueling = QNetwork(rotations=2, inputs=inputs, separate_trunks=True).eval()
+    assert dueling.q_maps(color[0], depth[0]).shape == (2, 2, H, W)
+
+
+def test_default_layout_unchanged() -> None:
+    cfg = QNetworkConfig()
+    assert (cfg.inputs, cfg.separate_trunks) == ("rgbd", False)
+    net = QNetwork(rotations=2)
+    assert set(net.trunks) == {"color_trunk", "depth_trunk"}
+    assert net.grasp_color_trunk is None and net.grasp_depth_trunk is None
+    prefixes = {k.split(".")[0] for k in net.state_dict()}
+    assert prefixes == {"color_trunk", "depth_trunk", "push_head", "grasp_head", "value_head"}
+    with pytest.raises(ValueError, match="inputs"):
+        QNetworkConfig(inputs="rgb")
+    with pytest.raises(ValueError, match="separate_trunks"):
+        QNetworkConfig(separate_trunks=1)
+    clone = QNetwork.from_config(QNetwork(rotations=2, inputs="depth", separate_trunks=True).config)
+    assert (clone.config.inputs, clone.config.separate_trunks) == ("depth", True)

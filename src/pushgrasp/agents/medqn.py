@@ -1,13 +1,74 @@
-"""The ME-DQN agent (Zhang & Mo 2024, §4.2): soft (maximum-entropy) double DQN on pixel-wise Q-maps.
+"""The ME-DQN agent (Zhang & Mo 2024, §4.2): soft (maximum-entropy) double DQN on pixel-wise Q-maps — and,
+as variants of the same agent, the baselines it is compared with (VPG, Zeng et al. 2018).
 
-The agent owns the online and target :class:`~pushgrasp.models.QNetwork`, the temperature η (fixed or tuned),
-the Adam optimizer, the ε schedule and its own torch random stream; the training loop owns the environment,
-the replay, sampling, priority updates and checkpoint files. The action space of a state is every
-primitive × rotation × pixel of its Q-map, ``|A| = 2·R·H·W``.
+The agent owns the online and (optional) target :class:`~pushgrasp.models.QNetwork`, the temperature η
+(fixed or tuned), the optimizer (Adam or SGD), the ε schedule and its own torch random stream; the training
+loop owns the environment, the replay, sampling, priority updates and checkpoint files. The action space of
+a state is every allowed primitive × rotation × pixel of its Q-map, ``|A| = P·R·H·W`` (``P`` =
+``len(primitives)``, 2 unless grasping only).
+
+**Variants** (:data:`MEDQN_VARIANTS`, built by :func:`medqn_config`; every :class:`MEDQNVariant` field is
+fixed by the variant, everything else — trunk, rotations, zoom, precision, ε decay steps, … — comes from
+the preset). ``t`` = the ``step`` passed to :meth:`MEDQNAgent.act`.
+
+=================  =================  ==================  ================  =================  ===============
+variant            network            ``V(s′)``, γ        optimizer         exploration        training loop
+=================  =================  ==================  ================  =================  ===============
+``medqn``          RGB-D, shared      soft double,        Adam 1e-4,        ε 0.99 → 0.01      ``paper``
+                   trunks, CBAM,      η 0.01, target      β (0.95, 0.999),  linear, uniform;   reward,
+                   dueling,           net, γ 0.5          clip 10,          else Boltzmann     proportional
+                   dropout 0.2                            batch 2           (η)                replay
+``medqn-auto``     as medqn           η tuned             as medqn          as medqn           as medqn
+``medqn-noatt…``   no CBAM            as medqn            as medqn          as medqn           as medqn
+``medqn-noadv…``   no dueling         as medqn            as medqn          as medqn           as medqn
+``dqn``            no CBAM, no        hard double         as medqn          ε-greedy           as medqn
+                   dueling            (η 0), γ 0.5                          (argmax)
+``vpg``            RGB-D, 4 trunks    hard max (η 0) of   SGD 1e-4,         ε = max(0.5 ·      ``vpg``
+                   (colour + depth    the online net      momentum 0.9,     0.9998^t, 0.1):    reward, rank
+                   per primitive),    (eval), no target   wd 2e-5, no       random primitive,  replay, train
+                   no CBAM / duel.,   net; γ 0.5; 0 if    clip, batch 1,    its best pixel;    on current +
+                   dropout 0,         the scene did not   no IS weights     else argmax        1 replayed
+                   nearest rotation   change
+``vpg-depth``      vpg, depth only    as vpg              as vpg            as vpg             as vpg
+``grasp-only``     vpg's, shared      γ 0 (``y = r``),    as vpg            greedy grasp       as vpg (only
+                   trunks             grasps only                           (ε 0), no pushes   grasps occur)
+=================  =================  ==================  ================  =================  ===============
+
+*Faithful to VPG's code* (``trainer.py``, ``main.py`` run with ``--push_rewards --experience_replay
+--explore_rate_decay``, ``models.reinforcement_net``): one colour and one depth DenseNet per primitive
+(``separate_trunks``; the trunk name stays the preset's — VPG: DenseNet-121 from ImageNet, loaded with
+``QNetwork.load_imagenet_weights``), heads BN-ReLU-conv1×1-BN-ReLU-conv1×1 without dropout, nearest-neighbour
+input rotation; ``y = r + γ·max Q(s′)`` over both maps of the *same* network, ``γ = 0.5``, and no future
+value when nothing changed (``bootstrap_on_change``: no depth change and no grasp success); Huber loss on
+the executed pixel, a grasp also at the opposite rotation with the gradients summed (VPG calls ``backward``
+twice and halves only the printed loss); SGD lr 1e-4, momentum 0.9, weight decay 2e-5, no clipping, no
+importance weights; with probability ``max(0.5·0.9998^t, 0.1)`` a random *primitive* at its best pixel and
+rotation, otherwise the argmax over both maps; reward grasp 1 / push that changed the scene 0.5; each
+iteration one update on the just-executed transition plus one on a replayed sample. ``grasp-only``
+(``--grasp_only``): always the best grasp, never exploring, trained with ``γ = 0`` on grasp success.
+
+*Differs from VPG's code*: VPG keeps the network in train mode throughout, so its action choices and
+targets use (and update) BN batch statistics — here both run in eval mode (running statistics). VPG's
+replay draws one past transition *of the same primitive with the opposite outcome*, ranked by surprise
+``|predicted max − stored label|`` with a power law (exponent 2) over ranks, and trains it on its *stored*
+label; here it is rank-based prioritized replay over all transitions (``replay_mode="rank"``, batch 1),
+with a fresh target and ``|δ|`` at the executed pixel as priority. VPG never terminates (a cleared table is
+reset, its last step still bootstraps); here ``terminated`` cuts the bootstrap. VPG's last head conv has no
+bias, and its Q-maps are rotated back with nearest ``grid_sample`` then upsampled ×16 bilinearly — here one
+bilinear lookup at the pixel centres. Heightmap size, zoom and canvas are the preset's (the paper preset:
+224² zoomed ×2 on 640, as VPG).
+
+**Training-loop attributes** (``MEDQN_VARIANTS[name]``, never read by the agent): ``reward`` → the env's
+reward (``EnvConfig.reward``); ``replay_mode`` → ``PriorityConfig.mode``; ``train_on_current`` → after each
+env step, one :meth:`MEDQNAgent.train_step` on :func:`single_transition` of that step (weight 1; update the
+replay priority of the index ``add_step`` returned with its ``|δ|``), then the usual replayed batch(es) of
+``batch_size``. Variants with ``bootstrap_on_change`` need ``("scene_changed", "bool")`` among the replay's
+``StorageSpec.extra_fields`` (``add_step(..., scene_changed=info["scene_changed"])``).
 
 **Bootstrap targets** (:func:`soft_target`). ``Q_on`` / ``Q_tg``: online / target network, both evaluated on
-the full ``[2, R, H, W]`` map of ``s′`` (all rotations in one batch, eval mode, no gradients); ``d`` =
-``terminated`` (``truncated`` never cuts bootstrapping); ``y = r + γ·(1 − d)·V(s′)`` with
+the full ``[2, R, H, W]`` map of ``s′`` (all rotations in one batch, eval mode, no gradients; only the
+allowed ``primitives``' maps); ``d`` = ``terminated`` (``truncated`` never cuts bootstrapping; with
+``bootstrap_on_change`` an unchanged scene cuts it too); ``y = r + γ·(1 − d)·V(s′)`` with
 
 ==========  ===========  =====================================================================  ==========
 ``eta``     ``double``   ``V(s′)``                                                              config
@@ -22,7 +83,9 @@ The soft-double form is soft Q-learning's value ``E_π[Q] + η·H(π)`` with the
 policy and the target network's values; with ``Q_on = Q_tg`` it equals the single form exactly, and as
 η → 0 both tend to their hard rows (``η = 0`` takes the hard branch exactly, no division). Note that the soft
 value exceeds the hard one by up to ``η·log|A|`` (e.g. 0.13 for η = 0.01 at 112², 16 rotations).
-With ``auto_eta``, η is the current value (before this step's temperature update).
+With ``auto_eta``, η is the current value (before this step's temperature update). Without a target network
+(``target_network=False``, VPG) ``Q_tg`` is the online network itself in eval mode, so ``double`` changes
+nothing (the double rows equal the single ones when ``Q_on = Q_tg``) and there is nothing to sync or save.
 
 **Loss** (Eq. 20, with VPG's Huber instead of the square): for sample ``i`` with importance weight ``w_i``,
 ``ℓ_i = Σ_k huber(Q_on(s_i, p_i, k, row_i, col_i) − y_i)`` over ``k`` = the executed rotation and, for grasps
@@ -40,9 +103,10 @@ neither used from the batch nor updated; dropout still on) — consistent train/
 when the running statistics are already good (e.g. ImageNet DenseNet weights).
 
 **Policy** (:meth:`MEDQNAgent.act`): with probability ε a uniformly random primitive, rotation and pixel
-(or, ``epsilon_action="boltzmann"``, a Boltzmann sample); otherwise a sample from ``π ∝ exp(Q/η)`` over the
-whole map (argmax when η = 0); ``greedy=True`` takes the argmax. Softmax sampling subtracts the max and runs
-in float64.
+(or, ``epsilon_action="boltzmann"``, a Boltzmann sample; ``"primitive"``, VPG's: a uniformly random
+primitive at its map's argmax); otherwise a sample from ``π ∝ exp(Q/η)`` over the whole map (argmax when
+η = 0); ``greedy=True`` takes the argmax. Every branch only sees the allowed ``primitives``' maps.
+Softmax sampling subtracts the max and runs in float64.
 
 **Temperature** (``auto_eta``; our addition — the paper claims no tuning): ``log η`` follows Adam on
 ``log η·(H(π) − H_target)`` (SAC's dual), ``H(π)`` the mean entropy of the Boltzmann policy on the batch's
@@ -61,7 +125,7 @@ from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
@@ -86,6 +150,7 @@ __all__ = [
     "boltzmann_entropy",
     "medqn_config",
     "sample_boltzmann",
+    "single_transition",
     "soft_target",
     "soft_value",
     "weighted_huber",
@@ -94,8 +159,10 @@ __all__ = [
 _FORMAT = "pushgrasp.medqn/1"
 _TARGET_UPDATES = ("hard", "polyak")
 _EPSILON_SCHEDULES = ("linear", "exponential")
-_EPSILON_ACTIONS = ("uniform", "boltzmann")
+_EPSILON_ACTIONS = ("uniform", "boltzmann", "primitive")
 _BATCHNORM = ("batch", "frozen")
+_OPTIMIZERS = ("adam", "sgd")
+_REPLAY_MODES = ("proportional", "rank")
 
 
 # ------------------------------------------------------------------------------------------------- config
@@ -122,6 +189,25 @@ def _positive(name: str, value: Any) -> None:
 def _int_at_least(name: str, value: Any, low: int) -> None:
     if isinstance(value, bool) or not isinstance(value, int) or value < low:
         raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+
+
+def _check_primitives(value: Any) -> tuple[int, ...]:
+    """A non-empty, duplicate-free subset of (PUSH, GRASP), returned sorted as a tuple."""
+    try:
+        items = tuple(value)
+    except TypeError:
+        items = ()
+    ok = (
+        len(items) > 0
+        and all(not isinstance(p, bool) and isinstance(p, int | np.integer) for p in items)
+        and set(items) <= {PUSH, GRASP}
+        and len(set(items)) == len(items)
+    )
+    if not ok:
+        raise ValueError(
+            f"primitives must be a non-empty subset of ({PUSH}, {GRASP}) (0 push, 1 grasp), got {value!r}"
+        )
+    return tuple(sorted(int(p) for p in items))
 
 
 @dataclass(frozen=True)
@@ -180,11 +266,28 @@ class MEDQNConfig:
     epsilon_decay_factor: float | None = None
     """Per-step factor of exponential decay (overrides ``epsilon_decay_steps``); unused for linear."""
     epsilon_action: str = "uniform"
-    """What the ε branch does: ``"uniform"`` random primitive/rotation/pixel, or a ``"boltzmann"`` sample."""
+    """What the ε branch does: ``"uniform"`` random primitive/rotation/pixel, a ``"boltzmann"`` sample, or
+    ``"primitive"`` (VPG): a uniformly random allowed primitive, then that primitive's best rotation and
+    pixel (its map's argmax)."""
     grasp_opposite_rotation: bool = True
     """Also train a grasp at rotation ``(k + R/2) mod R`` with the same target (needs even R)."""
     batchnorm: str = "batch"
     """BN in the loss's forward: ``"batch"`` (train mode, as VPG) or ``"frozen"`` (eval mode); see the module."""
+    target_network: bool = True
+    """Keep a target network. ``False`` (VPG): no copy; targets come from the online network itself in eval
+    mode, and ``double`` / ``target_update`` have no effect (online = target makes double = single)."""
+    optimizer: str = "adam"
+    """``"adam"`` (paper; ``adam_betas``) or ``"sgd"`` (VPG: momentum 0.9, weight decay 2e-5)."""
+    momentum: float = 0.9
+    """SGD momentum (unused by Adam, whose β1 is ``adam_betas[0]``)."""
+    primitives: tuple[int, ...] = (0, 1)
+    """Primitives the agent may use (0 push, 1 grasp). ``(1,)`` (grasping only): pushes are masked out of
+    every action choice and out of the max / soft max over ``s′`` in the targets."""
+    importance_weights: bool = True
+    """Weight the loss by the replay's importance weights; ``False`` (VPG, which has none): all weights 1."""
+    bootstrap_on_change: bool = False
+    """VPG: ``V(s′) = 0`` when the action changed nothing (``y = r`` then). Needs the batch's
+    ``extras["scene_changed"]`` (the env's ``info["scene_changed"]``: a grasp success or a depth change)."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.network, QNetworkConfig):
@@ -258,6 +361,20 @@ class MEDQNConfig:
             )
         if self.batchnorm not in _BATCHNORM:
             raise ValueError(f"batchnorm must be one of {_BATCHNORM}, got {self.batchnorm!r}")
+        for name in ("target_network", "importance_weights", "bootstrap_on_change"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
+        if self.optimizer not in _OPTIMIZERS:
+            raise ValueError(f"optimizer must be one of {_OPTIMIZERS}, got {self.optimizer!r}")
+        _finite("momentum", self.momentum, 0.0, 1.0)
+        if self.momentum >= 1.0:
+            raise ValueError(f"momentum must lie in [0, 1), got {self.momentum!r}")
+        object.__setattr__(self, "primitives", _check_primitives(self.primitives))  # JSON gives a list
+
+    @property
+    def num_primitives(self) -> int:
+        """How many primitives the agent may use."""
+        return len(self.primitives)
 
     @property
     def uses_soft_target(self) -> bool:
@@ -278,6 +395,7 @@ class MEDQNConfig:
         """Plain, JSON-able form (``from_dict`` inverts it)."""
         d = asdict(self)
         d["adam_betas"] = list(self.adam_betas)
+        d["primitives"] = list(self.primitives)
         return d
 
     @classmethod
@@ -296,6 +414,8 @@ class MEDQNConfig:
             d["network"] = QNetworkConfig(**net)
         if "adam_betas" in d:
             d["adam_betas"] = tuple(d["adam_betas"])
+        if "primitives" in d:
+            d["primitives"] = tuple(d["primitives"])
         return cls(**d)
 
 
@@ -304,7 +424,14 @@ class MEDQNConfig:
 
 @dataclass(frozen=True)
 class MEDQNVariant:
-    """An ablation: what it forces on the network and the agent."""
+    """A method: what it fixes on the network and the agent, and what it asks of the training loop.
+
+    Every field except ``description`` is *fixed by the variant*: :func:`medqn_config` sets it (overrides
+    given to ``medqn_config`` still win), and a config switching variants drops the old variant's values
+    for these names (``training.config.with_agent_variant`` pops every ``MEDQNVariant`` field name from the
+    kept agent fields). Fields named like a :class:`~pushgrasp.models.QNetworkConfig` field go to the
+    network, fields named like a :class:`MEDQNConfig` field go to the agent, and ``reward``,
+    ``train_on_current`` and ``replay_mode`` are for the training loop (the agent never reads them)."""
 
     attention: bool
     dueling: bool
@@ -312,7 +439,76 @@ class MEDQNVariant:
     double: bool = True
     auto_eta: bool = False
     description: str = ""
+    # -- network (QNetworkConfig fields)
+    inputs: str = "rgbd"
+    separate_trunks: bool = False
+    dropout: float = 0.2
+    interpolation: str = "bilinear"
+    # -- agent (MEDQNConfig fields); the ME-DQN family keeps MEDQNConfig's defaults
+    gamma: float = 0.5
+    target_network: bool = True
+    optimizer: str = "adam"
+    momentum: float = 0.9
+    lr: float = 1e-4
+    weight_decay: float = 0.0
+    grad_clip: float | None = 10.0
+    batch_size: int = 2
+    epsilon_schedule: str = "linear"
+    epsilon_start: float = 0.99
+    epsilon_end: float = 0.01
+    epsilon_decay_factor: float | None = None
+    epsilon_action: str = "uniform"
+    primitives: tuple[int, ...] = (PUSH, GRASP)
+    importance_weights: bool = True
+    bootstrap_on_change: bool = False
+    # -- training loop (read by the trainer, never by the agent)
+    reward: str = "paper"
+    """Env reward by name (``sim.rewards.REWARDS``): ``"paper"`` (Eq. 7 + 8) or ``"vpg"`` (grasp 1, push
+    that changed the scene 0.5)."""
+    train_on_current: bool = False
+    """VPG: every iteration, one ``train_step`` on the just-executed transition (:func:`single_transition`)
+    before the replayed batch(es)."""
+    replay_mode: str = "proportional"
+    """Prioritized replay mode (``PriorityConfig.mode``): ``"proportional"`` or ``"rank"``."""
 
+    def __post_init__(self) -> None:
+        if self.replay_mode not in _REPLAY_MODES:
+            raise ValueError(f"replay_mode must be one of {_REPLAY_MODES}, got {self.replay_mode!r}")
+        if not isinstance(self.reward, str) or not self.reward:
+            raise ValueError(f"reward must be a reward function's name, got {self.reward!r}")
+        if not isinstance(self.train_on_current, bool):
+            raise ValueError(f"train_on_current must be a bool, got {self.train_on_current!r}")
+        object.__setattr__(self, "primitives", _check_primitives(self.primitives))
+
+
+_VPG = {
+    "attention": False,
+    "dueling": False,
+    "eta": 0.0,
+    "double": False,
+    "separate_trunks": True,
+    "dropout": 0.0,
+    "interpolation": "nearest",
+    "gamma": 0.5,
+    "target_network": False,
+    "optimizer": "sgd",
+    "momentum": 0.9,
+    "lr": 1e-4,
+    "weight_decay": 2e-5,
+    "grad_clip": None,
+    "batch_size": 1,
+    "epsilon_schedule": "exponential",
+    "epsilon_start": 0.5,
+    "epsilon_end": 0.1,
+    "epsilon_decay_factor": 0.9998,
+    "epsilon_action": "primitive",
+    "importance_weights": False,
+    "bootstrap_on_change": True,
+    "reward": "vpg",
+    "train_on_current": True,
+    "replay_mode": "rank",
+}
+"""VPG's ``trainer.py`` / ``main.py`` settings (``--push_rewards --experience_replay --explore_rate_decay``)."""
 
 MEDQN_VARIANTS: dict[str, MEDQNVariant] = {
     "medqn": MEDQNVariant(True, True, 0.01, description="attention + dueling + soft double target"),
@@ -320,13 +516,38 @@ MEDQN_VARIANTS: dict[str, MEDQNVariant] = {
     "medqn-noattention": MEDQNVariant(False, True, 0.01, description="medqn without CBAM"),
     "medqn-noadvantage": MEDQNVariant(True, False, 0.01, description="medqn without dueling (Q = A)"),
     "dqn": MEDQNVariant(False, False, 0.0, description="double DQN, hard max (η = 0), ε-greedy only"),
+    "vpg": MEDQNVariant(**_VPG, description="VPG (Zeng et al. 2018) as its code trains: colour + depth"),
+    "vpg-depth": MEDQNVariant(**{**_VPG, "inputs": "depth"}, description="VPG on depth alone"),
+    "grasp-only": MEDQNVariant(
+        **{
+            **_VPG,
+            "separate_trunks": False,  # the push head is never used, so push trunks would be dead weight
+            "gamma": 0.0,
+            "epsilon_schedule": "linear",
+            "epsilon_start": 0.0,  # VPG's --grasp_only never explores: the greedy grasp every time
+            "epsilon_end": 0.0,
+            "epsilon_decay_factor": None,
+            "primitives": (GRASP,),
+        },
+        description="VPG's grasping-only baseline: greedy grasps, γ = 0, never pushes",
+    ),
 }
-"""The paper's ablations (Table 5) plus ``medqn-auto``."""
+"""Every method, by name: the paper's ablations (Table 5), ``medqn-auto``, and the VPG baselines (issue 4);
+the module docstring's variants table says what each fixes."""
+
+_NETWORK_FIELDS = ("attention", "dueling", "inputs", "separate_trunks", "dropout", "interpolation")
+_LOOP_FIELDS = ("description", "reward", "train_on_current", "replay_mode")
+
+
+def _variant_agent_fields() -> tuple[str, ...]:
+    agent = {f.name for f in fields(MEDQNConfig)}
+    return tuple(f.name for f in fields(MEDQNVariant) if f.name in agent)
 
 
 def medqn_config(name: str, network: QNetworkConfig | None = None, **overrides: Any) -> MEDQNConfig:
-    """The config of variant ``name``: ``network`` (default ``QNetworkConfig()``) with the variant's attention
-    and dueling, the variant's η/double/auto_eta, then ``overrides`` (any ``MEDQNConfig`` field but network)."""
+    """The config of variant ``name``: ``network`` (default ``QNetworkConfig()``; its trunk, rotations,
+    zoom, precision, … are kept) with the variant's network fields, the variant's agent fields, then
+    ``overrides`` (any ``MEDQNConfig`` field but network; they win over the variant's)."""
     if name not in MEDQN_VARIANTS:
         raise ValueError(f"unknown ME-DQN variant {name!r}; expected one of {sorted(MEDQN_VARIANTS)}")
     allowed = {f.name for f in fields(MEDQNConfig)} - {"network"}
@@ -334,8 +555,8 @@ def medqn_config(name: str, network: QNetworkConfig | None = None, **overrides: 
     if unknown:
         raise ValueError(f"unknown MEDQNConfig override(s) {unknown}; expected some of {sorted(allowed)}")
     v = MEDQN_VARIANTS[name]
-    net = replace(network or QNetworkConfig(), attention=v.attention, dueling=v.dueling)
-    kw: dict[str, Any] = {"eta": v.eta, "double": v.double, "auto_eta": v.auto_eta}
+    net = replace(network or QNetworkConfig(), **{k: getattr(v, k) for k in _NETWORK_FIELDS})
+    kw: dict[str, Any] = {k: getattr(v, k) for k in _variant_agent_fields()}
     kw.update(overrides)
     return MEDQNConfig(network=net, **kw)
 
@@ -498,6 +719,41 @@ def _depth_metres(depth: np.ndarray) -> np.ndarray:
     raise ValueError(f"depth must be uint16 (0.1 mm units) or float metres, got {depth.dtype}")
 
 
+def single_transition(
+    obs: dict[str, np.ndarray],
+    action: Action | np.ndarray | Sequence[int],
+    reward: float,
+    next_obs: dict[str, np.ndarray],
+    terminated: bool,
+    truncated: bool = False,
+    extras: dict[str, Any] | None = None,
+    index: int = -1,
+) -> ReplaySample:
+    """One just-executed transition as a batch of one (``train_on_current``): env observations (``color``
+    uint8 H×W×3, ``depth`` float32 metres), importance weight 1, ``indices = [index]`` (the replay index
+    ``add_step`` returned, for ``update_priorities``; −1 if none). ``extras``: scalars by name, e.g.
+    ``{"scene_changed": info["scene_changed"], "grasp_success": info["grasp_success"]}``."""
+    a = np.asarray(action.as_array() if isinstance(action, Action) else action, dtype=np.int64).reshape(-1)
+    if a.shape != (4,):
+        raise ValueError(f"action must be (primitive, rotation, row, col), got {a.tolist()}")
+    for name, o in (("obs", obs), ("next_obs", next_obs)):
+        if "color" not in o or "depth" not in o:
+            raise ValueError(f"{name} must have 'color' and 'depth', got keys {sorted(o)}")
+    return ReplaySample(
+        obs_color=np.asarray(obs["color"])[None],
+        obs_depth=np.asarray(obs["depth"], dtype=np.float32)[None],
+        actions=a[None],
+        rewards=np.array([reward], dtype=np.float32),
+        next_obs_color=np.asarray(next_obs["color"])[None],
+        next_obs_depth=np.asarray(next_obs["depth"], dtype=np.float32)[None],
+        terminated=np.array([bool(terminated)]),
+        truncated=np.array([bool(truncated)]),
+        indices=np.array([int(index)], dtype=np.int64),
+        weights=np.ones(1, dtype=np.float32),
+        extras={k: np.asarray([v]) for k, v in (extras or {}).items()},
+    )
+
+
 class MEDQNAgent:
     """ME-DQN: online + target Q-networks, soft double-DQN updates, Boltzmann + ε-greedy decisions."""
 
@@ -523,7 +779,11 @@ class MEDQNAgent:
         self.heightmap_shape: tuple[int, int] = (int(shape[0]), int(shape[1]))
         self.device = torch.device(device)
         self.num_rotations = config.network.rotations
-        self.num_actions = 2 * self.num_rotations * self.heightmap_shape[0] * self.heightmap_shape[1]
+        self.primitives: tuple[int, ...] = config.primitives
+        """Allowed primitives (indices into the Q-maps' primitive axis)."""
+        self.num_actions = (
+            len(self.primitives) * self.num_rotations * self.heightmap_shape[0] * self.heightmap_shape[1]
+        )
         self._rng_devices = [self.device] if self.device.type == "cuda" else []
 
         with torch.random.fork_rng(devices=self._rng_devices):
@@ -531,11 +791,26 @@ class MEDQNAgent:
             self.online = QNetwork.from_config(config.network, device=self.device)
             self._rng_state = self._get_rng()  # the rest of this stream drives dropout
         self.online.geometry(*self.heightmap_shape)  # raises now if the canvas cannot hold the heightmap
-        self.target = copy.deepcopy(self.online).eval()
-        self.target.requires_grad_(False)
-        self.optimizer = torch.optim.Adam(
-            self.online.parameters(), lr=config.lr, betas=config.adam_betas, weight_decay=config.weight_decay
-        )
+        self.target: QNetwork | None = None
+        """The target network; ``None`` with ``target_network=False`` (targets from :attr:`online`)."""
+        if config.target_network:
+            self.target = copy.deepcopy(self.online).eval()
+            self.target.requires_grad_(False)
+        self.optimizer: torch.optim.Optimizer
+        if config.optimizer == "sgd":
+            self.optimizer = torch.optim.SGD(
+                self.online.parameters(),
+                lr=config.lr,
+                momentum=config.momentum,
+                weight_decay=config.weight_decay,
+            )
+        else:
+            self.optimizer = torch.optim.Adam(
+                self.online.parameters(),
+                lr=config.lr,
+                betas=config.adam_betas,
+                weight_decay=config.weight_decay,
+            )
         self.epsilon_schedule = config.epsilon()
         self.target_entropy = (
             config.target_entropy
@@ -593,7 +868,8 @@ class MEDQNAgent:
 
         Info: ``epsilon`` (0 when greedy), ``eta``, ``policy_entropy`` (of the Boltzmann part, nats),
         ``max_q``, ``push_max_q``, ``grasp_max_q``, ``action_q``, ``explored`` (1 if the ε branch acted),
-        ``is_argmax`` (1 if the action is the map's argmax)."""
+        ``is_argmax`` (1 if the action is the map's argmax). Only ``primitives`` are ever chosen; ``max_q``,
+        ``is_argmax`` and the entropy are over their maps (``push_max_q`` / ``grasp_max_q`` over each map)."""
         color = np.asarray(obs["color"])
         depth = np.asarray(obs["depth"], dtype=np.float32)
         if color.dtype != np.uint8 or color.ndim != 3 or color.shape[-1] != 3:
@@ -605,8 +881,10 @@ class MEDQNAgent:
         self.last_q_maps = q
         if not np.isfinite(q).all():
             raise FloatingPointError("the online network's Q-maps are not finite; cannot choose an action")
+        # Every choice below is made on the allowed primitives' maps only (all of q by default).
+        qa = q if len(self.primitives) == q.shape[0] else q[list(self.primitives)]
         eta = self.eta
-        argmax = int(np.argmax(q))
+        argmax = int(np.argmax(qa))
         entropy = 0.0
         explored = False
         if greedy:
@@ -614,19 +892,23 @@ class MEDQNAgent:
         elif rng.random() < epsilon:
             explored = True
             if self.config.epsilon_action == "uniform":
-                index = int(rng.integers(q.size))
+                index = int(rng.integers(qa.size))
+            elif self.config.epsilon_action == "primitive":  # VPG: random primitive, its best pixel
+                j = int(rng.integers(qa.shape[0]))
+                index = j * qa[0].size + int(np.argmax(qa[j]))
             else:
-                index, entropy = sample_boltzmann(q, eta, rng)
+                index, entropy = sample_boltzmann(qa, eta, rng)
         else:
-            index, entropy = sample_boltzmann(q, eta, rng)  # argmax when η = 0
+            index, entropy = sample_boltzmann(qa, eta, rng)  # argmax when η = 0
         if entropy == 0.0 and eta > 0:  # report the policy's entropy whichever branch acted
-            entropy = float(boltzmann_entropy(torch.from_numpy(q[None]), eta)[0])
-        p, k, r, c = (int(v) for v in np.unravel_index(index, q.shape))
+            entropy = float(boltzmann_entropy(torch.from_numpy(qa[None]), eta)[0])
+        j, k, r, c = (int(v) for v in np.unravel_index(index, qa.shape))
+        p = self.primitives[j]
         info = {
             "epsilon": float(epsilon),
             "eta": float(eta),
             "policy_entropy": entropy,
-            "max_q": float(q.flat[argmax]),
+            "max_q": float(qa.flat[argmax]),
             "push_max_q": float(q[PUSH].max()),
             "grasp_max_q": float(q[GRASP].max()),
             "action_q": float(q[p, k, r, c]),
@@ -654,14 +936,43 @@ class MEDQNAgent:
             groups.setdefault(rots, []).append(i)
         return groups
 
+    def _online_eval(self, color: np.ndarray, depth: np.ndarray) -> Tensor:
+        """The online network's all-rotation maps in eval mode (call under ``inference_mode``)."""
+        was_training = self.online.training
+        self.online.eval()
+        try:
+            return self.online(color, depth)
+        finally:
+            self.online.train(was_training)
+
+    def _bootstraps(self, batch: ReplaySample) -> np.ndarray:
+        """``[B]`` bool: which samples' targets include ``γ·V(s′)`` (not terminated; with
+        ``bootstrap_on_change``, also the scene changed)."""
+        b = len(batch)
+        live = ~np.asarray(batch.terminated, dtype=bool).reshape(b)
+        if self.config.bootstrap_on_change:
+            extras = batch.extras or {}
+            if "scene_changed" not in extras:
+                raise ValueError(
+                    "bootstrap_on_change needs batch.extras['scene_changed']: declare ('scene_changed', "
+                    "'bool') in the replay's StorageSpec.extra_fields and pass scene_changed=info"
+                    "['scene_changed'] to add_step"
+                )
+            changed = np.asarray(extras["scene_changed"], dtype=bool).reshape(b)
+            if "grasp_success" in extras:  # VPG: "not change_detected and not grasp_success"
+                changed = changed | np.asarray(extras["grasp_success"], dtype=bool).reshape(b)
+            live &= changed
+        return live
+
     def compute_targets(self, batch: ReplaySample) -> tuple[Tensor, dict[str, float]]:
         """``[B]`` float32 targets ``y`` for ``batch`` (no gradients) and ``next_entropy`` (mean Boltzmann
-        entropy on the non-terminal next states, NaN if none or η = 0). Terminal samples skip the forward."""
+        entropy on the bootstrapped next states, NaN if none or η = 0). Samples that do not bootstrap
+        (terminated, or unchanged with ``bootstrap_on_change``) skip the forward. The value of ``s′`` covers
+        the allowed ``primitives`` only; without a target network it is the online network's (eval mode)."""
         cfg = self.config
         b = len(batch)
         rewards = torch.as_tensor(np.asarray(batch.rewards, dtype=np.float32).reshape(b), device=self.device)
-        terminated = np.asarray(batch.terminated, dtype=bool).reshape(b)
-        live = np.flatnonzero(~terminated)
+        live = np.flatnonzero(self._bootstraps(batch))
         eta = self.eta
         y = rewards.double().clone()
         entropy = float("nan")
@@ -669,17 +980,21 @@ class MEDQNAgent:
             color = _color_uint8(batch.next_obs_color)[live]
             depth = _depth_metres(batch.next_obs_depth)[live]
             self._check_hw("next_obs", depth.shape[1:])
-            was_training = self.online.training
+            prims = None if len(self.primitives) == 2 else list(self.primitives)
             with torch.inference_mode():
-                q_tg = self.target(color, depth)  # target is always in eval mode
                 q_on = None
-                if cfg.double:
-                    self.online.eval()
-                    try:
-                        q_on = self.online(color, depth)
-                    finally:
-                        self.online.train(was_training)
-                v = soft_value(q_on, q_tg, eta, cfg.double)
+                if self.target is None:  # VPG: the online network bootstraps itself
+                    q_tg = self._online_eval(color, depth)
+                    double = False  # Q_on = Q_tg: the double form equals the single one
+                else:
+                    q_tg = self.target(color, depth)  # target is always in eval mode
+                    double = cfg.double
+                    if double:
+                        q_on = self._online_eval(color, depth)
+                if prims is not None:  # the max / soft max over s′ covers allowed primitives only
+                    q_tg = q_tg[:, prims]
+                    q_on = q_on[:, prims] if q_on is not None else None
+                v = soft_value(q_on, q_tg, eta, double)
                 if eta > 0:
                     entropy = float(boltzmann_entropy(q_on if q_on is not None else q_tg, eta).mean())
             y[torch.as_tensor(live, device=self.device)] += cfg.gamma * v.clone()
@@ -704,10 +1019,21 @@ class MEDQNAgent:
             raise ValueError(
                 f"action {bad.tolist()} out of range [0, {limits.tolist()}) (primitive, rotation, row, col)"
             )
+        banned = ~np.isin(actions[:, 0], self.primitives)
+        if banned.any():
+            raise ValueError(
+                f"action {actions[banned][0].tolist()} uses primitive {int(actions[banned][0, 0])}, which this "
+                f"agent's primitives {self.primitives} exclude"
+            )
         color = _color_uint8(batch.obs_color)
         depth = _depth_metres(batch.obs_depth)
         self._check_hw("obs", depth.shape[1:])
-        weights = torch.as_tensor(np.asarray(batch.weights, dtype=np.float32).reshape(b), device=self.device)
+        if cfg.importance_weights:
+            weights = torch.as_tensor(
+                np.asarray(batch.weights, dtype=np.float32).reshape(b), device=self.device
+            )
+        else:  # VPG has no importance-sampling correction
+            weights = torch.ones(b, device=self.device)
 
         with self._own_rng():
             y, info = self.compute_targets(batch)
@@ -758,6 +1084,8 @@ class MEDQNAgent:
     @torch.no_grad()
     def _update_target(self) -> None:
         cfg = self.config
+        if self.target is None:
+            return
         if cfg.target_update == "hard":
             if self.num_updates % cfg.target_sync_every == 0:
                 self.sync_target()
@@ -773,8 +1101,9 @@ class MEDQNAgent:
 
     @torch.no_grad()
     def sync_target(self) -> None:
-        """Copy the online network (parameters and buffers) into the target network."""
-        self.target.load_state_dict(self.online.state_dict())
+        """Copy the online network (parameters and buffers) into the target network (no-op without one)."""
+        if self.target is not None:
+            self.target.load_state_dict(self.online.state_dict())
 
     # -- checkpoints -----------------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
@@ -784,7 +1113,7 @@ class MEDQNAgent:
             "config": self.config.to_dict(),
             "heightmap_shape": list(self.heightmap_shape),
             "online": self.online.state_dict(),
-            "target": self.target.state_dict(),
+            "target": self.target.state_dict() if self.target is not None else None,
             "optimizer": self.optimizer.state_dict(),
             "eta_tuner": self.eta_tuner.state_dict() if self.eta_tuner is not None else None,
             "num_updates": self.num_updates,
@@ -805,8 +1134,20 @@ class MEDQNAgent:
             raise ValueError(
                 f"state has auto_eta={saved_auto}, this agent's config has auto_eta={not saved_auto}"
             )
+        saved_target = state.get("target") is not None
+        if saved_target != (self.target is not None):
+            raise ValueError(
+                f"state has target_network={saved_target}, this agent's config has "
+                f"target_network={not saved_target}"
+            )
+        saved_optimizer = state.get("config", {}).get("optimizer", "adam")  # older states: Adam
+        if saved_optimizer != self.config.optimizer:
+            raise ValueError(
+                f"state has optimizer={saved_optimizer!r}, this agent's config has {self.config.optimizer!r}"
+            )
         self.online.load_state_dict(state["online"])
-        self.target.load_state_dict(state["target"])
+        if self.target is not None:
+            self.target.load_state_dict(state["target"])
         self.optimizer.load_state_dict(state["optimizer"])
         if self.eta_tuner is not None:
             self.eta_tuner.load_state_dict(state["eta_tuner"])

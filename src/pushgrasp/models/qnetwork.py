@@ -5,6 +5,21 @@ depth heightmaps are rotated onto the canvas, normalised as VPG does, passed thr
 trunk (features concatenated), and through a push head and a grasp head (BN-ReLU-conv1×1, BN-ReLU-dropout-
 conv1×1). Each head gives one advantage channel, which is rotated back and sampled at every heightmap pixel.
 
+Trunk layouts (``QNetworkConfig.inputs`` × ``separate_trunks``):
+
+==========  ===================  ===========================================================================
+``inputs``  ``separate_trunks``  trunks (attribute names) and what each head sees
+==========  ===================  ===========================================================================
+``rgbd``    False                ``color_trunk`` + ``depth_trunk``, shared by both heads (ME-DQN)
+``rgbd``    True                 push: ``color_trunk`` + ``depth_trunk``; grasp: ``grasp_color_trunk`` +
+                                 ``grasp_depth_trunk`` (VPG's code: four DenseNets)
+``depth``   False                ``depth_trunk`` only (``color_trunk`` is ``None``); colour is ignored
+``depth``   True                 push: ``depth_trunk``; grasp: ``grasp_depth_trunk``
+==========  ===================  ===========================================================================
+
+With ``inputs="depth"`` the colour argument is still checked (one call signature for every network) but
+never read. With separate trunks the dueling value head sees both heads' features, concatenated.
+
 Dueling (ME-DQN Eq. 22): ``Q = V + A − mean(A)``. ``V`` is a small MLP on the globally pooled features of
 that rotation's forward pass, and the mean runs over both primitives and all ``H×W`` pixels of that rotation's
 map, so a training step that forwards only the executed rotation gets the same Q-values as a decision that
@@ -32,6 +47,7 @@ DEPTH_MEAN = 0.01
 DEPTH_STD = 0.03
 
 PRECISIONS = ("fp32", "bf16")
+INPUTS = ("rgbd", "depth")
 INTERPOLATIONS = ("bilinear", "nearest")
 
 
@@ -61,8 +77,16 @@ class QNetworkConfig:
     """``grid_sample`` mode for rotating the inputs (VPG used ``"nearest"``)."""
     trunk_kwargs: dict[str, Any] = field(default_factory=dict)
     """Extra keyword arguments for the trunk factory (e.g. ``widths`` for ``fast``)."""
+    inputs: str = "rgbd"
+    """``"rgbd"``: colour and depth trunks; ``"depth"``: depth trunk(s) only, colour ignored."""
+    separate_trunks: bool = False
+    """One set of trunks per primitive (VPG's code) instead of one set shared by both heads (2× compute)."""
 
     def __post_init__(self) -> None:
+        if self.inputs not in INPUTS:
+            raise ValueError(f"inputs must be one of {INPUTS}, got {self.inputs!r}")
+        if not isinstance(self.separate_trunks, bool):
+            raise ValueError(f"separate_trunks must be a bool, got {self.separate_trunks!r}")
         if self.rotations < 1:
             raise ValueError(f"rotations must be >= 1, got {self.rotations}")
         if self.zoom < 1:
@@ -145,6 +169,8 @@ class QNetwork(nn.Module):
         channels_last: bool = False,
         interpolation: str = "bilinear",
         trunk_kwargs: dict[str, Any] | None = None,
+        inputs: str = "rgbd",
+        separate_trunks: bool = False,
         device: str | torch.device = "cpu",
     ) -> None:
         super().__init__()
@@ -162,19 +188,33 @@ class QNetwork(nn.Module):
             channels_last=channels_last,
             interpolation=interpolation,
             trunk_kwargs=dict(trunk_kwargs or {}),
+            inputs=inputs,
+            separate_trunks=separate_trunks,
         )
         cfg = self.config
-        self.color_trunk: Trunk = make_trunk(cfg.trunk, attention=cfg.attention, **cfg.trunk_kwargs)
-        self.depth_trunk: Trunk = make_trunk(cfg.trunk, attention=cfg.attention, **cfg.trunk_kwargs)
-        features = self.color_trunk.out_channels + self.depth_trunk.out_channels
+
+        def trunk() -> Trunk:
+            return make_trunk(cfg.trunk, attention=cfg.attention, **cfg.trunk_kwargs)
+
+        # Creation order fixes the seeded initialisation: colour, depth, (grasp colour, grasp depth), heads;
+        # the default layout creates exactly what it always did.
+        use_color = cfg.inputs == "rgbd"
+        self.color_trunk: Trunk | None = trunk() if use_color else None
+        """Colour trunk (the push head's with ``separate_trunks``); ``None`` with ``inputs="depth"``."""
+        self.depth_trunk: Trunk = trunk()
+        """Depth trunk (the push head's with ``separate_trunks``)."""
+        self.grasp_color_trunk: Trunk | None = trunk() if use_color and cfg.separate_trunks else None
+        self.grasp_depth_trunk: Trunk | None = trunk() if cfg.separate_trunks else None
+        features = self.depth_trunk.out_channels * (2 if use_color else 1)
         self.push_head = _head(features, cfg.head_hidden, cfg.dropout)
         self.grasp_head = _head(features, cfg.head_hidden, cfg.dropout)
         self.value_head: nn.Module | None = None
         if cfg.dueling:
+            value_in = features * (2 if cfg.separate_trunks else 1)
             self.value_head = nn.Sequential(
                 nn.AdaptiveAvgPool2d(1),
                 nn.Flatten(),
-                nn.Linear(features, cfg.value_hidden),
+                nn.Linear(value_in, cfg.value_hidden),
                 nn.ReLU(inplace=True),
                 nn.Linear(cfg.value_hidden, 1),
             )
@@ -205,6 +245,12 @@ class QNetwork(nn.Module):
     def num_rotations(self) -> int:
         return self.config.rotations
 
+    @property
+    def trunks(self) -> dict[str, Trunk]:
+        """The trunks this layout has, by attribute name (colour first, push before grasp)."""
+        names = ("color_trunk", "depth_trunk", "grasp_color_trunk", "grasp_depth_trunk")
+        return {n: t for n in names if (t := getattr(self, n)) is not None}
+
     def geometry(self, height: int, width: int) -> CanvasGeometry:
         """Canvas placement for ``height×width`` heightmaps (raises ``ValueError`` if the canvas is too small)."""
         key = (height, width)
@@ -212,16 +258,14 @@ class QNetwork(nn.Module):
             cfg = self.config
             canvas = cfg.canvas
             if canvas is None:
-                canvas = minimal_canvas(height, width, cfg.zoom, multiple=self.color_trunk.stride)
+                canvas = minimal_canvas(height, width, cfg.zoom, multiple=self.depth_trunk.stride)
             self._geometries[key] = CanvasGeometry(height, width, canvas, cfg.zoom)
         return self._geometries[key]
 
-    def load_imagenet_weights(self, path: str) -> tuple[WeightLoadReport, WeightLoadReport]:
-        """Load a torchvision DenseNet checkpoint into both trunks (VPG starts both from ImageNet)."""
-        reports = (
-            load_imagenet_weights(self.color_trunk, path),
-            load_imagenet_weights(self.depth_trunk, path),
-        )
+    def load_imagenet_weights(self, path: str) -> tuple[WeightLoadReport, ...]:
+        """Load a torchvision DenseNet checkpoint into every trunk (VPG starts all from ImageNet); one report
+        per trunk, in :attr:`trunks` order (colour, depth for the default layout)."""
+        reports = tuple(load_imagenet_weights(t, path) for t in self.trunks.values())
         if self.config.channels_last:
             self.to(memory_format=torch.channels_last)
         return reports
@@ -264,19 +308,33 @@ class QNetwork(nn.Module):
         cfg = self.config
 
         # Rotating the raw heightmaps with zero fill, then normalising, pads with VPG's black / zero depth.
-        canvas = rotate_in(torch.cat([color, depth], dim=1), ks, cfg.rotations, geom, cfg.interpolation)
-        color_in = (canvas[:, :3] - self.color_mean) / self.color_std
-        depth_in = ((canvas[:, 3:] - DEPTH_MEAN) / DEPTH_STD).expand(-1, 3, -1, -1)
         fmt = torch.channels_last if cfg.channels_last else torch.contiguous_format
-        color_in = color_in.contiguous(memory_format=fmt)
+        color_in: Tensor | None = None
+        if self.color_trunk is None:  # depth only: colour is never rotated nor read
+            canvas = rotate_in(depth, ks, cfg.rotations, geom, cfg.interpolation)
+        else:
+            canvas = rotate_in(torch.cat([color, depth], dim=1), ks, cfg.rotations, geom, cfg.interpolation)
+            color_in = ((canvas[:, :3] - self.color_mean) / self.color_std).contiguous(memory_format=fmt)
+        depth_in = ((canvas[:, -1:] - DEPTH_MEAN) / DEPTH_STD).expand(-1, 3, -1, -1)
         depth_in = depth_in.contiguous(memory_format=fmt)
 
-        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=cfg.precision == "bf16"):
-            feat = torch.cat([self.color_trunk(color_in), self.depth_trunk(depth_in)], dim=1)
-            adv_low = torch.cat([self.push_head(feat), self.grasp_head(feat)], dim=1)
-            value = self.value_head(feat) if self.value_head is not None else None
+        def features(color_trunk: Trunk | None, depth_trunk: Trunk) -> Tensor:
+            if color_trunk is None or color_in is None:
+                return depth_trunk(depth_in)
+            return torch.cat([color_trunk(color_in), depth_trunk(depth_in)], dim=1)
 
-        trunk = self.color_trunk
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=cfg.precision == "bf16"):
+            feat = features(self.color_trunk, self.depth_trunk)
+            grasp_feat = feat
+            if self.grasp_depth_trunk is not None:
+                grasp_feat = features(self.grasp_color_trunk, self.grasp_depth_trunk)
+            adv_low = torch.cat([self.push_head(feat), self.grasp_head(grasp_feat)], dim=1)
+            value = None
+            if self.value_head is not None:
+                value_feat = feat if grasp_feat is feat else torch.cat([feat, grasp_feat], dim=1)
+                value = self.value_head(value_feat)
+
+        trunk = self.depth_trunk
         adv = rotate_out(adv_low.float().contiguous(), ks, cfg.rotations, geom, trunk.stride, trunk.offset)
         if value is not None:
             value = value.float()  # [B·n, 1]

@@ -1,0 +1,401 @@
+"""The evaluation runner: a policy through every trial of a protocol, into one result document.
+
+:func:`evaluate` builds the protocol's plan (every setting checked before a simulator starts), one
+environment, the policy (``--agent`` by name, or a trained agent from ``--checkpoint`` via
+:func:`load_policy`, acting greedily), runs the trials in order with a progress bar on stderr, and returns
+the result of :func:`pushgrasp.evaluation.report.build_result`.
+
+Per trial, ``wall_seconds`` is the time spent deciding, executing primitives and rendering heightmaps;
+the scene reset and picture making are excluded, so it measures the agent and robot, not the set-up.
+With ``save_pictures`` the first trial of each group is written as a GIF of heightmaps with the
+actions drawn, and, for a policy with a ``q_maps(obs)`` method, the first trial's Q-maps as one PNG
+per decision (the runner calls ``q_maps`` on the observation it has just passed to ``act``).
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from PIL import Image
+from tqdm import tqdm
+
+from pushgrasp.agents.policy import Action, Policy
+from pushgrasp.evaluation.metrics import EpisodeStats, completion, grasp_success
+from pushgrasp.evaluation.pictures import draw_action
+from pushgrasp.evaluation.protocols import EvalSettings, Plan, TrialSpec, make_plan
+from pushgrasp.evaluation.qmaps import episode_gif, save_qmap_picture
+from pushgrasp.evaluation.report import build_result
+from pushgrasp.sim.workspace import Workspace
+
+AGENTS = ("heuristic", "random")
+"""Non-learning agents by name (``pushgrasp.agents.make_policy``)."""
+_MEDQN_FORMAT_PREFIX = "pushgrasp.medqn/"
+
+
+@dataclass(frozen=True)
+class EvaluationConfig:
+    """One evaluation: protocol settings, agent, simulator and output options."""
+
+    protocol: str
+    agent: str | None = None
+    """``heuristic`` or ``random``; exactly one of ``agent`` and ``checkpoint``."""
+    checkpoint: str | None = None
+    """A checkpoint directory, a run directory (its newest verified checkpoint) or an agent state file."""
+    trials: int | None = None
+    objects: int | None = None
+    seed: int = 0
+    object_set: str | None = None
+    max_actions: int | None = None
+    cases_dir: str | None = None
+    mesh_dir: str | None = None
+    robot: str | None = None
+    """Robot by name; ``None``: the checkpoint's training robot, else ``floating``."""
+    resolution: float | None = None
+    """Heightmap cell in metres; ``None``: the checkpoint's, else 0.002."""
+    heightmap: str | None = None
+    """Heightmap source; ``None``: the checkpoint's, else ``ortho``."""
+    device: str = "cpu"
+    torch_threads: int | None = None
+    """``torch.set_num_threads`` for a checkpoint's network; ``None`` leaves torch's default (on a shared
+    2-core machine 1 thread is ~4× faster than 2 competing with another process)."""
+    save_pictures: str | None = None
+    progress: bool = True
+
+    def settings(self) -> EvalSettings:
+        return EvalSettings(
+            protocol=self.protocol,
+            trials=self.trials,
+            objects=self.objects,
+            seed=self.seed,
+            object_set=self.object_set,
+            max_actions=self.max_actions,
+            cases_dir=self.cases_dir,
+            mesh_dir=self.mesh_dir,
+        )
+
+
+# ------------------------------------------------------------------------------------------ checkpoints
+
+
+class GreedyAgentPolicy:
+    """A trained :class:`~pushgrasp.agents.medqn.MEDQNAgent` acting greedily (argmax of its Q-maps)."""
+
+    def __init__(
+        self,
+        agent: Any,
+        name: str = "medqn",
+        source: str | None = None,
+        env_defaults: dict[str, Any] | None = None,
+    ) -> None:
+        self.agent = agent
+        self.name = name
+        self.source = source
+        self.env_defaults: dict[str, Any] = dict(env_defaults or {})
+        """The training run's ``robot``, ``resolution`` and ``heightmap`` (when the checkpoint says)."""
+        self.heightmap_shape: tuple[int, int] = tuple(agent.heightmap_shape)
+        self.num_rotations: int = int(agent.num_rotations)
+        self._last_obs: dict[str, np.ndarray] | None = None
+
+    def act(self, obs: dict[str, np.ndarray], rng: np.random.Generator) -> Action:
+        action, _info = self.agent.act(obs, rng, step=0, greedy=True)
+        self._last_obs = obs
+        return action
+
+    def q_maps(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """``[2, R, H, W]`` Q-maps of ``obs`` (those of the last ``act`` when it was for this ``obs``)."""
+        if obs is self._last_obs and self.agent.last_q_maps is not None:
+            return self.agent.last_q_maps
+        return self.agent.online.q_maps(obs["color"], obs["depth"])
+
+
+def _agent_state(obj: Any) -> dict[str, Any] | None:
+    """The MEDQNAgent state dict in a loaded file: the file itself or its ``agent`` entry."""
+    if not isinstance(obj, dict):
+        return None
+    if str(obj.get("format", "")).startswith(_MEDQN_FORMAT_PREFIX):
+        return obj
+    for key in ("agent", "agent_state"):
+        inner = obj.get(key)
+        if isinstance(inner, dict) and str(inner.get("format", "")).startswith(_MEDQN_FORMAT_PREFIX):
+            return inner
+    return None
+
+
+def _checkpoint_directory(path: Path) -> Path:
+    """The checkpoint directory for ``path``: itself (it has a manifest), or the newest one that verifies
+    under ``path/checkpoints`` or ``path``."""
+    from pushgrasp.training.checkpoint import MANIFEST_NAME, latest_checkpoint
+
+    if (path / MANIFEST_NAME).is_file():
+        return path
+    root = path / "checkpoints" if (path / "checkpoints").is_dir() else path
+    loaded = latest_checkpoint(root)
+    if loaded is None:
+        raise ValueError(
+            f"no usable checkpoint in {str(path)!r}: expected a checkpoint directory (with manifest.json), "
+            "a run directory with checkpoints/, or an agent state file (.pt)"
+        )
+    return loaded.path
+
+
+def _policy_from_state_file(path: Path, device: str) -> GreedyAgentPolicy:
+    import torch
+
+    from pushgrasp.agents.medqn import MEDQNAgent, MEDQNConfig
+
+    try:
+        state = _agent_state(torch.load(path, map_location=device, weights_only=True))
+    except Exception as error:  # not a torch file, or one holding more than plain tensors and containers
+        raise ValueError(f"cannot read an agent state from {str(path)!r}: {error}") from error
+    if state is None:
+        raise ValueError(f"{str(path)!r} holds no ME-DQN agent state (a MEDQNAgent.state_dict())")
+    config = MEDQNConfig.from_dict(state["config"])
+    agent = MEDQNAgent(config, tuple(int(v) for v in state["heightmap_shape"]), device=device)
+    agent.load_state_dict(state)
+    return GreedyAgentPolicy(agent, name="medqn", source=str(path))
+
+
+def load_policy(checkpoint_path: str | Path, device: str = "cpu") -> GreedyAgentPolicy:
+    """The trained agent of ``checkpoint_path``, acting greedily.
+
+    ``checkpoint_path`` is a training checkpoint directory (``ckpt-NNNNNNNN``, verified and read with
+    :func:`pushgrasp.training.loop.load_agent`), a run directory or its ``checkpoints/`` (the newest
+    checkpoint that verifies), or a ``.pt`` file holding a ``MEDQNAgent.state_dict()`` (at the top level or
+    under ``"agent"``). A checkpoint's run config names the policy (the agent variant) and supplies the
+    training robot, resolution and heightmap source as defaults for the evaluation.
+    """
+    path = Path(checkpoint_path)
+    if not path.exists():
+        raise ValueError(f"checkpoint {str(path)!r} does not exist")
+    if path.is_file():
+        return _policy_from_state_file(path, device)
+    from pushgrasp.training.checkpoint import CheckpointError
+    from pushgrasp.training.loop import load_agent
+
+    directory = _checkpoint_directory(path)
+    try:
+        agent, train_config = load_agent(directory, device=device)
+    except CheckpointError as error:
+        raise ValueError(str(error)) from error
+    except (KeyError, FileNotFoundError) as error:
+        raise ValueError(f"checkpoint {str(directory)!r} lacks {error}") from error
+    env = train_config.env
+    defaults = {"robot": env.robot, "resolution": env.resolution, "heightmap": env.heightmap_source}
+    return GreedyAgentPolicy(
+        agent, name=train_config.agent_name, source=str(directory), env_defaults=defaults
+    )
+
+
+def resolution_for_shape(shape: tuple[int, int]) -> float:
+    """The heightmap cell that gives ``shape`` over VPG's workspace (224×224 → 0.002)."""
+    workspace = Workspace()
+    extent = workspace.x_max - workspace.x_min
+    resolution = extent / shape[1]
+    if Workspace(resolution=resolution).shape != tuple(shape):
+        raise ValueError(f"no heightmap resolution gives shape {tuple(shape)} over the workspace")
+    return resolution
+
+
+# ------------------------------------------------------------------------------------------ running
+
+
+def make_env(plan: Plan, robot: str, resolution: float, num_rotations: int, heightmap: str):
+    """The environment every trial of ``plan`` runs in."""
+    from pushgrasp.sim.env import PushGraspEnv
+
+    spec = plan.env
+    return PushGraspEnv(
+        robot=robot,
+        object_set=spec.object_set,
+        scene="random",
+        num_objects=spec.num_objects,
+        mesh_dir=spec.mesh_dir,
+        resolution=resolution,
+        num_rotations=num_rotations,
+        max_actions=spec.max_actions,
+        heightmap_source=heightmap,
+    )
+
+
+def run_trial(
+    env: Any,
+    policy: Policy,
+    trial: TrialSpec,
+    frames: list[Image.Image] | None = None,
+    qmap_dir: Path | None = None,
+) -> EpisodeStats:
+    """Run one trial from ``env.reset(seed=trial.seed, options=trial.reset_options)``.
+
+    ``frames`` collects a picture per action (and the final heightmap); ``qmap_dir`` gets one Q-map PNG
+    per decision when the policy has ``q_maps``.
+    """
+    options = {k: list(v) if isinstance(v, list | tuple) else v for k, v in trial.reset_options.items()}
+    obs, info = env.reset(seed=trial.seed, options=options)
+    rng = np.random.default_rng(trial.policy_seed)
+    stats = EpisodeStats(scene=trial.scene, objects=int(info["objects_left"]))
+    resolution = env.workspace.resolution
+    done = stats.objects == 0
+    terminated = done
+    wall = 0.0
+    q_maps_of = getattr(policy, "q_maps", None) if qmap_dir is not None else None
+    for step in range(env.max_actions):  # bounded: the env truncates at max_actions too
+        if done:
+            break
+        start = time.perf_counter()
+        action = policy.act(obs, rng)
+        wall += time.perf_counter() - start
+        if q_maps_of is not None:
+            save_qmap_picture(
+                qmap_dir / f"step-{step:02d}.png", obs["color"], q_maps_of(obs), action, resolution
+            )
+        if frames is not None:
+            frames.append(
+                draw_action(
+                    obs["color"],
+                    action.primitive,
+                    action.rotation,
+                    action.row,
+                    action.col,
+                    resolution,
+                    env.num_rotations,
+                )
+            )
+        start = time.perf_counter()
+        obs, _reward, terminated, truncated, info = env.step(action.as_array())
+        wall += time.perf_counter() - start
+        stats.actions += 1
+        if action.primitive == 1:
+            stats.grasp_attempts += 1
+            stats.grasp_successes += int(bool(info["grasp_success"]))
+        else:
+            stats.pushes += 1
+        stats.sim_faults += int(info["sim_fault"] is not None)
+        stats.sim_seconds += float(info["sim_seconds"])
+        done = terminated or truncated
+    if frames is not None:
+        color = obs["color"]
+        frames.append(Image.fromarray(color).resize((color.shape[1] * 2, color.shape[0] * 2), Image.NEAREST))
+    stats.cleared = bool(terminated)
+    stats.wall_seconds = wall
+    return stats
+
+
+def _safe(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", name)
+
+
+@dataclass(frozen=True)
+class _Setup:
+    """What the run needs besides the plan: the policy and the simulator settings it fixes."""
+
+    policy: Policy
+    robot: str
+    resolution: float
+    num_rotations: int
+    heightmap: str
+
+
+def _setup(config: EvaluationConfig, policy: Policy | None) -> _Setup:
+    """The policy and the simulator settings: the user's, else the checkpoint's training run's, else defaults."""
+    from pushgrasp.agents import make_policy
+
+    if policy is None and config.checkpoint is not None:
+        if config.torch_threads is not None:
+            import torch
+
+            torch.set_num_threads(config.torch_threads)
+        policy = load_policy(config.checkpoint, device=config.device)
+    defaults = dict(getattr(policy, "env_defaults", None) or {})
+    robot = config.robot or defaults.get("robot") or "floating"
+    heightmap = config.heightmap or defaults.get("heightmap") or "ortho"
+    shape = getattr(policy, "heightmap_shape", None)
+    if shape is not None:
+        own = defaults.get("resolution") or resolution_for_shape(shape)
+        resolution = config.resolution or own
+        if Workspace(resolution=resolution).shape != tuple(shape):
+            raise ValueError(
+                f"resolution {resolution} gives {Workspace(resolution=resolution).shape} heightmaps, "
+                f"the checkpoint's agent takes {tuple(shape)} (resolution {own:g})"
+            )
+    else:
+        resolution = config.resolution or 0.002
+    num_rotations = int(getattr(policy, "num_rotations", 16))
+    if policy is None:
+        policy = make_policy(config.agent, resolution=resolution, num_rotations=num_rotations)
+    return _Setup(policy, robot, resolution, num_rotations, heightmap)
+
+
+def check_config(config: EvaluationConfig, policy_given: bool = False) -> None:
+    """``ValueError`` for a bad agent, robot, resolution or heightmap choice."""
+    from pushgrasp.sim.robots import ROBOTS
+    from pushgrasp.sim.workcell import HEIGHTMAP_SOURCES
+
+    if not policy_given and (config.agent is None) == (config.checkpoint is None):
+        raise ValueError("give exactly one of agent (heuristic | random) and checkpoint")
+    if config.agent is not None and config.agent not in AGENTS:
+        raise ValueError(f"unknown agent {config.agent!r}; expected one of {AGENTS}")
+    if config.robot is not None and config.robot not in ROBOTS:
+        raise ValueError(f"unknown robot {config.robot!r}; expected one of {sorted(ROBOTS)}")
+    if config.torch_threads is not None and (
+        isinstance(config.torch_threads, bool) or config.torch_threads < 1
+    ):
+        raise ValueError(f"torch_threads must be an integer >= 1, got {config.torch_threads!r}")
+    if config.resolution is not None and not config.resolution > 0:
+        raise ValueError(f"resolution must be > 0 metres, got {config.resolution}")
+    if config.heightmap is not None and config.heightmap not in HEIGHTMAP_SOURCES:
+        raise ValueError(f"heightmap must be one of {HEIGHTMAP_SOURCES}, got {config.heightmap!r}")
+
+
+def evaluate(config: EvaluationConfig, policy: Policy | None = None) -> dict[str, Any]:
+    """Run every trial of ``config.protocol`` and return the result document.
+
+    ``policy``, if given, is used instead of ``config.agent`` / ``config.checkpoint`` (which then only label
+    the result).
+    """
+    check_config(config, policy_given=policy is not None)
+    plan = make_plan(config.settings())  # every protocol setting is checked before a simulator starts
+    setup = _setup(config, policy)
+    policy = setup.policy
+    agent_name = config.agent or getattr(policy, "name", "policy")
+    pictures = Path(config.save_pictures) if config.save_pictures else None
+    env = make_env(plan, setup.robot, setup.resolution, setup.num_rotations, setup.heightmap)
+    trials: list[EpisodeStats] = []
+    pictured: set[str] = set()
+    bar = tqdm(
+        plan.trials,
+        desc=f"{plan.protocol} ({agent_name})",
+        unit="trial",
+        file=sys.stderr,
+        disable=not config.progress,
+        leave=False,
+    )
+    try:
+        for trial in bar:
+            frames = None
+            qmap_dir = None
+            if pictures is not None and trial.group not in pictured:
+                frames = []
+                if trial.index == plan.trials[0].index and hasattr(policy, "q_maps"):
+                    qmap_dir = pictures / f"trial-{trial.index:03d}-qmaps"
+            stats = run_trial(env, policy, trial, frames=frames, qmap_dir=qmap_dir)
+            if frames:
+                episode_gif(frames, pictures / f"trial-{trial.index:03d}-{_safe(trial.group)}.gif")
+                pictured.add(trial.group)
+            trials.append(stats)
+            if stats.sim_faults:  # not a result key: said here so a broken simulator does not pass unseen
+                tqdm.write(
+                    f"pushgrasp evaluate: trial {trial.index} ({trial.scene}): {stats.sim_faults} simulator "
+                    "fault(s), each undone and counted as a failed action",
+                    file=sys.stderr,
+                )
+            bar.set_postfix(completion=f"{completion(trials):.0f}%", gs=f"{grasp_success(trials):.0f}%")
+    finally:
+        bar.close()
+        env.close()
+    return build_result(plan.protocol, agent_name, config.checkpoint, config.seed, trials, plan.groups)

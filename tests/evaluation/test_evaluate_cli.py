@@ -1,0 +1,225 @@
+"""``pushgrasp evaluate`` and ``pushgrasp plot`` as a user runs them, and checkpoint loading."""
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pushgrasp.evaluation.report import RESULT_KEYS, TRIAL_KEYS, validate_result
+
+SHARED = Path(__file__).resolve().parents[2].parent / "shared"
+CASES = SHARED / "reference" / "vpg" / "test-cases"
+BLOCKS = SHARED / "reference" / "vpg" / "blocks"
+TINY_TRAINING = [
+    "env.num_objects=2",
+    "env.resolution=0.008",
+    "env.max_actions=3",
+    "network.rotations=4",
+    "replay.capacity=64",
+    "training.learning_starts=2",
+    "training.checkpoint_every=4",
+    "training.eval_every=0",
+    "training.torch_threads=1",
+]
+
+
+def pushgrasp(*args, check=True):
+    result = subprocess.run(
+        [sys.executable, "-m", "pushgrasp", *map(str, args)], capture_output=True, text=True, timeout=300
+    )
+    if check:
+        assert result.returncode == 0, result.stderr[-3000:]
+    return result
+
+
+def test_evaluate_clutter_writes_the_json_table_and_gif(tmp_path):
+    out, pictures = tmp_path / "r.json", tmp_path / "pictures"
+    result = pushgrasp(
+        "evaluate",
+        "--agent",
+        "heuristic",
+        "--protocol",
+        "clutter",
+        "--trials",
+        "2",
+        "--objects",
+        "3",
+        "--resolution",
+        "0.004",
+        "--out",
+        out,
+        "--save-pictures",
+        pictures,
+    )
+    document = validate_result(json.loads(out.read_text()))
+    assert list(document) == list(RESULT_KEYS)
+    assert document["protocol"] == "clutter" and document["agent"] == "heuristic"
+    assert document["checkpoint"] is None and document["seed"] == 0
+    assert len(document["trials"]) == 2
+    assert all(list(t) == list(TRIAL_KEYS) and t["objects"] == 3 for t in document["trials"])
+    assert all(t["sim_seconds"] > 0 and t["wall_seconds"] > 0 for t in document["trials"])
+    assert 0 <= document["completion"]["value"] <= 100
+    assert "Table 4" in result.stdout and "| heuristic | clutter-3 | 2 |" in result.stdout
+    assert "trial" in result.stderr  # the progress bar
+    assert [p.name for p in pictures.iterdir()] == ["trial-000-clutter-3.gif"]
+
+
+def test_evaluate_cases_on_two_copied_case_files(tmp_path):
+    cases = tmp_path / "cases"
+    cases.mkdir()
+    for name in ("test-10-obj-00.txt", "test-10-obj-03.txt"):
+        shutil.copy(CASES / name, cases / name)
+    out = tmp_path / "cases.json"
+    result = pushgrasp(
+        "evaluate",
+        "--agent",
+        "random",
+        "--protocol",
+        "cases",
+        "--cases",
+        cases,
+        "--mesh-dir",
+        BLOCKS,
+        "--trials",
+        "1",
+        "--max-actions",
+        "4",
+        "--resolution",
+        "0.004",
+        "--no-progress",
+        "--out",
+        out,
+    )
+    document = json.loads(out.read_text())
+    assert [t["scene"] for t in document["trials"]] == ["test-10-obj-00", "test-10-obj-03"]
+    assert all(t["actions"] <= 4 for t in document["trials"])
+    assert list(document["completion"]["by_group"]) == ["test-10-obj-00", "test-10-obj-03"]
+    assert "**all cases**" in result.stdout
+    assert result.stderr.count("trial/s") == 0  # --no-progress
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--agent", "heuristic", "--protocol", "single", "--objects", "3"], "exactly 1 object"),
+        (["--agent", "heuristic", "--protocol", "cases", "--cases", "/no/such/dir"], "does not exist"),
+        (["--agent", "heuristic", "--protocol", "clutter", "--robot", "r2d2"], "unknown robot"),
+        (["--checkpoint", "/no/such/run", "--protocol", "clutter"], "does not exist"),
+    ],
+)
+def test_evaluate_rejects_bad_arguments_at_once(args, message):
+    result = pushgrasp("evaluate", *args, "--no-progress", check=False)
+    assert result.returncode != 0 and message in result.stderr
+
+
+def test_plot_command(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    lines = ["iteration,episode,primitive,grasp_success,reward"]
+    lines += [f"{i},{i // 5},{'grasp' if i % 3 else 'push'},{int(i % 3 == 1)},{i / 100}" for i in range(300)]
+    (run / "log.csv").write_text("\n".join(lines) + "\n")
+    out = tmp_path / "plots"
+    result = pushgrasp("plot", run, "--out", out, "--window", "20")
+    for name in ("grasp_success.png", "reward.png", "table5.md"):
+        assert (out / name).stat().st_size > 0 and str(out / name) in result.stdout
+    missing = pushgrasp("plot", "--out", out, check=False)
+    assert missing.returncode != 0 and "at least one RUN_DIR" in missing.stderr
+
+
+@pytest.fixture(scope="module")
+def trained_run(tmp_path_factory):
+    """A 4-iteration training run of the real trainer: 56² heightmaps, 4 rotations."""
+    run = tmp_path_factory.mktemp("train") / "run"
+    pushgrasp(
+        "train",
+        "--run-dir",
+        run,
+        "--iterations",
+        "4",
+        "--no-progress",
+        "--preset",
+        "fast",
+        "--seed",
+        "1",
+        "--set",
+        *TINY_TRAINING,
+    )
+    return run
+
+
+def test_evaluate_a_checkpoint_greedily_with_q_map_pictures(trained_run, tmp_path):
+    out, pictures = tmp_path / "ckpt.json", tmp_path / "pictures"
+    result = pushgrasp(
+        "evaluate",
+        "--checkpoint",
+        trained_run,
+        "--protocol",
+        "single",
+        "--trials",
+        "3",
+        "--save-pictures",
+        pictures,
+        "--no-progress",
+        "--torch-threads",
+        "1",
+        "--out",
+        out,
+    )
+    document = json.loads(out.read_text())
+    assert document["agent"] == "medqn" and document["checkpoint"] == str(trained_run)
+    assert [t["scene"].split("/")[0] for t in document["trials"]] == ["cube", "cylinder", "other"]
+    assert "Table 2" in result.stdout
+    qmaps = sorted((pictures / "trial-000-qmaps").glob("step-*.png"))
+    assert len(qmaps) == document["trials"][0]["actions"] >= 1
+    assert sorted(p.name for p in pictures.glob("*.gif")) == [
+        "trial-000-cube.gif",
+        "trial-001-cylinder.gif",
+        "trial-002-other.gif",
+    ]
+
+
+def test_the_trainers_log_reads_as_a_training_log(trained_run):
+    from pushgrasp.evaluation.plots import read_training_log
+
+    log = read_training_log(trained_run)
+    assert log.path.name == "log.csv" and log.label == "run"
+    np.testing.assert_array_equal(log.iteration, [0, 1, 2, 3])
+    assert set(log.primitive) <= {0, 1} and np.isfinite(log.reward).all()
+    assert np.isfinite(log.grasp_success).all() and log.episode is not None
+
+
+def test_load_policy_from_a_checkpoint_dir_and_a_state_file(trained_run, tmp_path):
+    import torch
+
+    from pushgrasp.evaluation.evaluate import load_policy
+    from pushgrasp.training.checkpoint import list_checkpoints
+
+    torch.set_num_threads(1)
+    (_, newest), *_ = list_checkpoints(trained_run / "checkpoints")
+    from_run = load_policy(trained_run)
+    from_dir = load_policy(newest)
+    assert from_run.heightmap_shape == (56, 56) and from_run.num_rotations == 4
+    assert from_run.env_defaults["resolution"] == pytest.approx(0.008)
+    state = torch.load(newest / "agent.pt", weights_only=True)["agent"]
+    torch.save(state, tmp_path / "agent.pt")
+    from_file = load_policy(tmp_path / "agent.pt")
+    rng = np.random.default_rng(0)
+    obs = {"color": np.full((56, 56, 3), 90, np.uint8), "depth": np.zeros((56, 56), np.float32)}
+    obs["depth"][20:30, 20:30] = 0.05
+    actions = {p.act(obs, rng) for p in (from_run, from_dir, from_file)}
+    assert len(actions) == 1  # the same weights act the same, greedily
+    q = from_file.q_maps(obs)
+    assert q.shape == (2, 4, 56, 56)
+    from pushgrasp.evaluation.evaluate import EvaluationConfig, evaluate
+
+    with pytest.raises(ValueError, match=r"agent takes \(56, 56\)"):
+        evaluate(EvaluationConfig("clutter", checkpoint=str(trained_run), resolution=0.004, progress=False))
+    (tmp_path / "junk.pt").write_bytes(b"not a torch file")
+    with pytest.raises(ValueError, match="cannot read an agent state"):
+        load_policy(tmp_path / "junk.pt")
+    with pytest.raises(ValueError, match="no usable checkpoint"):
+        load_policy(tmp_path)

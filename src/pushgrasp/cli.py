@@ -60,6 +60,15 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--gui", action="store_true", help="open PyBullet's window")
     run.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     run.set_defaults(handler=cmd_run)
+
+    from pushgrasp.training.cli import add_train_parser
+
+    add_train_parser(sub)
+
+    from pushgrasp.evaluation.cli import add_evaluate_parser, add_plot_parser
+
+    add_evaluate_parser(sub)
+    add_plot_parser(sub)
     return parser
 
 

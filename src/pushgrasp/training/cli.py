@@ -1,0 +1,147 @@
+"""``pushgrasp train``: train an agent from a preset plus overrides, with checkpoints and exact resume.
+
+    pushgrasp train --preset fast --agent medqn --iterations 1000 --run-dir runs/fast --seed 1 \\
+        --set agent.lr=3e-4 env.num_objects=5        # or the same overrides as positionals
+    pushgrasp train --run-dir runs/fast --resume --iterations 2000   # continue (config from the run)
+    pushgrasp train --preset cpu --list-keys         # every key, its type, value and meaning
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+__all__ = ["add_train_parser", "cmd_train"]
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer seed >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer seed >= 0, got {text!r}")
+    return value
+
+
+def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register ``train`` on the ``pushgrasp`` command's subparsers; returns its parser."""
+    # Nothing heavy is imported here: building the parser must not slow down the other subcommands.
+    train = subparsers.add_parser(
+        "train",
+        help="train a learning agent (ME-DQN and its ablations) in the simulator",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    train.add_argument(
+        "--preset",
+        help="starting config: paper, cpu, fast, or a config .json file (default fast; on --resume the run's own)",
+    )
+    train.add_argument(
+        "--agent",
+        help="agent variant: medqn (default), medqn-noattention, medqn-noadvantage, dqn, medqn-auto",
+    )
+    train.add_argument(
+        "--iterations", type=_positive_int, help="total iterations (environment steps) to reach"
+    )
+    train.add_argument(
+        "--run-dir", type=Path, help="directory for config.json, log.csv, tensorboard/, checkpoints/"
+    )
+    train.add_argument(
+        "--resume", action="store_true", help="continue the run in --run-dir from its newest checkpoint"
+    )
+    train.add_argument("--seed", type=_seed, help="training.seed")
+    train.add_argument(
+        "--set",
+        dest="overrides",
+        nargs="+",
+        action="extend",
+        default=[],
+        metavar="KEY=VALUE",
+        help="config overrides, e.g. agent.lr=3e-4 env.num_objects=5 (see --list-keys)",
+    )
+    train.add_argument("positional_overrides", nargs="*", metavar="KEY=VALUE", help="more overrides")
+    train.add_argument("--list-keys", action="store_true", help="print every config key and exit")
+    train.add_argument(
+        "--print-config", action="store_true", help="print the resolved config as JSON and exit"
+    )
+    train.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    train.set_defaults(handler=cmd_train)
+    return train
+
+
+def _fail(message: str) -> int:
+    print(f"pushgrasp train: error: {message}", file=sys.stderr)
+    return 2
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    """Build the config, then train (or list keys / print the config)."""
+    from pushgrasp.training.config import ConfigError, config_to_dict, describe_keys, load_config, make_config
+
+    overrides = list(args.overrides) + list(args.positional_overrides)
+    saved = None
+    if args.resume:
+        if args.run_dir is None:
+            return _fail("--resume needs --run-dir")
+        if (args.run_dir / "config.json").exists():
+            try:
+                saved = load_config(args.run_dir / "config.json")
+            except ConfigError as error:
+                return _fail(str(error))
+    try:
+        if saved is not None and args.preset is None:
+            # The run's own config; the command line may only say where to stop (checked again in train()).
+            config = make_config(
+                str(args.run_dir / "config.json"),
+                agent=args.agent,
+                overrides=overrides,
+                iterations=args.iterations,
+                seed=args.seed,
+            )
+        else:
+            config = make_config(
+                args.preset or "fast",
+                agent=args.agent,
+                overrides=overrides,
+                iterations=args.iterations,
+                seed=args.seed,
+            )
+        config.check_names()
+    except ValueError as error:  # ConfigError included
+        return _fail(str(error))
+    if args.list_keys:
+        print(describe_keys(config))
+        return 0
+    if args.print_config:
+        print(json.dumps(config_to_dict(config), indent=2))
+        return 0
+    if args.run_dir is None:
+        return _fail("--run-dir is required to train")
+
+    from pushgrasp.replay import InsufficientDiskSpaceError
+    from pushgrasp.training.loop import ResumeError, RunLockedError, train
+
+    try:
+        result = train(config, args.run_dir, resume=args.resume, progress=not args.no_progress)
+    except (FileExistsError, RunLockedError, ResumeError, InsufficientDiskSpaceError) as error:
+        return _fail(str(error))
+    print(
+        f"trained {result.iterations} iterations ({result.episodes} episodes) in {result.run_dir}"
+        + (f", resumed from {result.resumed_from}" if result.resumed_from is not None else "")
+        + f"; {result.mean_seconds_per_iteration:.3f} s per iteration; last checkpoint "
+        + (str(result.last_checkpoint) if result.last_checkpoint else "none")
+    )
+    return 0

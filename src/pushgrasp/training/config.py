@@ -1,0 +1,640 @@
+"""The training configuration: nested, typed, frozen dataclasses; presets; ``section.key=value`` overrides.
+
+``TrainConfig`` has five sections — ``env`` (:class:`EnvConfig`), ``network``
+(:class:`~pushgrasp.models.QNetworkConfig`), ``agent`` (:class:`~pushgrasp.agents.medqn.MEDQNConfig`,
+whose own ``network`` field is kept equal to the ``network`` section and not listed as a key), ``replay``
+(:class:`ReplayConfig`) and ``training`` (:class:`TrainingConfig`) — plus the agent variant's name.
+Every field has a docstring; :func:`describe_keys` lists them (``pushgrasp train --list-keys``).
+
+A config is built as: preset (:data:`PRESETS`) → agent variant (:func:`with_agent_variant`, which sets
+what the ablation fixes: attention, dueling, η, double) → overrides (:func:`apply_overrides`), and is saved
+as ``config.json`` in the run directory (:func:`config_to_dict` / :func:`config_from_dict` round-trip).
+"""
+
+from __future__ import annotations
+
+import ast
+import difflib
+import inspect
+import json
+import textwrap
+import types
+import typing
+from dataclasses import dataclass, field, fields, is_dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from pushgrasp.agents.medqn import MEDQN_VARIANTS, MEDQNConfig, MEDQNVariant, medqn_config
+from pushgrasp.models.qnetwork import QNetworkConfig
+from pushgrasp.sim.workspace import Workspace
+
+__all__ = [
+    "CONFIG_FORMAT",
+    "PRESETS",
+    "SECTIONS",
+    "ConfigError",
+    "EnvConfig",
+    "ReplayConfig",
+    "TrainConfig",
+    "TrainingConfig",
+    "apply_overrides",
+    "config_from_dict",
+    "config_to_dict",
+    "describe_keys",
+    "export_presets",
+    "load_config",
+    "make_config",
+    "parse_override",
+    "preset",
+    "save_config",
+    "valid_keys",
+    "with_agent_variant",
+]
+
+CONFIG_FORMAT = "pushgrasp.train-config/1"
+DEVICES = ("cpu", "cuda", "auto")
+
+
+class ConfigError(ValueError):
+    """A bad preset name, override key or value; the message lists what would be valid."""
+
+
+def _check_int(name: str, value: Any, low: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """The simulated work cell the agent trains in (``pushgrasp.sim.env.PushGraspEnv`` arguments)."""
+
+    robot: str = "floating"
+    """Robot by name (``floating`` gripper, fast; or ``ur5``)."""
+    object_set: str = "blocks"
+    """Object set by name (``blocks``: VPG's toy blocks)."""
+    scene: str = "random"
+    """Scene kind: ``random`` clutter of mixed shapes (``same``: one shape; ``different``)."""
+    num_objects: int = 10
+    """Objects dropped per scene (paper: 10)."""
+    resolution: float = 0.002
+    """Heightmap cell in metres: 0.002 → 224×224 (paper), 0.004 → 112×112."""
+    max_actions: int = 10
+    """Actions before a training episode is cut off (truncated, still bootstrapped). The paper performs
+    "a maximum of 10 operations in each scenario" in training; VPG instead resets only when the table is
+    clear (or nothing changes for a while). Here an episode ends when the table is clear (terminated) or
+    after ``max_actions`` actions, whichever comes first."""
+    reward: str = "paper"
+    """Reward function by name (``paper``: Eq. 7 + 8; ``paper-multi``: −2 per step; ``paper-sparse``; ``vpg``)."""
+    heightmap_source: str = "ortho"
+    """``ortho``: one orthographic render (fast); ``camera``: the simulated RGB-D camera."""
+    fresh_sim_per_episode: bool = True
+    """Build a new simulator for every episode. PyBullet carries state across scene resets (measured: the
+    same seed lays out a different scene depending on the episodes before it), so only a fresh build makes
+    an episode a function of its seed — which exact resume needs. Costs ≈ 0.3 s per episode."""
+
+    def __post_init__(self) -> None:
+        _check_int("env.num_objects", self.num_objects, 1)
+        if self.num_objects > 30:
+            raise ValueError(f"env.num_objects must be in 1..30, got {self.num_objects}")
+        _check_int("env.max_actions", self.max_actions, 1)
+        if not (isinstance(self.resolution, int | float) and 0 < self.resolution <= 0.05):
+            raise ValueError(f"env.resolution must be in (0, 0.05] metres, got {self.resolution!r}")
+
+    @property
+    def heightmap_shape(self) -> tuple[int, int]:
+        """(H, W) of the heightmaps at this resolution."""
+        return Workspace(resolution=self.resolution).shape
+
+
+@dataclass(frozen=True)
+class ReplayConfig:
+    """Prioritized experience replay (ME-DQN Eq. 5–6) on memory-mapped files."""
+
+    capacity: int = 580_000
+    """Transitions kept (paper: 580,000). Disk: ≈ 250 kB per transition at 224², 63 kB at 112² (sparse
+    files, reserved up front)."""
+    mode: str = "proportional"
+    """``proportional`` (p = |δ| + ε) or ``rank`` (p = 1/rank)."""
+    alpha: float = 0.6
+    """Priority exponent α (0: uniform sampling)."""
+    beta0: float = 0.4
+    """Initial importance-sampling exponent β, annealed linearly to 1."""
+    beta_steps: int = 100_000
+    """Batches sampled over which β reaches 1."""
+    eps: float = 1e-6
+    """ε added to |δ| so no transition gets zero priority."""
+    depth_dtype: str = "uint16"
+    """Stored depth: ``uint16`` (0.1 mm units) or ``float16`` (metres)."""
+    directory: str | None = None
+    """Where the live replay files go; ``None``: ``RUN_DIR/replay``. Checkpoints copy them."""
+
+    def __post_init__(self) -> None:
+        _check_int("replay.capacity", self.capacity, 1)
+        _check_int("replay.beta_steps", self.beta_steps, 0)
+        if self.mode not in ("proportional", "rank"):
+            raise ValueError(f"replay.mode must be 'proportional' or 'rank', got {self.mode!r}")
+        if self.depth_dtype not in ("uint16", "float16"):
+            raise ValueError(f"replay.depth_dtype must be 'uint16' or 'float16', got {self.depth_dtype!r}")
+
+
+@dataclass(frozen=True)
+class TrainingConfig:
+    """The loop: how long, when learning starts, checkpoints, evaluation, device, logging."""
+
+    iterations: int = 10_000
+    """Total iterations (one iteration = one environment step, plus gradient steps once learning started);
+    a resumed run continues up to this count. Paper: "10,000 epochs" (Sec. 4), curves over 4,000."""
+    seed: int = 0
+    """Seeds everything: network initialisation, scenes, exploration, replay sampling."""
+    learning_starts: int = 5000
+    """Transitions in the replay before the first gradient step (paper: 5,000)."""
+    gradient_steps: int = 1
+    """Gradient steps per iteration once learning has started, each on a batch of ``agent.batch_size``."""
+    train_on_current: bool = False
+    """Before those, one gradient step on the just-executed transition (VPG; set by the ``vpg`` variants),
+    also from ``learning_starts`` on."""
+    checkpoint_every: int = 100
+    """Iterations between checkpoints (a killed run loses at most this many); 0: only at the end."""
+    keep_checkpoints: int = 3
+    """Newest checkpoints kept."""
+    eval_every: int = 0
+    """Iterations between evaluation hooks (default: greedy episodes on fixed seeds); 0: none."""
+    eval_episodes: int = 2
+    """Episodes per default evaluation."""
+    eval_seed: int = 1_000_000
+    """Seed of the default evaluation's scenes (the same scenes every time)."""
+    eval_max_actions: int = 30
+    """Action budget of an evaluation episode (the paper's test trials: 30)."""
+    device: str = "cpu"
+    """``cpu``, ``cuda`` or ``auto`` (CUDA if available)."""
+    torch_threads: int | None = None
+    """``torch.set_num_threads`` for the run; ``None`` leaves torch's default."""
+    deterministic: bool = True
+    """``torch.use_deterministic_algorithms(True)`` (CUDA needs ``CUBLAS_WORKSPACE_CONFIG=:4096:8``)."""
+    tensorboard: bool = True
+    """Write TensorBoard scalars to ``RUN_DIR/tensorboard``."""
+
+    def __post_init__(self) -> None:
+        _check_int("training.iterations", self.iterations, 1)
+        _check_int("training.seed", self.seed, 0)
+        for name in ("learning_starts", "checkpoint_every", "eval_every", "eval_seed"):
+            _check_int(f"training.{name}", getattr(self, name), 0)
+        for name in ("gradient_steps", "keep_checkpoints", "eval_episodes", "eval_max_actions"):
+            _check_int(f"training.{name}", getattr(self, name), 1)
+        if self.device not in DEVICES:
+            raise ValueError(f"training.device must be one of {DEVICES}, got {self.device!r}")
+        if self.torch_threads is not None:
+            _check_int("training.torch_threads", self.torch_threads, 1)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything a training run is built from; saved as ``config.json`` in its run directory."""
+
+    preset: str = "custom"
+    """The preset this config started from (informational)."""
+    agent_name: str = "medqn"
+    """Agent variant (``pushgrasp.agents.medqn.MEDQN_VARIANTS``): medqn, medqn-noattention,
+    medqn-noadvantage, dqn, medqn-auto, vpg, vpg-depth, grasp-only. Set with ``--agent``, which also sets
+    what the variant fixes (:func:`with_agent_variant`)."""
+    env: EnvConfig = field(default_factory=EnvConfig)
+    network: QNetworkConfig = field(default_factory=QNetworkConfig)
+    agent: MEDQNConfig = field(default_factory=MEDQNConfig)
+    replay: ReplayConfig = field(default_factory=ReplayConfig)
+    training: TrainingConfig = field(default_factory=TrainingConfig)
+
+    def __post_init__(self) -> None:
+        if self.agent_name not in MEDQN_VARIANTS:
+            raise ValueError(f"agent_name must be one of {sorted(MEDQN_VARIANTS)}, got {self.agent_name!r}")
+        if self.agent.network != self.network:  # one source of truth: the network section
+            object.__setattr__(self, "agent", replace(self.agent, network=self.network))
+
+    @property
+    def heightmap_shape(self) -> tuple[int, int]:
+        return self.env.heightmap_shape
+
+    def check_names(self) -> None:
+        """Check the names that registries resolve (robot, object set, reward, scene, trunk) before any
+        work starts; raises ``ValueError`` listing the valid ones."""
+        from pushgrasp.models.trunks import TRUNKS
+        from pushgrasp.sim.objects import OBJECT_SETS
+        from pushgrasp.sim.rewards import REWARDS
+        from pushgrasp.sim.robots import ROBOTS
+        from pushgrasp.sim.workcell import HEIGHTMAP_SOURCES, SCENES
+
+        checks = [
+            ("env.robot", self.env.robot, ROBOTS),
+            ("env.object_set", self.env.object_set, OBJECT_SETS),
+            ("env.reward", self.env.reward, REWARDS),
+            ("env.scene", self.env.scene, [s for s in SCENES if s != "case"]),
+            ("env.heightmap_source", self.env.heightmap_source, HEIGHTMAP_SOURCES),
+            ("network.trunk", self.network.trunk, TRUNKS),
+        ]
+        for key, value, valid in checks:
+            if value not in valid:
+                raise ValueError(f"{key} must be one of {sorted(valid)}, got {value!r}")
+
+
+SECTIONS: dict[str, type] = {
+    "env": EnvConfig,
+    "network": QNetworkConfig,
+    "agent": MEDQNConfig,
+    "replay": ReplayConfig,
+    "training": TrainingConfig,
+}
+"""Section name → dataclass; keys are ``section.field`` (``agent.network`` is not a key: use ``network.*``)."""
+_TOP_LEVEL = ("preset", "agent_name")
+_HIDDEN = {("agent", "network")}
+
+# ------------------------------------------------------------------------------------------------ presets
+
+
+def _paper() -> TrainConfig:
+    network = QNetworkConfig(trunk="densenet121", rotations=16, zoom=2, precision="fp32")
+    return TrainConfig(
+        preset="paper",
+        env=EnvConfig(resolution=0.002),
+        network=network,
+        agent=MEDQNConfig(network=network, epsilon_decay_steps=8000),
+        replay=ReplayConfig(capacity=580_000, beta_steps=5_000),
+        training=TrainingConfig(
+            iterations=10_000, learning_starts=5000, checkpoint_every=500, device="auto", eval_every=0
+        ),
+    )
+
+
+def _cpu() -> TrainConfig:
+    network = QNetworkConfig(trunk="densenet121", precision="bf16", channels_last=True)
+    return TrainConfig(
+        preset="cpu",
+        env=EnvConfig(resolution=0.004),
+        network=network,
+        agent=MEDQNConfig(network=network, epsilon_decay_steps=3200),
+        replay=ReplayConfig(capacity=20_000, beta_steps=4000),
+        training=TrainingConfig(iterations=4000, learning_starts=200, checkpoint_every=100),
+    )
+
+
+def _fast() -> TrainConfig:
+    network = QNetworkConfig(trunk="fast", precision="bf16", channels_last=True)
+    return TrainConfig(
+        preset="fast",
+        env=EnvConfig(resolution=0.004),
+        network=network,
+        agent=MEDQNConfig(network=network, epsilon_decay_steps=800),
+        replay=ReplayConfig(capacity=20_000, beta_steps=1000),
+        training=TrainingConfig(
+            iterations=1000, learning_starts=100, checkpoint_every=100, eval_every=250, eval_episodes=2
+        ),
+    )
+
+
+PRESETS: dict[str, typing.Callable[[], TrainConfig]] = {"paper": _paper, "cpu": _cpu, "fast": _fast}
+"""Named starting points. ``paper``: DenseNet-121 at 224² (2 mm) zoomed ×2 onto a 640 canvas as VPG,
+fp32, 16 rotations, capacity 580,000, learning starts 5,000 — for a GPU. ``cpu``: DenseNet-121 at 112²
+(4 mm), bf16 + channels_last. ``fast``: the small residual trunk at 112², bf16 + channels_last. The CPU
+presets keep 20,000 transitions and start learning after 200 / 100. ε falls from 0.99 to 0.01 over the
+first 80 % of each preset's iterations (the paper: "gradually"). Exported copies: ``configs/*.json``
+(:func:`export_presets`)."""
+
+
+def preset(name: str) -> TrainConfig:
+    """The preset called ``name``, or the config in the JSON file ``name`` (a path ending in ``.json``)."""
+    if name.endswith(".json"):
+        return load_config(name)
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset {name!r}; expected one of {sorted(PRESETS)} or a .json file")
+    return PRESETS[name]()
+
+
+def with_agent_variant(config: TrainConfig, name: str) -> TrainConfig:
+    """``config`` with agent variant ``name``: every field the variant fixes (``MEDQNVariant``: network
+    attention, dueling, …; agent η, γ, optimizer, …; and for the loop ``env.reward``, ``replay.mode`` and
+    ``training.train_on_current``) comes from ``MEDQN_VARIANTS[name]``; everything else (trunk,
+    rotations, precision, ε decay steps, capacity, …) is kept."""
+    if name not in MEDQN_VARIANTS:
+        raise ConfigError(f"unknown agent {name!r}; expected one of {sorted(MEDQN_VARIANTS)}")
+    variant = MEDQN_VARIANTS[name]
+    fixed = {f.name for f in fields(MEDQNVariant)} | {"network"}
+    kept = {f.name: getattr(config.agent, f.name) for f in fields(MEDQNConfig) if f.name not in fixed}
+    agent = medqn_config(name, network=config.network, **kept)
+    return replace(
+        config,
+        agent_name=name,
+        network=agent.network,
+        agent=agent,
+        env=replace(config.env, reward=variant.reward),
+        replay=replace(config.replay, mode=variant.replay_mode),
+        training=replace(config.training, train_on_current=variant.train_on_current),
+    )
+
+
+# ------------------------------------------------------------------------------------- keys and their docs
+
+
+def _hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def valid_keys(section: str | None = None) -> list[str]:
+    """Every overridable key (``section.field``), or those of one section."""
+    names = [section] if section else list(SECTIONS)
+    keys = [] if section else list(_TOP_LEVEL)
+    for name in names:
+        keys += [f"{name}.{f.name}" for f in fields(SECTIONS[name]) if (name, f.name) not in _HIDDEN]
+    return keys
+
+
+def _field_docs(cls: type) -> dict[str, str]:
+    """Field docstrings (the string literal after each annotated field) read from the class's source."""
+    try:
+        tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    except (OSError, TypeError):
+        return {}
+    body = tree.body[0].body if tree.body and isinstance(tree.body[0], ast.ClassDef) else []
+    docs = {}
+    for node, after in zip(body, [*body[1:], None]):
+        if (
+            isinstance(node, ast.AnnAssign)
+            and isinstance(node.target, ast.Name)
+            and isinstance(after, ast.Expr)
+            and isinstance(after.value, ast.Constant)
+            and isinstance(after.value.value, str)
+        ):
+            docs[node.target.id] = " ".join(after.value.value.split())
+    return docs
+
+
+def _type_name(annotation: Any) -> str:
+    if annotation is type(None):
+        return "None"
+    if isinstance(annotation, type):
+        return annotation.__name__
+    return str(annotation).replace("typing.", "")
+
+
+def describe_keys(config: TrainConfig | None = None) -> str:
+    """A table of every key: type, current value (of ``config``, default the ``fast`` preset), docstring."""
+    config = config or preset("fast")
+    lines = []
+    top_docs = _field_docs(TrainConfig)
+    for key in _TOP_LEVEL:
+        lines.append(f"{key} (str) = {getattr(config, key)!r}\n    {top_docs.get(key, '')}")
+    for section, cls in SECTIONS.items():
+        docs, hints = _field_docs(cls), _hints(cls)
+        for f in fields(cls):
+            if (section, f.name) in _HIDDEN:
+                continue
+            value = getattr(getattr(config, section), f.name)
+            doc = docs.get(f.name, "")
+            lines.append(
+                f"{section}.{f.name} ({_type_name(hints[f.name])}) = {value!r}"
+                + (f"\n    {doc}" if doc else "")
+            )
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------------------------ value parsing
+
+_TRUE = {"true", "yes", "on", "1"}
+_FALSE = {"false", "no", "off", "0"}
+_NONE = {"none", "null"}
+
+
+def _convert(key: str, value: Any, annotation: Any) -> Any:
+    """``value`` (a command-line string, or a JSON value) as type ``annotation``; ``ConfigError`` if not."""
+    origin = typing.get_origin(annotation)
+    args = typing.get_args(annotation)
+    if origin in (typing.Union, types.UnionType):
+        if (value is None or (isinstance(value, str) and value.lower() in _NONE)) and type(None) in args:
+            return None
+        errors = []
+        for arg in args:
+            if arg is type(None):
+                continue
+            try:
+                return _convert(key, value, arg)
+            except ConfigError as error:
+                errors.append(str(error))
+        raise ConfigError(f"{key}: expected {_type_name(annotation)}, got {value!r}")
+    if annotation is Any:
+        return json.loads(value) if isinstance(value, str) and value[:1] in "[{" else value
+    if annotation is bool:
+        if isinstance(value, bool):
+            return value
+        if isinstance(value, str) and value.lower() in _TRUE | _FALSE:
+            return value.lower() in _TRUE
+        raise ConfigError(f"{key}: expected a bool (true/false), got {value!r}")
+    if annotation is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+        if isinstance(value, str):
+            try:
+                return int(value)
+            except ValueError:
+                pass
+        raise ConfigError(f"{key}: expected an int, got {value!r}")
+    if annotation is float:
+        if isinstance(value, int | float) and not isinstance(value, bool):
+            return float(value)
+        if isinstance(value, str):
+            try:
+                return float(value)
+            except ValueError:
+                pass
+        raise ConfigError(f"{key}: expected a float, got {value!r}")
+    if annotation is str:
+        if isinstance(value, str):
+            return value
+        raise ConfigError(f"{key}: expected a string, got {value!r}")
+    if origin in (tuple, list, dict):
+        if isinstance(value, str):
+            try:
+                value = json.loads(value)
+            except json.JSONDecodeError:
+                if origin is dict:
+                    raise ConfigError(f"{key}: expected a JSON object, got {value!r}") from None
+                value = [v for v in value.split(",") if v.strip()]  # "32,64,128" for a tuple
+        if origin is dict:
+            if not isinstance(value, dict):
+                raise ConfigError(f"{key}: expected a JSON object, got {value!r}")
+            # JSON has no tuples; the trunks are declared with them (e.g. the fast trunk's widths).
+            return {str(k): tuple(v) if isinstance(v, list) else v for k, v in value.items()}
+        if not isinstance(value, list | tuple):
+            raise ConfigError(f"{key}: expected a list, got {value!r}")
+        if origin is tuple and args and args[-1] is not Ellipsis:
+            if len(value) != len(args):
+                raise ConfigError(f"{key}: expected {len(args)} values, got {value!r}")
+            items = [_convert(key, v, a) for v, a in zip(value, args)]
+        else:
+            item_type = args[0] if args else Any
+            items = [_convert(key, v, item_type) for v in value]
+        return tuple(items) if origin is tuple else items
+    raise ConfigError(f"{key}: values of type {_type_name(annotation)} cannot be set from the command line")
+
+
+def _suggest(word: str, choices: list[str]) -> str:
+    close = difflib.get_close_matches(word, choices, n=3)
+    return f" (did you mean {', '.join(close)}?)" if close else ""
+
+
+def parse_override(text: str) -> tuple[str, str]:
+    """``"agent.lr=3e-4"`` → ``("agent.lr", "3e-4")``; ``ConfigError`` without an ``=``."""
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise ConfigError(f"override {text!r} must look like section.key=value, e.g. agent.lr=3e-4")
+    return key.strip(), value.strip()
+
+
+def _resolve(key: str) -> tuple[str | None, str, Any]:
+    """(section, field, annotation) of ``key``; ``ConfigError`` listing valid keys if it names none."""
+    if key in _TOP_LEVEL:
+        return None, key, str
+    section, dot, name = key.partition(".")
+    if not dot or section not in SECTIONS:
+        raise ConfigError(
+            f"unknown config key {key!r}{_suggest(key, valid_keys())}; keys are section.field with "
+            f"sections {list(SECTIONS)} (or {list(_TOP_LEVEL)}); valid keys: {', '.join(valid_keys())}"
+        )
+    cls = SECTIONS[section]
+    names = [f.name for f in fields(cls) if (section, f.name) not in _HIDDEN]
+    if name not in names:
+        hint = " (set the network section instead: network.*)" if (section, name) in _HIDDEN else ""
+        raise ConfigError(
+            f"unknown config key {key!r}{hint}{_suggest(name, names)}; valid {section} keys: "
+            + ", ".join(f"{section}.{n}" for n in names)
+        )
+    return section, name, _hints(cls)[name]
+
+
+def apply_overrides(config: TrainConfig, overrides: list[str] | dict[str, Any]) -> TrainConfig:
+    """``config`` with each ``key=value`` (or mapping entry) applied; validates every key and value first.
+
+    Raises :class:`ConfigError` for an unknown key or a value of the wrong type, and ``ValueError`` (from
+    the sections' checks) for a value out of range; nothing is applied then."""
+    pairs = list(overrides.items()) if isinstance(overrides, dict) else [parse_override(o) for o in overrides]
+    updates: dict[str | None, dict[str, Any]] = {}
+    for key, raw in pairs:
+        section, name, annotation = _resolve(key)
+        updates.setdefault(section, {})[name] = _convert(key, raw, annotation)
+    top = updates.pop(None, {})
+    if "agent_name" in top and top["agent_name"] != config.agent_name:
+        config = with_agent_variant(config, top.pop("agent_name"))
+    new_sections = {}
+    for section, values in updates.items():
+        try:
+            new_sections[section] = replace(getattr(config, section), **values)
+        except ValueError as error:
+            message = str(error)
+            raise ConfigError(message if message.startswith(section) else f"{section}: {message}") from error
+    network = new_sections.get("network", config.network)
+    agent = new_sections.get("agent", config.agent)
+    try:
+        new_sections["agent"] = replace(agent, network=network)  # re-checks agent fields against the network
+        return replace(config, **top, **new_sections)
+    except ValueError as error:
+        raise ConfigError(str(error)) from error
+
+
+def make_config(
+    preset_name: str = "fast",
+    agent: str | None = None,
+    overrides: list[str] | dict[str, Any] | None = None,
+    iterations: int | None = None,
+    seed: int | None = None,
+) -> TrainConfig:
+    """Preset → agent variant → overrides → ``--iterations`` / ``--seed``: what ``pushgrasp train`` builds."""
+    config = preset(preset_name)
+    if agent is not None:
+        config = with_agent_variant(config, agent)
+    config = apply_overrides(config, overrides or [])
+    extra = {}
+    if iterations is not None:
+        extra["training.iterations"] = iterations
+    if seed is not None:
+        extra["training.seed"] = seed
+    return apply_overrides(config, extra) if extra else config
+
+
+# ---------------------------------------------------------------------------------------- serialisation
+
+
+def _plain(value: Any) -> Any:
+    if is_dataclass(value):
+        return {f.name: _plain(getattr(value, f.name)) for f in fields(value)}
+    if isinstance(value, tuple | list):
+        return [_plain(v) for v in value]
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    return value
+
+
+def config_to_dict(config: TrainConfig) -> dict[str, Any]:
+    """JSON-able form with a ``format`` tag; ``agent`` omits its copy of ``network``."""
+    data = {"format": CONFIG_FORMAT, **_plain(config)}
+    data["agent"].pop("network", None)
+    return data
+
+
+def _section_from_dict(section: str, values: Any) -> Any:
+    if not isinstance(values, dict):
+        raise ConfigError(f"config section {section!r} must be an object, got {values!r}")
+    cls = SECTIONS[section]
+    hints = _hints(cls)
+    names = {f.name for f in fields(cls)} - {n for s, n in _HIDDEN if s == section}
+    unknown = sorted(set(values) - names)
+    if unknown:
+        raise ConfigError(f"unknown {section} keys {unknown}; valid: {sorted(names)}")
+    return {k: _convert(f"{section}.{k}", v, hints[k]) for k, v in values.items()}
+
+
+def config_from_dict(data: dict[str, Any]) -> TrainConfig:
+    """Inverse of :func:`config_to_dict`; missing keys take the dataclass defaults, unknown ones fail."""
+    data = dict(data)
+    fmt = data.pop("format", CONFIG_FORMAT)
+    if fmt != CONFIG_FORMAT:
+        raise ConfigError(f"config format {fmt!r}, expected {CONFIG_FORMAT!r}")
+    unknown = sorted(set(data) - set(SECTIONS) - set(_TOP_LEVEL))
+    if unknown:
+        raise ConfigError(f"unknown config entries {unknown}; expected {list(_TOP_LEVEL) + list(SECTIONS)}")
+    try:
+        sections = {s: _section_from_dict(s, data.get(s, {})) for s in SECTIONS}
+        network = QNetworkConfig(**sections.pop("network"))
+        return TrainConfig(
+            **{k: data[k] for k in _TOP_LEVEL if k in data},
+            env=EnvConfig(**sections["env"]),
+            network=network,
+            agent=MEDQNConfig(network=network, **sections["agent"]),
+            replay=ReplayConfig(**sections["replay"]),
+            training=TrainingConfig(**sections["training"]),
+        )
+    except (TypeError, ValueError) as error:
+        raise ConfigError(f"invalid config: {error}") from error
+
+
+def save_config(config: TrainConfig, path: str | Path) -> Path:
+    """Write ``config`` as JSON (atomically)."""
+    from pushgrasp.replay.storage import atomic_write_json
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(path, config_to_dict(config))
+    return path
+
+
+def export_presets(directory: str | Path) -> list[Path]:
+    """Write every preset as ``DIRECTORY/<name>.json`` (the repository's ``configs/`` holds these copies;
+    a test checks that they match the code)."""
+    return [save_config(make(), Path(directory) / f"{name}.json") for name, make in PRESETS.items()]
+
+
+def load_config(path: str | Path) -> TrainConfig:
+    """Read a config written by :func:`save_config` (or an exported preset)."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"config file {str(path)!r} does not exist") from None
+    except json.JSONDecodeError as error:
+        raise ConfigError(f"config file {str(path)!r} is not valid JSON: {error}") from error
+    return config_from_dict(data)

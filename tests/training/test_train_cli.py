@@ -1,0 +1,125 @@
+"""``pushgrasp train`` as a user runs it: a subprocess smoke run, and the command line's errors."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from pushgrasp.cli import main
+from pushgrasp.training.checkpoint import list_checkpoints, verify_checkpoint
+from pushgrasp.training.config import load_config
+from pushgrasp.training.logging import CSV_COLUMNS, read_csv_rows
+
+SMOKE = [
+    "env.num_objects=2",
+    "env.resolution=0.008",
+    "network.rotations=4",
+    "replay.capacity=40",
+    "training.learning_starts=10",
+    "training.checkpoint_every=15",
+    "training.eval_every=15",
+    "training.eval_episodes=1",
+    "training.eval_max_actions=2",
+    "training.torch_threads=1",
+]
+
+
+def test_smoke_run_writes_log_tensorboard_config_and_checkpoints(tmp_path):
+    run_dir = tmp_path / "run"
+    cmd = [sys.executable, "-m", "pushgrasp", "train", "--preset", "fast", "--iterations", "30"]
+    cmd += ["--run-dir", str(run_dir), "--seed", "2", "--set", *SMOKE[:5], "agent.lr=3e-4", *SMOKE[5:]]
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "trained 30 iterations" in result.stdout
+    assert "train fast/medqn" in result.stderr  # the progress bar goes to stderr
+
+    config = load_config(run_dir / "config.json")
+    assert config.preset == "fast" and config.training.iterations == 30 and config.training.seed == 2
+    assert config.agent.lr == 3e-4 and config.env.num_objects == 2 and config.network.rotations == 4
+
+    rows = read_csv_rows(run_dir / "log.csv")
+    assert len(rows) == 30 and list(rows[0]) == list(CSV_COLUMNS)
+    assert [int(r["iteration"]) for r in rows] == list(range(30))
+    learning = [r for r in rows if r["loss"]]
+    assert learning and int(learning[0]["iteration"]) == 9  # the 10th transition starts learning
+    assert all(r["primitive"] in ("push", "grasp") for r in rows)
+    assert all(float(r["seconds"]) > 0 and 0 <= float(r["epsilon"]) <= 1 for r in rows)
+    assert int(rows[-1]["gradient_steps"]) == 21
+
+    events = list((run_dir / "tensorboard").glob("events.out.tfevents.*"))
+    assert events
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    tags = EventAccumulator(str(run_dir / "tensorboard")).Reload().Tags()["scalars"]
+    assert {"train/reward", "train/loss", "train/epsilon", "train/seconds", "eval/completion"} <= set(tags)
+
+    assert [it for it, _ in list_checkpoints(run_dir / "checkpoints")] == [30, 15]
+    manifest = verify_checkpoint(run_dir / "checkpoints" / "ckpt-00000030").manifest
+    assert manifest["metadata"]["config"]["agent"]["lr"] == 3e-4
+    assert manifest["metadata"]["csv_rows"] == 30
+    assert {"agent.pt", "trainer.json", "replay/replay.json"} <= set(manifest["files"])
+
+    from pushgrasp.training.loop import load_agent
+
+    agent, saved = load_agent(run_dir / "checkpoints" / "ckpt-00000030")
+    assert saved == config and agent.num_updates == 21
+
+
+def test_vpg_variant_also_trains_on_the_current_transition(tmp_path):
+    run_dir = tmp_path / "vpg"
+    cmd = [
+        sys.executable,
+        "-m",
+        "pushgrasp",
+        "train",
+        "--preset",
+        "fast",
+        "--agent",
+        "vpg",
+        "--iterations",
+        "5",
+    ]
+    cmd += ["--run-dir", str(run_dir), "--no-progress", "--set", *SMOKE[:4], "training.learning_starts=3"]
+    cmd += ["training.eval_every=0", "training.torch_threads=1"]
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    config = load_config(run_dir / "config.json")
+    assert config.env.reward == "vpg" and config.replay.mode == "rank" and config.training.train_on_current
+    steps = [int(r["gradient_steps"]) for r in read_csv_rows(run_dir / "log.csv")]
+    assert steps == [0, 0, 2, 4, 6]  # the current transition + one replayed batch per iteration
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--set", "agent.lrr=1"], "did you mean lr"),
+        (["agent.lr=abc"], "agent.lr: expected a float, got 'abc'"),
+        (["--set", "env.num_objects=99"], "env.num_objects must be in 1..30"),
+        (["--agent", "ppo"], "unknown agent 'ppo'; expected one of"),
+        (["--preset", "gpu"], "unknown preset 'gpu'"),
+        (["--resume"], "--resume needs --run-dir"),
+        (["--set", "env.robot=panda"], "env.robot must be one of"),
+        ([], "--run-dir is required"),
+    ],
+)
+def test_command_line_errors(capsys, argv, message):
+    assert main(["train", *argv]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_list_keys_and_print_config(capsys):
+    assert main(["train", "--preset", "cpu", "--list-keys"]) == 0
+    out = capsys.readouterr().out
+    assert "network.trunk (str) = 'densenet121'" in out and "agent.lr (float)" in out
+    assert main(["train", "--preset", "paper", "--agent", "dqn", "--print-config", "agent.gamma=0.9"]) == 0
+    config = json.loads(capsys.readouterr().out)
+    assert config["agent_name"] == "dqn" and config["agent"]["eta"] == 0.0 and config["agent"]["gamma"] == 0.9
+    assert config["network"]["trunk"] == "densenet121" and config["replay"]["capacity"] == 580_000
+
+
+def test_run_subcommand_does_not_import_torch():
+    # Registering `train` must not slow down `pushgrasp run`.
+    code = "import sys, pushgrasp.cli as c; c.build_parser(); print('torch' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60).stdout
+    assert out.strip() == "False"

@@ -65,10 +65,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_train_parser(sub)
 
-    from pushgrasp.evaluation.cli import add_evaluate_parser, add_plot_parser
+    from pushgrasp.evaluation.cli import add_compare_parser, add_evaluate_parser, add_plot_parser
 
     add_evaluate_parser(sub)
     add_plot_parser(sub)
+    add_compare_parser(sub)
     return parser
 
 

@@ -35,7 +35,9 @@ def add_evaluate_parser(subparsers) -> argparse.ArgumentParser:
     who.add_argument(
         "--checkpoint", type=Path, help="checkpoint dir, run dir or agent .pt file (acts greedily)"
     )
-    who.add_argument("--agent", choices=["heuristic", "random"], help="a non-learning agent by name")
+    who.add_argument(
+        "--agent", help="a rule agent by name (heuristic, random); a learned one is evaluated by --checkpoint"
+    )
     parser.add_argument("--protocol", required=True, choices=PROTOCOL_CHOICES)
     parser.add_argument(
         "--trials",
@@ -85,6 +87,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from pushgrasp.evaluation.evaluate import EvaluationConfig, evaluate
     from pushgrasp.evaluation.report import markdown_table, write_json_atomic
 
+    _check_agent_arguments(args)
     config = EvaluationConfig(
         protocol=args.protocol,
         agent=args.agent,
@@ -115,6 +118,36 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.save_pictures is not None:
         print(f"pictures written to {args.save_pictures}")
     return 0
+
+
+def _check_agent_arguments(args: argparse.Namespace) -> None:
+    """``--agent`` must name a rule agent of the registry; ``--checkpoint`` must not be a rule agent's run."""
+    if args.agent is not None:
+        from pushgrasp.agents.registry import RULE, get_agent
+
+        try:
+            spec = get_agent(args.agent)
+        except ValueError as error:
+            raise SystemExit(f"pushgrasp evaluate: {error}") from error
+        if spec.kind != RULE:
+            raise SystemExit(
+                f"pushgrasp evaluate: agent {args.agent!r} learns; train it (pushgrasp train --agent "
+                f"{args.agent} --run-dir DIR) and evaluate that run with --checkpoint DIR"
+            )
+    elif args.checkpoint is not None and args.checkpoint.is_dir():
+        from pushgrasp.training.config import ConfigError
+        from pushgrasp.training.rule_loop import read_rule_run
+
+        for run_dir in (args.checkpoint, args.checkpoint.parent, args.checkpoint.parent.parent):
+            try:
+                rule = read_rule_run(run_dir)
+            except ConfigError:
+                rule = None
+            if rule is not None:
+                raise SystemExit(
+                    f"pushgrasp evaluate: {str(args.checkpoint)!r} is a run of the rule agent {rule.agent!r}, "
+                    f"which has no network; evaluate it with --agent {rule.agent}"
+                )
 
 
 def add_plot_parser(subparsers) -> argparse.ArgumentParser:
@@ -160,10 +193,113 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _seed_list(text: str) -> tuple[int, ...]:
+    try:
+        seeds = tuple(int(part) for part in text.split(",") if part.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated seeds like 1,2, got {text!r}") from None
+    if not seeds or any(seed < 0 for seed in seeds):
+        raise argparse.ArgumentTypeError(f"expected comma-separated seeds >= 0 like 1,2, got {text!r}")
+    return seeds
+
+
+def add_compare_parser(subparsers) -> argparse.ArgumentParser:
+    """Register ``pushgrasp compare``."""
+    parser = subparsers.add_parser(
+        "compare",
+        help="train several agents on the same budget and seeds, evaluate them on the same scenes, "
+        "tabulate (Tables 4 and 5) and plot",
+        description="For each agent and seed: train into OUT/runs/<agent>-s<seed> (reused when it has the "
+        "iterations, resumed when shorter), evaluate under one protocol and evaluation seed into "
+        "OUT/results/, then write OUT/compare.md, OUT/compare.json and OUT/plots/. Running it again reuses "
+        "everything; a killed compare continues where it stopped.",
+    )
+    parser.add_argument("--agents", help="comma-separated agent names, e.g. medqn,vpg,grasp-only,heuristic")
+    parser.add_argument("--iterations", type=_positive_int, help="training iterations of every run")
+    parser.add_argument(
+        "--seeds", type=_seed_list, default=(1,), help="comma-separated training seeds (default 1)"
+    )
+    parser.add_argument("--protocol", default="clutter", choices=PROTOCOL_CHOICES)
+    parser.add_argument("--out", type=Path, help="output directory")
+    parser.add_argument(
+        "--preset", default="fast", help="training preset (paper, cpu, fast) or a config .json"
+    )
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        nargs="+",
+        action="extend",
+        default=[],
+        metavar="KEY=VALUE",
+        help="training config overrides shared by every run (see pushgrasp train --list-keys)",
+    )
+    parser.add_argument("--trials", type=_positive_int, help="evaluation trials (cases: runs per case file)")
+    parser.add_argument(
+        "--objects", type=_positive_int, help="objects per evaluation scene (clutter, structure)"
+    )
+    parser.add_argument("--max-actions", type=_positive_int, help="actions per evaluation trial (default 30)")
+    parser.add_argument("--eval-seed", type=_seed, default=0, help="evaluation seed: the same scenes for all")
+    parser.add_argument("--cases", type=Path, metavar="DIR", help="cases: directory of VPG test-case files")
+    parser.add_argument("--mesh-dir", type=Path, help="cases: directory with the meshes the case files name")
+    parser.add_argument("--device", default="cpu", help="torch device of the learned agents' evaluation")
+    parser.add_argument(
+        "--window", type=_positive_int, default=200, help="rolling window in grasps (VPG: 200)"
+    )
+    parser.add_argument("--list-agents", action="store_true", help="print every agent by name and exit")
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bars")
+    parser.set_defaults(handler=cmd_compare)
+    return parser
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from pushgrasp.agents.registry import describe_agents, parse_agent_list
+
+    if args.list_agents:
+        print(describe_agents())
+        return 0
+    missing = [
+        flag
+        for flag, value in (("--agents", args.agents), ("--iterations", args.iterations), ("--out", args.out))
+        if value is None
+    ]
+    if missing:
+        raise SystemExit(f"pushgrasp compare: {', '.join(missing)} required")
+
+    from pushgrasp.evaluation.compare import CompareConfig, compare
+    from pushgrasp.training.loop import ResumeError, RunLockedError
+
+    try:
+        config = CompareConfig(
+            agents=parse_agent_list(args.agents),
+            iterations=args.iterations,
+            out=str(args.out),
+            seeds=tuple(args.seeds),
+            protocol=args.protocol,
+            preset=args.preset,
+            overrides=tuple(args.overrides),
+            trials=args.trials,
+            objects=args.objects,
+            max_actions=args.max_actions,
+            eval_seed=args.eval_seed,
+            cases_dir=None if args.cases is None else str(args.cases),
+            mesh_dir=None if args.mesh_dir is None else str(args.mesh_dir),
+            device=args.device,
+            window=args.window,
+            progress=not args.no_progress,
+        )
+        result = compare(config)
+    except (ValueError, RunLockedError, ResumeError, FileExistsError) as error:  # CompareError included
+        raise SystemExit(f"pushgrasp compare: {error}") from error
+    print(result.markdown)
+    print(f"\ntable written to {result.table_path}")
+    return 0
+
+
 if __name__ == "__main__":  # pragma: no cover - the package's main CLI registers these
     root = argparse.ArgumentParser(prog="pushgrasp")
     sub = root.add_subparsers(dest="command", required=True)
     add_evaluate_parser(sub)
     add_plot_parser(sub)
+    add_compare_parser(sub)
     namespace = root.parse_args()
     sys.exit(namespace.handler(namespace))

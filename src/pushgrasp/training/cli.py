@@ -4,6 +4,11 @@
         --set agent.lr=3e-4 env.num_objects=5        # or the same overrides as positionals
     pushgrasp train --run-dir runs/fast --resume --iterations 2000   # continue (config from the run)
     pushgrasp train --preset cpu --list-keys         # every key, its type, value and meaning
+    pushgrasp train --agent heuristic --iterations 1000 --run-dir runs/heuristic   # a rule agent's run
+
+``--agent`` takes any name of ``pushgrasp.agents.registry.AGENTS``: a learned variant trains with
+``pushgrasp.training.loop.train``; a rule agent (heuristic, random) runs the same episodes and writes the
+same log columns and checkpoints without learning (``pushgrasp.training.rule_loop``).
 """
 
 from __future__ import annotations
@@ -51,7 +56,9 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
     )
     train.add_argument(
         "--agent",
-        help="agent variant: medqn (default), medqn-noattention, medqn-noadvantage, dqn, medqn-auto",
+        help="agent by name (pushgrasp compare --list-agents): medqn (default), medqn-auto, "
+        "medqn-noattention, medqn-noadvantage, dqn, vpg, vpg-depth, grasp-only; or a rule agent that "
+        "runs without learning: heuristic, random",
     )
     train.add_argument(
         "--iterations", type=_positive_int, help="total iterations (environment steps) to reach"
@@ -92,6 +99,11 @@ def cmd_train(args: argparse.Namespace) -> int:
     from pushgrasp.training.config import ConfigError, config_to_dict, describe_keys, load_config, make_config
 
     overrides = list(args.overrides) + list(args.positional_overrides)
+    rule = _rule_agent(args)
+    if isinstance(rule, int):
+        return rule
+    if rule is not None:
+        return _cmd_train_rule(args, overrides, rule)
     saved = None
     if args.resume:
         if args.run_dir is None:
@@ -140,6 +152,80 @@ def cmd_train(args: argparse.Namespace) -> int:
         return _fail(str(error))
     print(
         f"trained {result.iterations} iterations ({result.episodes} episodes) in {result.run_dir}"
+        + (f", resumed from {result.resumed_from}" if result.resumed_from is not None else "")
+        + f"; {result.mean_seconds_per_iteration:.3f} s per iteration; last checkpoint "
+        + (str(result.last_checkpoint) if result.last_checkpoint else "none")
+    )
+    return 0
+
+
+def _rule_agent(args: argparse.Namespace) -> str | int | None:
+    """The rule agent this command runs (``--agent``, or the rule run being resumed), ``None`` for a learned
+    agent, or an exit status after an error."""
+    from pushgrasp.agents.registry import RULE, get_agent
+    from pushgrasp.training.config import ConfigError
+    from pushgrasp.training.rule_loop import read_rule_run
+
+    if args.agent is not None:
+        try:
+            spec = get_agent(args.agent)
+        except ValueError as error:
+            return _fail(str(error))
+    saved = None
+    if args.resume and args.run_dir is not None:
+        try:
+            saved = read_rule_run(args.run_dir)
+        except ConfigError as error:
+            return _fail(str(error))
+    if args.agent is None:
+        return None if saved is None else saved.agent
+    if saved is not None and saved.agent != args.agent:
+        return _fail(f"{str(args.run_dir)!r} holds a {saved.agent!r} run, not a {args.agent!r} run")
+    return args.agent if spec.kind == RULE else None
+
+
+def _cmd_train_rule(args: argparse.Namespace, overrides: list[str], agent: str) -> int:
+    """``pushgrasp train --agent heuristic|random``: the same config handling, the rule loop."""
+    from pushgrasp.training.config import apply_overrides, describe_keys, make_config
+    from pushgrasp.training.rule_loop import read_rule_run, rule_run_to_dict
+
+    saved = read_rule_run(args.run_dir) if args.resume and args.run_dir is not None else None
+    try:
+        if saved is not None and args.preset is None:
+            extra = {}
+            if args.iterations is not None:
+                extra["training.iterations"] = args.iterations
+            if args.seed is not None:
+                extra["training.seed"] = args.seed
+            config = apply_overrides(apply_overrides(saved.config, overrides), extra)
+        else:
+            config = make_config(
+                args.preset or "fast", overrides=overrides, iterations=args.iterations, seed=args.seed
+            )
+        config.check_names()
+    except ValueError as error:
+        return _fail(str(error))
+    if args.list_keys:
+        print(describe_keys(config))
+        return 0
+    if args.print_config:
+        print(json.dumps(rule_run_to_dict(agent, config), indent=2))
+        return 0
+    if args.run_dir is None:
+        return _fail("--run-dir is required to train")
+
+    from pushgrasp.training.loop import ResumeError, RunLockedError
+    from pushgrasp.training.rule_loop import train_rule_agent
+
+    try:
+        result = train_rule_agent(
+            agent, config, args.run_dir, resume=args.resume, progress=not args.no_progress
+        )
+    except (FileExistsError, RunLockedError, ResumeError) as error:
+        return _fail(str(error))
+    print(
+        f"ran {agent} for {result.iterations} iterations ({result.episodes} episodes, no learning) in "
+        f"{result.run_dir}"
         + (f", resumed from {result.resumed_from}" if result.resumed_from is not None else "")
         + f"; {result.mean_seconds_per_iteration:.3f} s per iteration; last checkpoint "
         + (str(result.last_checkpoint) if result.last_checkpoint else "none")

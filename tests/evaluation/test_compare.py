@@ -1,0 +1,166 @@
+"""``pushgrasp compare``: train, evaluate on the same scenes, tabulate and plot; reruns reuse, shorter runs resume."""
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from pushgrasp.evaluation.compare import CompareConfig, CompareError, compare, plan_compare
+from pushgrasp.evaluation.report import validate_result
+from pushgrasp.training.logging import read_csv_rows
+
+SHARED = Path(__file__).resolve().parents[2].parent / "shared"
+CASES = SHARED / "reference" / "vpg" / "test-cases"
+TINY = [
+    "env.num_objects=2",
+    "env.resolution=0.008",
+    "env.max_actions=3",
+    "network.rotations=4",
+    "replay.capacity=16",
+    "training.learning_starts=3",
+    "training.checkpoint_every=4",
+    "training.eval_every=0",
+    "training.torch_threads=1",
+]
+
+
+def pushgrasp_compare(out: Path, iterations: int) -> subprocess.CompletedProcess:
+    argv = ["compare", "--agents", "medqn,heuristic", "--iterations", str(iterations), "--seeds", "1,2"]
+    argv += [
+        "--protocol",
+        "clutter",
+        "--trials",
+        "2",
+        "--objects",
+        "2",
+        "--max-actions",
+        "3",
+        "--eval-seed",
+        "7",
+    ]
+    argv += ["--out", str(out), "--set", *TINY]
+    result = subprocess.run(
+        [sys.executable, "-m", "pushgrasp", *argv], capture_output=True, text=True, timeout=600
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    return result
+
+
+def _stamps(out: Path) -> dict[str, float]:
+    """Modification times of every checkpoint directory and result file."""
+    paths = list(out.glob("runs/*/checkpoints/ckpt-*")) + list(out.glob("results/*.json"))
+    return {str(p.relative_to(out)): p.stat().st_mtime_ns for p in paths}
+
+
+def test_compare_trains_evaluates_tabulates_and_reuses(tmp_path):
+    out = tmp_path / "cmp"
+    first = pushgrasp_compare(out, 6)
+    runs = sorted(p.name for p in (out / "runs").iterdir())
+    assert runs == ["heuristic-s1", "heuristic-s2", "medqn-s1", "medqn-s2"]
+    for run in runs:
+        assert len(read_csv_rows(out / "runs" / run / "log.csv")) == 6
+    assert "[1/7] medqn-s1: training 0 → 6 iterations" in first.stderr  # progress on stderr
+    assert "heuristic: evaluating (rule agent) under clutter, 2 trials" in first.stderr
+
+    # the same scenes for every agent: every result has the evaluation seed and the same trial scenes
+    results = {p.stem: validate_result(json.loads(p.read_text())) for p in (out / "results").glob("*.json")}
+    assert sorted(results) == ["heuristic", "medqn-s1", "medqn-s2"]
+    assert {r["seed"] for r in results.values()} == {7}
+    assert {tuple(t["objects"] for t in r["trials"]) for r in results.values()} == {(2, 2)}
+    assert results["medqn-s1"]["checkpoint"].endswith("runs/medqn-s1/checkpoints/ckpt-00000006")
+    assert results["heuristic"]["agent"] == "heuristic" and results["heuristic"]["checkpoint"] is None
+
+    table = (out / "compare.md").read_text()
+    assert "## Table 4 form (clutter)" in table and "## Table 5 form" in table
+    assert "| Agent | Kind | Runs | Evaluations | Iterations | Completion (%) | Grasp success (%)" in table
+    assert "| 60% | 70% | 80% | 90% |" in table
+    medqn_row = next(
+        line for line in table.splitlines() if line.startswith("| medqn | learned | 2 | 2 | 6 |")
+    )
+    heuristic_row = next(
+        line for line in table.splitlines() if line.startswith("| heuristic | rule | 2 | 1 | 6 |")
+    )
+    completion = results["heuristic"]["completion"]["value"]
+    assert f"| {completion:.1f} |" in heuristic_row
+    values = sorted(results[f"medqn-s{s}"]["grasp_success"]["value"] for s in (1, 2))
+    assert f"{sum(values) / 2:.1f}" in medqn_row  # mean over the two seeds
+    assert first.stdout.startswith("# Comparison: medqn, heuristic")
+
+    summary = json.loads((out / "compare.json").read_text())["summary"]["agents"]
+    assert summary["medqn"]["iterations"] == [6, 6] and summary["heuristic"]["kind"] == "rule"
+    assert set(summary["medqn"]["table5"]) == {"60", "70", "80", "90"}
+    for name in ("grasp_success.png", "reward.png", "table5.md", "action_efficiency.png", "tables.md"):
+        assert (out / "plots" / name).stat().st_size > 0
+    assert "medqn s2" in (out / "plots" / "table5.md").read_text()
+
+    # the same command again: nothing is trained or evaluated, every file is left as it was
+    stamps = _stamps(out)
+    second = pushgrasp_compare(out, 6)
+    assert "training" not in second.stderr and "evaluating" not in second.stderr
+    assert second.stderr.count("reusing") == 7
+    assert _stamps(out) == stamps
+    assert (out / "compare.md").read_text() == table
+
+    # a larger budget resumes the runs from their checkpoints; the rule agent's evaluation is kept
+    third = pushgrasp_compare(out, 8)
+    assert "medqn-s1: training 6 → 8 iterations" in third.stderr
+    assert "resuming" in third.stderr and "heuristic: reusing" in third.stderr
+    assert "medqn-s1: evaluating (checkpoint ckpt-00000008)" in third.stderr
+    assert len(read_csv_rows(out / "runs" / "medqn-s2" / "log.csv")) == 8
+
+    # a different config for the same runs is refused before any work
+    with pytest.raises(CompareError, match=r"trained with another config \(env.num_objects: 2 → 3"):
+        plan_compare(
+            CompareConfig(
+                agents=("medqn",),
+                iterations=8,
+                out=str(out),
+                seeds=(1,),
+                overrides=(*TINY, "env.num_objects=3"),
+            )
+        )
+
+
+def test_compare_cases_protocol_with_a_rule_agent(tmp_path):
+    cases = tmp_path / "cases"
+    cases.mkdir()
+    shutil.copy(CASES / "test-10-obj-00.txt", cases / "test-10-obj-00.txt")
+    config = CompareConfig(
+        agents=("random",),
+        iterations=3,
+        out=str(tmp_path / "cmp"),
+        protocol="cases",
+        cases_dir=str(cases),
+        max_actions=2,
+        overrides=(*TINY, "training.tensorboard=false"),
+        progress=False,
+    )
+    notes = []
+    result = compare(config, report=notes.append)
+    assert result.trained == ["random-s1"] and result.evaluated == ["random"]
+    document = validate_result(json.loads((tmp_path / "cmp" / "results" / "random.json").read_text()))
+    assert document["protocol"] == "cases" and [t["scene"] for t in document["trials"]] == ["test-10-obj-00"]
+    assert "## Table 4 form (cases)" in result.markdown and "test-10-obj-00" in result.markdown
+    again = compare(config, report=notes.append)
+    assert again.trained == [] and again.evaluated == [] and again.markdown == result.markdown
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"agents": ("medqn", "ppo")}, "unknown agent 'ppo'"),
+        ({"seeds": (1, 1)}, "seeds listed more than once"),
+        ({"iterations": 0}, "iterations must be an integer >= 1"),
+        ({"protocol": "tower"}, "unknown protocol 'tower'"),
+        ({"protocol": "cases", "objects": 3}, "protocol 'cases' takes no objects setting"),
+        ({"overrides": ("agent.lrr=1",)}, "did you mean lr"),
+    ],
+)
+def test_compare_rejects_bad_settings_before_work(tmp_path, changes, message):
+    settings = {"agents": ("medqn",), "iterations": 4, "out": str(tmp_path / "cmp"), **changes}
+    with pytest.raises(CompareError, match=message):
+        plan_compare(CompareConfig(**settings))
+    assert not (tmp_path / "cmp").exists()

@@ -124,11 +124,12 @@ def test_agent_variant_fixes_only_what_the_ablation_fixes():
     dqn = with_agent_variant(base, "dqn")
     assert dqn.agent_name == "dqn" and dqn.agent.eta == 0.0
     assert not dqn.network.attention and not dqn.network.dueling
-    # kept: what the variant does not fix (the preset's); reset: what it fixes (lr is a variant field)
+    # kept: what the variant does not fix (the preset's, including the ME-DQN family's lr); reset: what it fixes
     assert dqn.agent.epsilon_decay_steps == 123 and dqn.network.trunk == "densenet121"
     assert dqn.network.precision == "bf16" and dqn.replay.capacity == 20_000
-    assert dqn.agent.lr == 1e-4
+    assert dqn.agent.lr == 3e-4
     vpg = with_agent_variant(base, "vpg")
+    assert vpg.agent.lr == 1e-4 and vpg.agent.epsilon_action == "primitive"  # VPG fixes its own
     assert vpg.env.reward == "vpg" and vpg.replay.mode == "rank" and vpg.training.train_on_current
     assert vpg.agent.optimizer == "sgd" and vpg.network.separate_trunks
     back = with_agent_variant(vpg, "medqn")  # switching back drops every VPG setting

@@ -177,6 +177,6 @@ def test_resume_refuses_a_changed_config(runs, tmp_path):
     cmd = [*_cmd(e, 2 * K, resume=True), "--set", "agent.lr=0.5"]
     result = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=_env())
     assert result.returncode == 2
-    assert "agent.lr: 0.0001 → 0.5" in result.stderr
+    assert "agent.lr: 0.001 → 0.5" in result.stderr
     fresh = subprocess.run(_cmd(e, 2 * K), capture_output=True, text=True, timeout=300, env=_env())
     assert fresh.returncode == 2 and "already holds a run" in fresh.stderr

@@ -428,7 +428,8 @@ class MEDQNVariant:
 
     Every field except ``description`` is *fixed by the variant*: :func:`medqn_config` sets it (overrides
     given to ``medqn_config`` still win), and a config switching variants drops the old variant's values
-    for these names (``training.config.with_agent_variant`` pops every ``MEDQNVariant`` field name from the
+    for these names (``training.config.with_agent_variant`` pops every field the variant fixes, see
+    :func:`variant_fixed_fields`, from the
     kept agent fields). Fields named like a :class:`~pushgrasp.models.QNetworkConfig` field go to the
     network, fields named like a :class:`MEDQNConfig` field go to the agent, and ``reward``,
     ``train_on_current`` and ``replay_mode`` are for the training loop (the agent never reads them)."""
@@ -449,7 +450,8 @@ class MEDQNVariant:
     target_network: bool = True
     optimizer: str = "adam"
     momentum: float = 0.9
-    lr: float = 1e-4
+    lr: float | None = None
+    """``None``: not fixed by the variant — the preset's value (``MEDQNConfig``'s default otherwise)."""
     weight_decay: float = 0.0
     grad_clip: float | None = 10.0
     batch_size: int = 2
@@ -457,7 +459,8 @@ class MEDQNVariant:
     epsilon_start: float = 0.99
     epsilon_end: float = 0.01
     epsilon_decay_factor: float | None = None
-    epsilon_action: str = "uniform"
+    epsilon_action: str | None = None
+    """``None``: not fixed by the variant — the preset's value (``MEDQNConfig``'s default otherwise)."""
     primitives: tuple[int, ...] = (PUSH, GRASP)
     importance_weights: bool = True
     bootstrap_on_change: bool = False
@@ -539,9 +542,24 @@ _NETWORK_FIELDS = ("attention", "dueling", "inputs", "separate_trunks", "dropout
 _LOOP_FIELDS = ("description", "reward", "train_on_current", "replay_mode")
 
 
-def _variant_agent_fields() -> tuple[str, ...]:
+_PRESET_CHOSEN = ("lr", "epsilon_action")
+"""Variant fields whose ``None`` means "left to the preset": the ME-DQN family takes the preset's
+learning rate and ε-action (tuned per preset: the ``fast`` CPU preset learns from scratch at 1e-3), VPG's
+family fixes its own."""
+
+
+def variant_fixed_fields(variant: MEDQNVariant) -> tuple[str, ...]:
+    """Names of the fields ``variant`` fixes (all but the ``None`` ones of :data:`_PRESET_CHOSEN`)."""
+    return tuple(
+        f.name
+        for f in fields(MEDQNVariant)
+        if f.name != "description" and not (f.name in _PRESET_CHOSEN and getattr(variant, f.name) is None)
+    )
+
+
+def _variant_agent_fields(variant: MEDQNVariant) -> tuple[str, ...]:
     agent = {f.name for f in fields(MEDQNConfig)}
-    return tuple(f.name for f in fields(MEDQNVariant) if f.name in agent)
+    return tuple(name for name in variant_fixed_fields(variant) if name in agent)
 
 
 def medqn_config(name: str, network: QNetworkConfig | None = None, **overrides: Any) -> MEDQNConfig:
@@ -556,7 +574,7 @@ def medqn_config(name: str, network: QNetworkConfig | None = None, **overrides: 
         raise ValueError(f"unknown MEDQNConfig override(s) {unknown}; expected some of {sorted(allowed)}")
     v = MEDQN_VARIANTS[name]
     net = replace(network or QNetworkConfig(), **{k: getattr(v, k) for k in _NETWORK_FIELDS})
-    kw: dict[str, Any] = {k: getattr(v, k) for k in _variant_agent_fields()}
+    kw: dict[str, Any] = {k: getattr(v, k) for k in _variant_agent_fields(v)}
     kw.update(overrides)
     return MEDQNConfig(network=net, **kw)
 

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from pushgrasp.agents.medqn import MEDQN_VARIANTS, MEDQNConfig, MEDQNVariant, medqn_config
+from pushgrasp.agents.medqn import MEDQN_VARIANTS, MEDQNConfig, medqn_config, variant_fixed_fields
 from pushgrasp.models.qnetwork import QNetworkConfig
 from pushgrasp.sim.workspace import Workspace
 
@@ -276,12 +276,21 @@ def _cpu() -> TrainConfig:
 
 
 def _fast() -> TrainConfig:
-    network = QNetworkConfig(trunk="fast", precision="bf16", channels_last=True)
+    # Measured on 10-block clutter, 1,000 iterations, seed 1 (BENCHMARKS.md "ME-DQN learning curve"):
+    # the default stride-16 fast trunk at lr 1e-4 with uniform ε-actions plateaued near 30 % grasp success;
+    # a stride-8 trunk (3.2 cm feature cells at 4 mm, as VPG's 3.2 cm at 1 mm × stride 32), lr 1e-3 and
+    # ε that only picks the primitive (VPG's) reached ~75 % in the same budget.
+    network = QNetworkConfig(
+        trunk="fast",
+        precision="bf16",
+        channels_last=True,
+        trunk_kwargs={"widths": (32, 64, 128), "blocks": (1, 2)},
+    )
     return TrainConfig(
         preset="fast",
         env=EnvConfig(resolution=0.004),
         network=network,
-        agent=MEDQNConfig(network=network, epsilon_decay_steps=800),
+        agent=MEDQNConfig(network=network, epsilon_decay_steps=800, lr=1e-3, epsilon_action="primitive"),
         replay=ReplayConfig(capacity=20_000, beta_steps=1000),
         training=TrainingConfig(
             iterations=1000, learning_starts=100, checkpoint_every=100, eval_every=250, eval_episodes=2
@@ -315,8 +324,16 @@ def with_agent_variant(config: TrainConfig, name: str) -> TrainConfig:
     if name not in MEDQN_VARIANTS:
         raise ConfigError(f"unknown agent {name!r}; expected one of {sorted(MEDQN_VARIANTS)}")
     variant = MEDQN_VARIANTS[name]
-    fixed = {f.name for f in fields(MEDQNVariant)} | {"network"}
+    fixed = set(variant_fixed_fields(variant)) | {"network"}
     kept = {f.name: getattr(config.agent, f.name) for f in fields(MEDQNConfig) if f.name not in fixed}
+    previous = MEDQN_VARIANTS.get(config.agent_name)
+    if previous is not None:
+        # What the previous variant fixed and this one leaves to the preset goes back to the preset's value.
+        base = None
+        for key in set(variant_fixed_fields(previous)) - fixed:
+            if key in kept:
+                base = base or preset(config.preset).agent
+                kept[key] = getattr(base, key)
     agent = medqn_config(name, network=config.network, **kept)
     return replace(
         config,

@@ -36,7 +36,7 @@ from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import torch
@@ -74,6 +74,7 @@ __all__ = [
 ]
 
 TRAINER_FORMAT = "pushgrasp.trainer-state/1"
+_Parsed = TypeVar("_Parsed")
 
 
 class RunLockedError(RuntimeError):
@@ -328,7 +329,7 @@ def train(
 
     ``eval_hook`` defaults to :func:`greedy_evaluation` (when ``training.eval_every`` > 0). ``report``
     receives notices (corrupt checkpoints, resume point; default: stderr)."""
-    say = report or (lambda message: print(message, file=sys.stderr, flush=True))
+    say = _reporter(report)
     paths = RunPaths(Path(run_dir))
     with _run_lock(paths.lock):
         return _train_locked(config, paths, resume, eval_hook, progress, say)
@@ -337,23 +338,30 @@ def train(
 def _resolve_config(config: TrainConfig, paths: RunPaths, resume: bool) -> TrainConfig:
     """The run's config: ``config`` for a new run; on resume the saved one, with only the iteration count
     allowed to change."""
-    exists = paths.config.exists()
     if not resume:
-        if exists or list_checkpoints(paths.checkpoints):
-            raise FileExistsError(
-                f"{str(paths.root)!r} already holds a run; pass --resume to continue it or choose another "
-                "--run-dir"
-            )
+        _refuse_existing_run(paths)
         return config
-    if not exists:
+    if not paths.config.exists():
         return config  # nothing to resume: a new run
-    saved = load_config(paths.config)
-    wanted = config_to_dict(config)
-    wanted["training"]["iterations"] = saved.training.iterations
-    if wanted != config_to_dict(saved):
-        have, want = config_to_dict(saved), wanted
+    return _resumed_config(load_config(paths.config), config, paths)
+
+
+def _refuse_existing_run(paths: RunPaths) -> None:
+    """A new run must not write over one already in ``paths``."""
+    if paths.config.exists() or list_checkpoints(paths.checkpoints):
+        raise FileExistsError(
+            f"{str(paths.root)!r} already holds a run; pass --resume to continue it or choose another "
+            "--run-dir"
+        )
+
+
+def _resumed_config(saved: TrainConfig, config: TrainConfig, paths: RunPaths) -> TrainConfig:
+    """``saved`` with ``config``'s iteration count; :class:`ResumeError` if they differ in anything else."""
+    have, want = config_to_dict(saved), config_to_dict(config)
+    want["training"]["iterations"] = have["training"]["iterations"]
+    if have != want:
         diff = [
-            f"{s}.{k}: {have[s][k]!r} → {want[s][k]!r}"
+            f"{s}.{k}: {have[s][k]!r} → {want[s].get(k)!r}"
             for s in have
             if isinstance(have[s], dict)
             for k in have[s]
@@ -402,6 +410,7 @@ def _train_locked(
     replay_dir = paths.replay(config)
     remove_stale_temporaries(paths.checkpoints)
     loaded = _load_latest(paths, device, say) if resume else None
+    ckpt = None
     if loaded is not None:
         ckpt, agent_state, trainer = loaded
         agent.load_state_dict(agent_state["agent"])
@@ -410,37 +419,23 @@ def _train_locked(
         act_rng.bit_generator.state = trainer["rng"]["act"]
         shutil.rmtree(replay_dir, ignore_errors=True)  # the live files ran ahead of the checkpoint
         replay = PrioritizedReplay.load(ckpt.path / "replay", storage_dir=replay_dir, rng=replay_rng)
-        truncate_csv(paths.csv, state.csv_rows, CSV_COLUMNS)
-        say(f"pushgrasp train: resuming {paths.root} from {ckpt.path.name} (iteration {state.iteration})")
     else:
-        if resume:
-            say(f"pushgrasp train: no usable checkpoint in {paths.checkpoints}; starting from iteration 0")
         torch.manual_seed(streams["torch_seed"])
         shutil.rmtree(replay_dir, ignore_errors=True)
-        if paths.csv.exists():
-            truncate_csv(paths.csv, 0, CSV_COLUMNS)
         replay = _replay(config, replay_dir)
-    resumed_from = state.iteration if loaded is not None else None
+    _align_csv(paths, state, ckpt, resume, say)
+    resumed_from = state.iteration if ckpt is not None else None
 
-    csv_log = CsvLog(paths.csv, CSV_COLUMNS)
-    tb = TensorBoardLog(paths.tensorboard, purge_step=state.iteration) if cfg_t.tensorboard else None
+    csv_log, tb = _open_logs(paths, config, state)
     env = None
     if state.episode_open:  # re-create the open episode's scene by re-executing its actions
         env, obs = _replay_episode(config, state, say)
-    last_ckpt = list_checkpoints(paths.checkpoints)[0][1] if list_checkpoints(paths.checkpoints) else None
+    last_ckpt = _newest_checkpoint(paths)
     evaluations: list[dict[str, float]] = []
     checkpoint_seconds: list[float] = []
-    recent = deque(maxlen=100)  # (reward, grasp attempt, grasp success) for the progress bar
+    recent: deque[tuple[float, int, int]] = deque(maxlen=100)  # (reward, grasp attempt, grasp success)
     seconds_total, start_iteration = 0.0, state.iteration
-    bar = tqdm(
-        total=cfg_t.iterations,
-        initial=state.iteration,
-        desc=f"train {config.preset}/{config.agent_name}",
-        unit="it",
-        file=sys.stderr,
-        disable=not progress,
-        dynamic_ncols=True,
-    )
+    bar = _progress_bar(config, state, config.agent_name, progress)
     try:
         while state.iteration < cfg_t.iterations:
             t0 = time.perf_counter()
@@ -468,11 +463,7 @@ def _train_locked(
                 **extras,
             )
             current = single_transition(obs, action, reward, next_obs, terminated, truncated, extras, index)
-            state.episode_actions.append([int(v) for v in action.as_array()])
-            state.episode_return += reward
-            is_grasp = action.primitive == 1
-            state.episode_grasps += int(is_grasp)
-            state.episode_grasp_successes += int(bool(info["grasp_success"]))
+            _count_step(state, action, reward, info)
             obs = next_obs
             # 3. learn
             t4 = time.perf_counter()
@@ -481,61 +472,28 @@ def _train_locked(
             seconds = t5 - t0
             seconds_total += seconds
             # 4. log
-            row = {
-                "iteration": state.iteration,
-                "episode": state.episode,
-                "episode_step": len(state.episode_actions) - 1,
-                "primitive": "grasp" if is_grasp else "push",
-                "rotation": action.rotation,
-                "row": action.row,
-                "col": action.col,
-                "explored": int(act_info["explored"]),
-                "reward": float(reward),
-                "grasp_success": bool(info["grasp_success"]),
-                "push_changed_scene": bool(info["push_changed_scene"]),
-                "objects_left": int(info["objects_left"]),
-                "terminated": bool(terminated),
-                "truncated": bool(truncated),
-                "sim_fault": info["sim_fault"] or "",
-                "epsilon": act_info["epsilon"],
-                "eta": act_info["eta"],
-                "policy_entropy": act_info["policy_entropy"],
-                "max_q": act_info["max_q"],
-                "replay_size": len(replay),
-                "gradient_steps": state.gradient_steps,
-                "seconds": seconds,
-                "act_seconds": t2 - t1,
-                "env_seconds": (t3 - t2) + (t1 - t0),
-                "learn_seconds": t5 - t4,
-                "sim_seconds": float(info["sim_seconds"]),
-                **learn,
-            }
-            csv_log.write(row)
-            if tb is not None:
-                tb.scalars(
-                    {k: v for k, v in row.items() if k not in ("iteration", "episode")},
-                    state.iteration,
-                    "train/",
-                )
-            recent.append((float(reward), int(is_grasp), int(bool(info["grasp_success"]))))
-            state.iteration += 1
-            state.csv_rows = csv_log.rows
-            if terminated or truncated:
-                if tb is not None:
-                    tb.scalars(
-                        {
-                            "return": state.episode_return,
-                            "length": len(state.episode_actions),
-                            "cleared": int(terminated),
-                            "grasp_success": state.episode_grasp_successes / max(state.episode_grasps, 1),
-                        },
-                        state.iteration,
-                        "episode/",
-                    )
-                state.episode += 1
-                state.episode_open = False
-            else:
-                state.obs_sha256 = _obs_hash(obs)
+            row = _step_row(
+                state,
+                action,
+                reward,
+                terminated,
+                truncated,
+                info,
+                explored=int(act_info["explored"]),
+                agent_columns={
+                    "epsilon": act_info["epsilon"],
+                    "eta": act_info["eta"],
+                    "policy_entropy": act_info["policy_entropy"],
+                    "max_q": act_info["max_q"],
+                    "replay_size": len(replay),
+                },
+                gradient_steps=state.gradient_steps,
+                seconds=seconds,
+                act_seconds=t2 - t1,
+                env_seconds=(t3 - t2) + (t1 - t0),
+                learn_seconds=t5 - t4,
+            )
+            _log_step({**row, **learn}, state, obs, action, terminated, truncated, info, csv_log, tb, recent)
             bar.update(1)
             bar.set_postfix(_postfix(state, recent, act_info, learn), refresh=False)
             # evaluation before the checkpoint, so a resume never skips an evaluation it owes
@@ -548,24 +506,198 @@ def _train_locked(
                 bar.write(
                     f"eval @ {state.iteration}: " + ", ".join(f"{k} {v:.3g}" for k, v in result.items())
                 )
-            every = cfg_t.checkpoint_every
-            if (every and state.iteration % every == 0) or state.iteration == cfg_t.iterations:
-                csv_log.sync()
+            if _checkpoint_due(config, state):
+                last_ckpt, saved_in = _timed_checkpoint(
+                    csv_log, tb, lambda: _save(paths, config, agent, replay, act_rng, replay_rng, state)
+                )
+                checkpoint_seconds.append(saved_in)
                 if tb is not None:
-                    tb.flush()
-                t_save = time.perf_counter()
-                last_ckpt = _save(paths, config, agent, replay, act_rng, replay_rng, state)
-                checkpoint_seconds.append(time.perf_counter() - t_save)
-                if tb is not None:
-                    tb.scalars({"seconds": checkpoint_seconds[-1]}, state.iteration, "checkpoint/")
+                    tb.scalars({"seconds": saved_in}, state.iteration, "checkpoint/")
     finally:
-        bar.close()
-        csv_log.close()
-        if tb is not None:
-            tb.close()
-        if env is not None:
-            env.close()
+        _close_run(bar, csv_log, tb, env)
         replay.close()
+    return _result(
+        paths, state, resumed_from, last_ckpt, seconds_total, start_iteration, evaluations, checkpoint_seconds
+    )
+
+
+# ------------------------------------------------------------------- pieces shared with rule_loop's loop
+
+
+def _reporter(report: Callable[[str], None] | None) -> Callable[[str], None]:
+    """``report``, or one that prints notices to stderr."""
+    return report or (lambda message: print(message, file=sys.stderr, flush=True))
+
+
+def _align_csv(
+    paths: RunPaths, state: LoopState, ckpt: LoadedCheckpoint | None, resume: bool, say: Callable[[str], None]
+) -> None:
+    """Cut the CSV back to the rows the checkpoint ``ckpt`` had written (to none when starting afresh)."""
+    if ckpt is not None:
+        truncate_csv(paths.csv, state.csv_rows, CSV_COLUMNS)
+        say(f"pushgrasp train: resuming {paths.root} from {ckpt.path.name} (iteration {state.iteration})")
+        return
+    if resume:
+        say(f"pushgrasp train: no usable checkpoint in {paths.checkpoints}; starting from iteration 0")
+    if paths.csv.exists():
+        truncate_csv(paths.csv, 0, CSV_COLUMNS)
+
+
+def _open_logs(
+    paths: RunPaths, config: TrainConfig, state: LoopState
+) -> tuple[CsvLog, TensorBoardLog | None]:
+    """The CSV log, and the TensorBoard log (dropping events past ``state.iteration``) if configured."""
+    csv_log = CsvLog(paths.csv, CSV_COLUMNS)
+    tb = (
+        TensorBoardLog(paths.tensorboard, purge_step=state.iteration) if config.training.tensorboard else None
+    )
+    return csv_log, tb
+
+
+def _newest_checkpoint(paths: RunPaths) -> Path | None:
+    found = list_checkpoints(paths.checkpoints)
+    return found[0][1] if found else None
+
+
+def _progress_bar(config: TrainConfig, state: LoopState, agent_name: str, progress: bool) -> tqdm:
+    return tqdm(
+        total=config.training.iterations,
+        initial=state.iteration,
+        desc=f"train {config.preset}/{agent_name}",
+        unit="it",
+        file=sys.stderr,
+        disable=not progress,
+        dynamic_ncols=True,
+    )
+
+
+def _count_step(state: LoopState, action, reward: float, info: Mapping[str, Any]) -> None:
+    """Add an executed action to the open episode's record."""
+    state.episode_actions.append([int(v) for v in action.as_array()])
+    state.episode_return += reward
+    state.episode_grasps += int(action.primitive == 1)
+    state.episode_grasp_successes += int(bool(info["grasp_success"]))
+
+
+def _step_row(
+    state: LoopState,
+    action,
+    reward: float,
+    terminated: bool,
+    truncated: bool,
+    info: Mapping[str, Any],
+    *,
+    explored: int,
+    agent_columns: Mapping[str, Any],
+    gradient_steps: int,
+    seconds: float,
+    act_seconds: float,
+    env_seconds: float,
+    learn_seconds: float,
+) -> dict[str, Any]:
+    """One iteration's CSV row (after :func:`_count_step`); ``agent_columns`` are the learner's own."""
+    return {
+        "iteration": state.iteration,
+        "episode": state.episode,
+        "episode_step": len(state.episode_actions) - 1,
+        "primitive": "grasp" if action.primitive == 1 else "push",
+        "rotation": action.rotation,
+        "row": action.row,
+        "col": action.col,
+        "explored": explored,
+        "reward": float(reward),
+        "grasp_success": bool(info["grasp_success"]),
+        "push_changed_scene": bool(info["push_changed_scene"]),
+        "objects_left": int(info["objects_left"]),
+        "terminated": bool(terminated),
+        "truncated": bool(truncated),
+        "sim_fault": info["sim_fault"] or "",
+        **agent_columns,
+        "gradient_steps": gradient_steps,
+        "seconds": seconds,
+        "act_seconds": act_seconds,
+        "env_seconds": env_seconds,
+        "learn_seconds": learn_seconds,
+        "sim_seconds": float(info["sim_seconds"]),
+    }
+
+
+def _log_step(
+    row: Mapping[str, Any],
+    state: LoopState,
+    obs: Mapping[str, np.ndarray],
+    action,
+    terminated: bool,
+    truncated: bool,
+    info: Mapping[str, Any],
+    csv_log: CsvLog,
+    tb: TensorBoardLog | None,
+    recent: deque[tuple[float, int, int]],
+) -> None:
+    """Write ``row``, count the iteration done and close the episode if it ended (``obs``: the new one)."""
+    csv_log.write(row)
+    if tb is not None:
+        tb.scalars(
+            {k: v for k, v in row.items() if k not in ("iteration", "episode")}, state.iteration, "train/"
+        )
+    recent.append((float(row["reward"]), int(action.primitive == 1), int(bool(info["grasp_success"]))))
+    state.iteration += 1
+    state.csv_rows = csv_log.rows
+    if terminated or truncated:
+        if tb is not None:
+            tb.scalars(
+                {
+                    "return": state.episode_return,
+                    "length": len(state.episode_actions),
+                    "cleared": int(terminated),
+                    "grasp_success": state.episode_grasp_successes / max(state.episode_grasps, 1),
+                },
+                state.iteration,
+                "episode/",
+            )
+        state.episode += 1
+        state.episode_open = False
+    else:
+        state.obs_sha256 = _obs_hash(obs)
+
+
+def _checkpoint_due(config: TrainConfig, state: LoopState) -> bool:
+    """Every ``checkpoint_every`` iterations, and after the last one."""
+    every = config.training.checkpoint_every
+    return bool(every and state.iteration % every == 0) or state.iteration == config.training.iterations
+
+
+def _timed_checkpoint(
+    csv_log: CsvLog, tb: TensorBoardLog | None, save: Callable[[], Path]
+) -> tuple[Path, float]:
+    """Flush the logs (a checkpoint must not point past what is on disk), run ``save``; its path and seconds."""
+    csv_log.sync()
+    if tb is not None:
+        tb.flush()
+    t_save = time.perf_counter()
+    path = save()
+    return path, time.perf_counter() - t_save
+
+
+def _close_run(bar: tqdm, csv_log: CsvLog, tb: TensorBoardLog | None, env) -> None:
+    bar.close()
+    csv_log.close()
+    if tb is not None:
+        tb.close()
+    if env is not None:
+        env.close()
+
+
+def _result(
+    paths: RunPaths,
+    state: LoopState,
+    resumed_from: int | None,
+    last_ckpt: Path | None,
+    seconds_total: float,
+    start_iteration: int,
+    evaluations: list[dict[str, float]],
+    checkpoint_seconds: list[float],
+) -> TrainResult:
     done = state.iteration - start_iteration
     return TrainResult(
         run_dir=paths.root,
@@ -579,8 +711,9 @@ def _train_locked(
     )
 
 
-def _start_episode(config: TrainConfig, state: LoopState, env, replay: PrioritizedReplay):
-    """Open the next episode whose scene has an object on the table; returns (env, first observation)."""
+def _start_episode(config: TrainConfig, state: LoopState, env, replay: PrioritizedReplay | None = None):
+    """Open the next episode whose scene has an object on the table (its first frame into ``replay``, if
+    given); returns (env, first observation)."""
     for _ in range(_MAX_EMPTY_SCENES):
         if env is None or config.env.fresh_sim_per_episode:
             if env is not None:
@@ -588,7 +721,8 @@ def _start_episode(config: TrainConfig, state: LoopState, env, replay: Prioritiz
             env = make_env(config)
         obs, info = env.reset(seed=episode_seed(config.training.seed, state.episode))
         if info["objects_left"] > 0:
-            replay.start_episode(obs["color"], obs["depth"])
+            if replay is not None:
+                replay.start_episode(obs["color"], obs["depth"])
             state.episode_open = True
             state.episode_actions = []
             state.episode_return = 0.0
@@ -598,8 +732,11 @@ def _start_episode(config: TrainConfig, state: LoopState, env, replay: Prioritiz
     raise RuntimeError(f"{_MAX_EMPTY_SCENES} scenes in a row had no object on the table; check env settings")
 
 
-def _replay_episode(config: TrainConfig, state: LoopState, say: Callable[[str], None]):
-    """A fresh simulator in the state the open episode had reached: reset with its seed, actions re-run."""
+def _replay_episode(
+    config: TrainConfig, state: LoopState, say: Callable[[str], None], what: str = "training"
+):
+    """A fresh simulator in the state the open episode had reached: reset with its seed, actions re-run
+    (``what`` goes on, the warning says, if that does not reproduce the observation)."""
     env = make_env(config)
     obs, _ = env.reset(seed=episode_seed(config.training.seed, state.episode))
     for action in state.episode_actions:
@@ -607,7 +744,7 @@ def _replay_episode(config: TrainConfig, state: LoopState, say: Callable[[str], 
     if state.obs_sha256 and _obs_hash(obs) != state.obs_sha256:
         say(
             "pushgrasp train: warning: re-running the open episode did not reproduce its observation "
-            "(the simulator is not deterministic here); training goes on, but not bit-exactly"
+            f"(the simulator is not deterministic here); {what} goes on, but not bit-exactly"
         )
     return env, obs
 
@@ -648,8 +785,12 @@ def _learn(
 
 
 def _postfix(
-    state: LoopState, recent: deque, act_info: Mapping[str, float], learn: Mapping[str, float]
-) -> dict:
+    state: LoopState,
+    recent: deque[tuple[float, int, int]],
+    act_info: Mapping[str, float] | None = None,
+    learn: Mapping[str, float] | None = None,
+) -> dict[str, Any]:
+    """The progress bar's figures; a learner's (``act_info``, ``learn``) add ε and the loss."""
     rewards = [r for r, _, _ in recent]
     attempts = sum(a for _, a, _ in recent)
     successes = sum(s for _, _, s in recent)
@@ -657,9 +798,10 @@ def _postfix(
         "ep": state.episode,
         "R100": f"{np.mean(rewards):.2f}" if rewards else "-",
         "grasp%": f"{100 * successes / attempts:.0f}" if attempts else "-",
-        "eps": f"{act_info['epsilon']:.2f}",
     }
-    if "loss" in learn and math.isfinite(learn["loss"]):
+    if act_info is not None:
+        postfix["eps"] = f"{act_info['epsilon']:.2f}"
+    if learn is not None and "loss" in learn and math.isfinite(learn["loss"]):
         postfix["loss"] = f"{learn['loss']:.3g}"
     return postfix
 
@@ -676,12 +818,6 @@ def _save(
     replay_rng: np.random.Generator,
     state: LoopState,
 ) -> Path:
-    trainer = {
-        "format": TRAINER_FORMAT,
-        "loop": asdict(state),
-        "rng": {"act": _rng_state(act_rng), "replay": _rng_state(replay_rng)},
-    }
-
     def write_agent(directory: Path) -> None:
         payload = {"agent": agent.state_dict(), "torch_rng": torch.get_rng_state()}
         with open(directory / "agent.pt", "wb") as handle:
@@ -690,22 +826,48 @@ def _save(
     def write_replay(directory: Path) -> None:
         replay.save(directory / "replay", rng=replay_rng)
 
+    return _write_trainer_checkpoint(
+        paths,
+        config,
+        state,
+        trainer_format=TRAINER_FORMAT,
+        rngs={"act": _rng_state(act_rng), "replay": _rng_state(replay_rng)},
+        metadata={"kind": "pushgrasp.training", "agent_name": config.agent_name},
+        run={"config": config_to_dict(config)},
+        parts={"agent": write_agent, "replay": write_replay},
+    )
+
+
+def _write_trainer_checkpoint(
+    paths: RunPaths,
+    config: TrainConfig,
+    state: LoopState,
+    *,
+    trainer_format: str,
+    rngs: Mapping[str, Any],
+    metadata: Mapping[str, Any],
+    run: Mapping[str, Any],
+    parts: Mapping[str, Callable[[Path], None]],
+) -> Path:
+    """A checkpoint of ``parts`` plus ``trainer.json`` (the loop counters and the random ``rngs``); its
+    metadata: ``kind`` and ``agent_name`` from ``metadata``, the counters, then ``run`` (the run's config)."""
+    trainer = {"format": trainer_format, "loop": asdict(state), "rng": dict(rngs)}
+
     def write_trainer(directory: Path) -> None:
         (directory / "trainer.json").write_text(json.dumps(trainer, indent=1))
 
-    metadata = {
-        "kind": "pushgrasp.training",
-        "iteration": state.iteration,
-        "episode": state.episode,
-        "agent_name": config.agent_name,
-        "csv_rows": state.csv_rows,
-        "config": config_to_dict(config),
-    }
     return write_checkpoint(
         paths.checkpoints,
         state.iteration,
-        {"agent": write_agent, "replay": write_replay, "trainer": write_trainer},
-        metadata=metadata,
+        {**parts, "trainer": write_trainer},
+        metadata={
+            "kind": metadata["kind"],
+            "iteration": state.iteration,
+            "episode": state.episode,
+            "agent_name": metadata["agent_name"],
+            "csv_rows": state.csv_rows,
+            **run,
+        },
         keep=config.training.keep_checkpoints,
     )
 
@@ -714,21 +876,44 @@ def _load_latest(
     paths: RunPaths, device: str, say: Callable[[str], None]
 ) -> tuple[LoadedCheckpoint, dict[str, Any], dict[str, Any]] | None:
     """The newest checkpoint that verifies and whose files parse, with its agent and trainer state."""
-    parsed: dict[Path, tuple[dict[str, Any], dict[str, Any]]] = {}
+
+    def parse(directory: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+        trainer = _read_trainer(directory, TRAINER_FORMAT)
+        agent_state = torch.load(directory / "agent.pt", map_location=device, weights_only=True)
+        if not (directory / "replay" / "replay.json").is_file():
+            raise ValueError("replay/replay.json is missing")
+        return agent_state, trainer
+
+    found = _latest_usable(paths, say, parse, (OSError, ValueError, KeyError, RuntimeError))
+    if found is None:
+        return None
+    ckpt, (agent_state, trainer) = found
+    return ckpt, agent_state, trainer
+
+
+def _read_trainer(directory: Path, trainer_format: str) -> dict[str, Any]:
+    """``trainer.json`` of a checkpoint; ``ValueError`` unless it has format ``trainer_format``."""
+    trainer = json.loads((directory / "trainer.json").read_text())
+    if trainer.get("format") != trainer_format:
+        raise ValueError(f"trainer.json format {trainer.get('format')!r}, expected {trainer_format!r}")
+    return trainer
+
+
+def _latest_usable(
+    paths: RunPaths,
+    say: Callable[[str], None],
+    parse: Callable[[Path], _Parsed],
+    errors: tuple[type[Exception], ...],
+) -> tuple[LoadedCheckpoint, _Parsed] | None:
+    """The newest checkpoint that verifies and that ``parse`` reads without one of ``errors`` (or a JSON
+    error), with what it read; the newer, unusable ones are moved aside."""
+    parsed: dict[Path, _Parsed] = {}
 
     def usable(ckpt: LoadedCheckpoint) -> None:
         try:
-            trainer = json.loads((ckpt.path / "trainer.json").read_text())
-            if trainer.get("format") != TRAINER_FORMAT:
-                raise ValueError(
-                    f"trainer.json format {trainer.get('format')!r}, expected {TRAINER_FORMAT!r}"
-                )
-            agent_state = torch.load(ckpt.path / "agent.pt", map_location=device, weights_only=True)
-            if not (ckpt.path / "replay" / "replay.json").is_file():
-                raise ValueError("replay/replay.json is missing")
-        except (OSError, ValueError, KeyError, RuntimeError, json.JSONDecodeError) as error:
+            parsed[ckpt.path] = parse(ckpt.path)
+        except (*errors, json.JSONDecodeError) as error:
             raise CheckpointError(ckpt.path, f"cannot be parsed ({error})") from error
-        parsed[ckpt.path] = (agent_state, trainer)
 
     ckpt = latest_checkpoint(paths.checkpoints, report=say, usable=usable)
     # Newer checkpoints were unusable: move them aside, so this run can write those iterations again.
@@ -737,4 +922,4 @@ def _load_latest(
             say(f"pushgrasp train: moved the unusable {path.name} aside to {set_aside(path).name}")
     if ckpt is None:
         return None
-    return (ckpt, *parsed[ckpt.path])
+    return ckpt, parsed[ckpt.path]

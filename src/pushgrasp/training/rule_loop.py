@@ -26,38 +26,44 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
 from pushgrasp.agents.registry import RULE, get_agent, make_rule_policy
-from pushgrasp.training.checkpoint import (
-    CheckpointError,
-    LoadedCheckpoint,
-    latest_checkpoint,
-    list_checkpoints,
-    remove_stale_temporaries,
-    set_aside,
-    write_checkpoint,
-)
+from pushgrasp.training.checkpoint import LoadedCheckpoint, remove_stale_temporaries
 from pushgrasp.training.config import ConfigError, TrainConfig, config_from_dict, config_to_dict
-from pushgrasp.training.logging import CSV_COLUMNS, CsvLog, TensorBoardLog, truncate_csv
 from pushgrasp.training.loop import (
     LoopState,
     ResumeError,
     RunPaths,
     TrainResult,
-    _obs_hash,
+    _align_csv,
+    _checkpoint_due,
+    _close_run,
+    _count_step,
+    _latest_usable,
+    _log_step,
+    _newest_checkpoint,
+    _open_logs,
+    _postfix,
+    _progress_bar,
+    _read_trainer,
+    _refuse_existing_run,
+    _replay_episode,
+    _reporter,
+    _result,
+    _resumed_config,
     _run_lock,
-    episode_seed,
-    make_env,
+    _start_episode,
+    _step_row,
+    _timed_checkpoint,
+    _write_trainer_checkpoint,
 )
 
 __all__ = [
@@ -72,7 +78,6 @@ __all__ = [
 RULE_RUN_FORMAT = "pushgrasp.rule-run/1"
 RULE_TRAINER_FORMAT = "pushgrasp.rule-trainer-state/1"
 _POLICY_STREAM = 0x2B1E  # spawn key of the policy's random stream (ties, random actions)
-_MAX_EMPTY_SCENES = 100
 
 
 @dataclass(frozen=True)
@@ -123,11 +128,7 @@ def _resolve(agent: str, config: TrainConfig, paths: RunPaths, resume: bool) -> 
     """The run's config: ``config`` for a new run; on resume the saved one, only the iteration count may
     change (as :func:`pushgrasp.training.loop.train`)."""
     if not resume:
-        if paths.config.exists() or list_checkpoints(paths.checkpoints):
-            raise FileExistsError(
-                f"{str(paths.root)!r} already holds a run; pass --resume to continue it or choose another "
-                "--run-dir"
-            )
+        _refuse_existing_run(paths)
         return config
     if not paths.config.exists():
         return config
@@ -136,27 +137,7 @@ def _resolve(agent: str, config: TrainConfig, paths: RunPaths, resume: bool) -> 
         raise ResumeError(f"{str(paths.root)!r} holds a learned agent's run, not a {agent!r} run")
     if saved.agent != agent:
         raise ResumeError(f"{str(paths.root)!r} holds a {saved.agent!r} run, not a {agent!r} run")
-    have, want = config_to_dict(saved.config), config_to_dict(config)
-    want["training"]["iterations"] = have["training"]["iterations"]
-    if have != want:
-        diff = [
-            f"{s}.{k}: {have[s][k]!r} → {want[s].get(k)!r}"
-            for s in have
-            if isinstance(have[s], dict)
-            for k in have[s]
-            if have[s][k] != want[s].get(k)
-        ] + [
-            f"{k}: {have[k]!r} → {want[k]!r}"
-            for k in have
-            if not isinstance(have[k], dict) and have[k] != want[k]
-        ]
-        raise ResumeError(
-            f"--resume continues the run saved in {str(paths.config)!r}; only the iteration count may change, "
-            f"but the config differs: {'; '.join(diff)}"
-        )
-    return replace(
-        saved.config, training=replace(saved.config.training, iterations=config.training.iterations)
-    )
+    return _resumed_config(saved.config, config, paths)
 
 
 def train_rule_agent(
@@ -174,7 +155,7 @@ def train_rule_agent(
     :func:`pushgrasp.training.loop.train` does."""
     if get_agent(agent).kind != RULE:
         raise ValueError(f"agent {agent!r} learns: train it with pushgrasp.training.loop.train")
-    say = report or (lambda message: print(message, file=sys.stderr, flush=True))
+    say = _reporter(report)
     paths = RunPaths(Path(run_dir))
     with _run_lock(paths.lock):
         return _train_locked(agent, config, paths, resume, progress, say)
@@ -198,38 +179,23 @@ def _train_locked(
     state = LoopState()
     remove_stale_temporaries(paths.checkpoints)
     loaded = _load_latest(paths, say) if resume else None
+    ckpt = None
     if loaded is not None:
         ckpt, trainer = loaded
         state = LoopState(**trainer["loop"])
         rng.bit_generator.state = trainer["rng"]["policy"]
-        truncate_csv(paths.csv, state.csv_rows, CSV_COLUMNS)
-        say(f"pushgrasp train: resuming {paths.root} from {ckpt.path.name} (iteration {state.iteration})")
-    else:
-        if resume:
-            say(f"pushgrasp train: no usable checkpoint in {paths.checkpoints}; starting from iteration 0")
-        if paths.csv.exists():
-            truncate_csv(paths.csv, 0, CSV_COLUMNS)
-    resumed_from = state.iteration if loaded is not None else None
+    _align_csv(paths, state, ckpt, resume, say)
+    resumed_from = state.iteration if ckpt is not None else None
 
-    csv_log = CsvLog(paths.csv, CSV_COLUMNS)
-    tb = TensorBoardLog(paths.tensorboard, purge_step=state.iteration) if cfg_t.tensorboard else None
+    csv_log, tb = _open_logs(paths, config, state)
     env = None
     if state.episode_open:
-        env, obs = _replay_episode(config, state, say)
-    found = list_checkpoints(paths.checkpoints)
-    last_ckpt = found[0][1] if found else None
+        env, obs = _replay_episode(config, state, say, what="the run")
+    last_ckpt = _newest_checkpoint(paths)
     checkpoint_seconds: list[float] = []
     recent: deque[tuple[float, int, int]] = deque(maxlen=100)
     seconds_total, start_iteration = 0.0, state.iteration
-    bar = tqdm(
-        total=cfg_t.iterations,
-        initial=state.iteration,
-        desc=f"train {config.preset}/{agent}",
-        unit="it",
-        file=sys.stderr,
-        disable=not progress,
-        dynamic_ncols=True,
-    )
+    bar = _progress_bar(config, state, agent, progress)
     try:
         while state.iteration < cfg_t.iterations:
             t0 = time.perf_counter()
@@ -240,155 +206,51 @@ def _train_locked(
             t2 = time.perf_counter()
             obs, reward, terminated, truncated, info = env.step(action.as_array())
             t3 = time.perf_counter()
-            state.episode_actions.append([int(v) for v in action.as_array()])
-            state.episode_return += reward
-            is_grasp = action.primitive == 1
-            state.episode_grasps += int(is_grasp)
-            state.episode_grasp_successes += int(bool(info["grasp_success"]))
+            _count_step(state, action, reward, info)
             seconds = t3 - t0
             seconds_total += seconds
-            row = {
-                "iteration": state.iteration,
-                "episode": state.episode,
-                "episode_step": len(state.episode_actions) - 1,
-                "primitive": "grasp" if is_grasp else "push",
-                "rotation": action.rotation,
-                "row": action.row,
-                "col": action.col,
-                "explored": 0,
-                "reward": float(reward),
-                "grasp_success": bool(info["grasp_success"]),
-                "push_changed_scene": bool(info["push_changed_scene"]),
-                "objects_left": int(info["objects_left"]),
-                "terminated": bool(terminated),
-                "truncated": bool(truncated),
-                "sim_fault": info["sim_fault"] or "",
-                "gradient_steps": 0,
-                "seconds": seconds,
-                "act_seconds": t2 - t1,
-                "env_seconds": (t3 - t2) + (t1 - t0),
-                "learn_seconds": 0.0,
-                "sim_seconds": float(info["sim_seconds"]),
-            }
-            csv_log.write(row)
-            if tb is not None:
-                scalars = {k: v for k, v in row.items() if k not in ("iteration", "episode")}
-                tb.scalars(scalars, state.iteration, "train/")
-            recent.append((float(reward), int(is_grasp), int(bool(info["grasp_success"]))))
-            state.iteration += 1
-            state.csv_rows = csv_log.rows
-            if terminated or truncated:
-                if tb is not None:
-                    episode = {
-                        "return": state.episode_return,
-                        "length": len(state.episode_actions),
-                        "cleared": int(terminated),
-                        "grasp_success": state.episode_grasp_successes / max(state.episode_grasps, 1),
-                    }
-                    tb.scalars(episode, state.iteration, "episode/")
-                state.episode += 1
-                state.episode_open = False
-            else:
-                state.obs_sha256 = _obs_hash(obs)
+            row = _step_row(
+                state,
+                action,
+                reward,
+                terminated,
+                truncated,
+                info,
+                explored=0,
+                agent_columns={},
+                gradient_steps=0,
+                seconds=seconds,
+                act_seconds=t2 - t1,
+                env_seconds=(t3 - t2) + (t1 - t0),
+                learn_seconds=0.0,
+            )
+            _log_step(row, state, obs, action, terminated, truncated, info, csv_log, tb, recent)
             bar.update(1)
             bar.set_postfix(_postfix(state, recent), refresh=False)
-            every = cfg_t.checkpoint_every
-            if (every and state.iteration % every == 0) or state.iteration == cfg_t.iterations:
-                csv_log.sync()
-                if tb is not None:
-                    tb.flush()
-                t_save = time.perf_counter()
-                last_ckpt = _save(paths, agent, config, rng, state)
-                checkpoint_seconds.append(time.perf_counter() - t_save)
+            if _checkpoint_due(config, state):
+                last_ckpt, saved_in = _timed_checkpoint(
+                    csv_log, tb, lambda: _save(paths, agent, config, rng, state)
+                )
+                checkpoint_seconds.append(saved_in)
     finally:
-        bar.close()
-        csv_log.close()
-        if tb is not None:
-            tb.close()
-        if env is not None:
-            env.close()
-    done = state.iteration - start_iteration
-    return TrainResult(
-        run_dir=paths.root,
-        iterations=state.iteration,
-        episodes=state.episode,
-        resumed_from=resumed_from,
-        last_checkpoint=last_ckpt,
-        mean_seconds_per_iteration=seconds_total / done if done else float("nan"),
-        evaluations=[],
-        checkpoint_seconds=checkpoint_seconds,
+        _close_run(bar, csv_log, tb, env)
+    return _result(
+        paths, state, resumed_from, last_ckpt, seconds_total, start_iteration, [], checkpoint_seconds
     )
-
-
-def _start_episode(config: TrainConfig, state: LoopState, env):
-    """Open the next episode with an object on the table (as the learned loop); returns (env, observation)."""
-    for _ in range(_MAX_EMPTY_SCENES):
-        if env is None or config.env.fresh_sim_per_episode:
-            if env is not None:
-                env.close()
-            env = make_env(config)
-        obs, info = env.reset(seed=episode_seed(config.training.seed, state.episode))
-        if info["objects_left"] > 0:
-            state.episode_open = True
-            state.episode_actions = []
-            state.episode_return = 0.0
-            state.episode_grasps = state.episode_grasp_successes = 0
-            return env, obs
-        state.episode += 1
-    raise RuntimeError(f"{_MAX_EMPTY_SCENES} scenes in a row had no object on the table; check env settings")
-
-
-def _replay_episode(config: TrainConfig, state: LoopState, say: Callable[[str], None]):
-    """A fresh simulator in the state the open episode had reached: reset with its seed, actions re-run."""
-    env = make_env(config)
-    obs, _ = env.reset(seed=episode_seed(config.training.seed, state.episode))
-    for action in state.episode_actions:
-        obs, *_ = env.step(np.asarray(action, dtype=np.int64))
-    if state.obs_sha256 and _obs_hash(obs) != state.obs_sha256:
-        say(
-            "pushgrasp train: warning: re-running the open episode did not reproduce its observation "
-            "(the simulator is not deterministic here); the run goes on, but not bit-exactly"
-        )
-    return env, obs
-
-
-def _postfix(state: LoopState, recent: deque[tuple[float, int, int]]) -> dict[str, Any]:
-    rewards = [r for r, _, _ in recent]
-    attempts = sum(a for _, a, _ in recent)
-    successes = sum(s for _, _, s in recent)
-    return {
-        "ep": state.episode,
-        "R100": f"{np.mean(rewards):.2f}" if rewards else "-",
-        "grasp%": f"{100 * successes / attempts:.0f}" if attempts else "-",
-    }
 
 
 def _save(
     paths: RunPaths, agent: str, config: TrainConfig, rng: np.random.Generator, state: LoopState
 ) -> Path:
-    trainer = {
-        "format": RULE_TRAINER_FORMAT,
-        "loop": asdict(state),
-        "rng": {"policy": rng.bit_generator.state},
-    }
-
-    def write_trainer(directory: Path) -> None:
-        (directory / "trainer.json").write_text(json.dumps(trainer, indent=1))
-
-    metadata = {
-        "kind": "pushgrasp.rule-training",
-        "iteration": state.iteration,
-        "episode": state.episode,
-        "agent_name": agent,
-        "csv_rows": state.csv_rows,
-        "rule_run": rule_run_to_dict(agent, config),
-    }
-    return write_checkpoint(
-        paths.checkpoints,
-        state.iteration,
-        {"trainer": write_trainer},
-        metadata=metadata,
-        keep=config.training.keep_checkpoints,
+    return _write_trainer_checkpoint(
+        paths,
+        config,
+        state,
+        trainer_format=RULE_TRAINER_FORMAT,
+        rngs={"policy": rng.bit_generator.state},
+        metadata={"kind": "pushgrasp.rule-training", "agent_name": agent},
+        run={"rule_run": rule_run_to_dict(agent, config)},
+        parts={},
     )
 
 
@@ -396,26 +258,12 @@ def _load_latest(
     paths: RunPaths, say: Callable[[str], None]
 ) -> tuple[LoadedCheckpoint, dict[str, Any]] | None:
     """The newest checkpoint that verifies and whose ``trainer.json`` parses; newer unusable ones set aside."""
-    parsed: dict[Path, dict[str, Any]] = {}
 
-    def usable(ckpt: LoadedCheckpoint) -> None:
-        try:
-            trainer = json.loads((ckpt.path / "trainer.json").read_text())
-            if trainer.get("format") != RULE_TRAINER_FORMAT:
-                raise ValueError(
-                    f"trainer.json format {trainer.get('format')!r}, expected {RULE_TRAINER_FORMAT!r}"
-                )
-            LoopState(**trainer["loop"])
-            if not isinstance(trainer["rng"]["policy"], dict):
-                raise ValueError("trainer.json has no policy random state")
-        except (OSError, ValueError, KeyError, TypeError, json.JSONDecodeError) as error:
-            raise CheckpointError(ckpt.path, f"cannot be parsed ({error})") from error
-        parsed[ckpt.path] = trainer
+    def parse(directory: Path) -> dict[str, Any]:
+        trainer = _read_trainer(directory, RULE_TRAINER_FORMAT)
+        LoopState(**trainer["loop"])
+        if not isinstance(trainer["rng"]["policy"], dict):
+            raise ValueError("trainer.json has no policy random state")
+        return trainer
 
-    ckpt = latest_checkpoint(paths.checkpoints, report=say, usable=usable)
-    for iteration, path in list_checkpoints(paths.checkpoints):
-        if ckpt is None or iteration > ckpt.iteration:
-            say(f"pushgrasp train: moved the unusable {path.name} aside to {set_aside(path).name}")
-    if ckpt is None:
-        return None
-    return ckpt, parsed[ckpt.path]
+    return _latest_usable(paths, say, parse, (OSError, ValueError, KeyError, TypeError))

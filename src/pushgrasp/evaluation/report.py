@@ -424,65 +424,58 @@ def table_structure(results: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def table_clutter(results: Sequence[dict[str, Any]]) -> str:
-    """Table 4's form (+ Figure 12's action efficiency and VPG's grasp-to-push ratio)."""
-    lines = ["Clutter of unknown objects (Table 4 form, mean %, 95 % CI):", ""]
+def _outcome_row(label: str, group: str, n: int, completion, grasp, efficiency, trials) -> str:
+    return _row(
+        [label, group, str(n), _fmt(completion), _fmt(grasp), _fmt(efficiency), grasp_to_push(trials)]
+    )
+
+
+def _outcome_table(
+    results: Sequence[dict[str, Any]], title: str, group: str, count: str, total: str | None
+) -> list[str]:
+    """Completion, grasp success, action efficiency and grasp-to-push per group; ``total`` adds a mean row."""
+    lines = [title, ""]
     lines += _header(
-        ["Agent", "Scene", "Trials", "Completion (%)", "GS (%)", "Action efficiency (%)", "Grasp-to-push"]
+        ["Agent", group, count, "Completion (%)", "GS (%)", "Action efficiency (%)", "Grasp-to-push"]
     )
     for r in results:
         for g in _groups(r):
             lines.append(
-                _row(
-                    [
-                        _label(r),
-                        g,
-                        str(_g(r, "completion", g)["n"]),
-                        _fmt(_g(r, "completion", g)),
-                        _fmt(_g(r, "grasp_success", g)),
-                        _fmt(_g(r, "action_efficiency", g)),
-                        grasp_to_push(_trials_in(r, g)),
-                    ]
+                _outcome_row(
+                    _label(r),
+                    g,
+                    _g(r, "completion", g)["n"],
+                    _g(r, "completion", g),
+                    _g(r, "grasp_success", g),
+                    _g(r, "action_efficiency", g),
+                    _trials_in(r, g),
                 )
             )
-    return "\n".join(lines)
+        if total is not None:
+            lines.append(
+                _outcome_row(
+                    f"**{_label(r)}**",
+                    f"**{total}**",
+                    r["completion"]["n"],
+                    r["completion"],
+                    r["grasp_success"],
+                    r["action_efficiency"],
+                    _trials_in(r),
+                )
+            )
+    return lines
+
+
+def table_clutter(results: Sequence[dict[str, Any]]) -> str:
+    """Table 4's form (+ Figure 12's action efficiency and VPG's grasp-to-push ratio)."""
+    title = "Clutter of unknown objects (Table 4 form, mean %, 95 % CI):"
+    return "\n".join(_outcome_table(results, title, "Scene", "Trials", total=None))
 
 
 def table_cases(results: Sequence[dict[str, Any]]) -> str:
     """VPG's test-case table: completion, grasp success and action efficiency per case, then the mean."""
-    lines = ["Arranged test cases (VPG form, mean %, 95 % CI):", ""]
-    lines += _header(
-        ["Agent", "Case", "Runs", "Completion (%)", "GS (%)", "Action efficiency (%)", "Grasp-to-push"]
-    )
-    for r in results:
-        for g in _groups(r):
-            lines.append(
-                _row(
-                    [
-                        _label(r),
-                        g,
-                        str(_g(r, "completion", g)["n"]),
-                        _fmt(_g(r, "completion", g)),
-                        _fmt(_g(r, "grasp_success", g)),
-                        _fmt(_g(r, "action_efficiency", g)),
-                        grasp_to_push(_trials_in(r, g)),
-                    ]
-                )
-            )
-        lines.append(
-            _row(
-                [
-                    f"**{_label(r)}**",
-                    "**all cases**",
-                    str(r["completion"]["n"]),
-                    _fmt(r["completion"]),
-                    _fmt(r["grasp_success"]),
-                    _fmt(r["action_efficiency"]),
-                    grasp_to_push(_trials_in(r)),
-                ]
-            )
-        )
-    return "\n".join(lines)
+    title = "Arranged test cases (VPG form, mean %, 95 % CI):"
+    return "\n".join(_outcome_table(results, title, "Case", "Runs", total="all cases"))
 
 
 TABLES = {

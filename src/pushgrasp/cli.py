@@ -7,7 +7,6 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
 from tqdm import tqdm
 
 from pushgrasp.evaluation.metrics import EpisodeStats, summarize
@@ -75,8 +74,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from pushgrasp.agents import make_policy
+    from pushgrasp.evaluation.evaluate import run_trial
     from pushgrasp.evaluation.pictures import save_gif
-    from pushgrasp.evaluation.rollout import run_episode
+    from pushgrasp.evaluation.protocols import TrialSpec
     from pushgrasp.sim.env import PushGraspEnv
 
     scene = "case" if args.case else args.scene
@@ -97,28 +97,23 @@ def cmd_run(args: argparse.Namespace) -> int:
     except (ValueError, KeyError, FileNotFoundError) as error:
         raise SystemExit(f"pushgrasp run: {error}") from error
     policy = make_policy(args.policy, resolution=args.resolution, num_rotations=env.num_rotations)
-    rng = np.random.default_rng(args.seed)
+    label = f"case:{args.case}" if scene == "case" else scene
     frames = [] if args.save_gif else None
     episodes: list[EpisodeStats] = []
     bar = tqdm(
-        total=args.episodes * args.max_actions,
+        total=args.episodes,
         desc=f"{args.policy} ({args.robot})",
-        unit="action",
+        unit="episode",
         disable=args.no_progress,
         file=sys.stderr,
         leave=False,
     )
     try:
         for index in range(args.episodes):
-            stats = run_episode(
-                env,
-                policy,
-                seed=args.seed + index,
-                rng=rng,
-                frames=frames,
-                on_step=lambda _info: bar.update(1),
-            )
-            bar.update(args.max_actions * (index + 1) - bar.n)
+            # Episode i: scene seed and policy seed both seed + i, so any episode can be rerun alone.
+            trial = TrialSpec(index, label, {}, seed=args.seed + index, policy_seed=args.seed + index)
+            stats = run_trial(env, policy, trial, frames=frames)
+            bar.update(1)
             episodes.append(stats)
             if not args.json:
                 bar.write(_episode_line(index, stats))

@@ -64,11 +64,19 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_train_parser(sub)
 
-    from pushgrasp.evaluation.cli import add_compare_parser, add_evaluate_parser, add_plot_parser
+    from pushgrasp.evaluation.cli import (
+        add_compare_parser,
+        add_demo_parser,
+        add_evaluate_parser,
+        add_export_parser,
+        add_plot_parser,
+    )
 
+    add_demo_parser(sub)
     add_evaluate_parser(sub)
     add_plot_parser(sub)
     add_compare_parser(sub)
+    add_export_parser(sub)
     return parser
 
 

@@ -1,4 +1,4 @@
-"""``pushgrasp evaluate`` and ``pushgrasp plot``: subcommand parsers and handlers."""
+"""``pushgrasp evaluate``, ``plot``, ``compare``, ``demo`` and ``export``: subcommand parsers and handlers."""
 
 from __future__ import annotations
 
@@ -33,7 +33,10 @@ def add_evaluate_parser(subparsers) -> argparse.ArgumentParser:
     )
     who = parser.add_mutually_exclusive_group(required=True)
     who.add_argument(
-        "--checkpoint", type=Path, help="checkpoint dir, run dir or agent .pt file (acts greedily)"
+        "--checkpoint",
+        type=Path,
+        help="default (the shipped model), a pretrained .pt (pushgrasp export), a checkpoint dir, a run dir "
+        "or an agent .pt file (acts greedily)",
     )
     who.add_argument(
         "--agent", help="a rule agent by name (heuristic, random); a learned one is evaluated by --checkpoint"
@@ -303,3 +306,92 @@ if __name__ == "__main__":  # pragma: no cover - the package's main CLI register
     add_compare_parser(sub)
     namespace = root.parse_args()
     sys.exit(namespace.handler(namespace))
+
+
+def add_demo_parser(subparsers) -> argparse.ArgumentParser:
+    """Register ``pushgrasp demo``."""
+    parser = subparsers.add_parser(
+        "demo",
+        help="the shipped model clears a random 10-object table; metrics table, GIF and Q-map pictures",
+        description="Load a trained model (default: the one shipped in the package), let it clear random "
+        "tables in the simulator, print the metrics table and write an episode GIF, Q-map pictures and the "
+        "result JSON to --out.",
+    )
+    parser.add_argument(
+        "--checkpoint", default="default", help="default, a pretrained .pt, a checkpoint or run directory"
+    )
+    parser.add_argument("--out", type=Path, default=Path("pushgrasp-demo"), help="output folder")
+    parser.add_argument("--tables", type=_positive_int, default=1, help="tables to clear (default 1)")
+    parser.add_argument("--objects", type=_positive_int, default=10, help="objects per table (1-30)")
+    parser.add_argument("--object-set", help="object set (default: the model's training set, blocks)")
+    parser.add_argument("--max-actions", type=_positive_int, default=30, help="actions per table")
+    parser.add_argument("--seed", type=_seed, default=0, help="scene seed (clutter protocol's scenes)")
+    parser.add_argument("--torch-threads", type=_positive_int, help="torch CPU threads (default: torch's)")
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    parser.set_defaults(handler=cmd_demo)
+    return parser
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from pushgrasp.evaluation.demo import DemoConfig, run_demo
+    from pushgrasp.evaluation.report import markdown_table
+
+    try:
+        config = DemoConfig(
+            checkpoint=str(args.checkpoint),
+            out=str(args.out),
+            tables=args.tables,
+            objects=args.objects,
+            object_set=args.object_set,
+            max_actions=args.max_actions,
+            seed=args.seed,
+            torch_threads=args.torch_threads,
+            progress=not args.no_progress,
+        )
+        demo = run_demo(config)
+    except (ValueError, KeyError, FileNotFoundError) as error:
+        raise SystemExit(f"pushgrasp demo: {error}") from error
+    for number, trial in enumerate(demo.result["trials"], start=1):
+        print(
+            f"table {number}: {trial['objects']} objects, {trial['actions']} actions "
+            f"({trial['grasp_successes']}/{trial['grasp_attempts']} grasps, {trial['pushes']} pushes), "
+            f"{'cleared' if trial['cleared'] else 'not cleared'}"
+        )
+    print()
+    print(markdown_table(demo.result))
+    print()
+    print(f"episode GIF: {', '.join(str(p) for p in demo.gifs)}")
+    print(f"Q-map pictures: {len(demo.qmaps)} in {args.out / 'qmaps'}")
+    print(f"result: {demo.result_path}")
+    return 0
+
+
+def add_export_parser(subparsers) -> argparse.ArgumentParser:
+    """Register ``pushgrasp export``."""
+    parser = subparsers.add_parser(
+        "export",
+        help="write a training checkpoint's network as a small pretrained file (config embedded)",
+        description="Write the online network of a training checkpoint (or a run's newest) with its config "
+        "and provenance as one file that --checkpoint accepts everywhere.",
+    )
+    parser.add_argument("--checkpoint", type=Path, required=True, help="checkpoint or run directory")
+    parser.add_argument("--out", type=Path, required=True, help="the pretrained .pt file to write")
+    parser.add_argument(
+        "--dtype", default="float32", choices=["float32", "float16", "bfloat16"], help="weight storage"
+    )
+    parser.add_argument("--command", dest="train_command", help="the training command, for the provenance")
+    parser.set_defaults(handler=cmd_export)
+    return parser
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from pushgrasp.agents.pretrained import export_pretrained
+
+    if not args.checkpoint.is_dir():
+        raise SystemExit(f"pushgrasp export: checkpoint {str(args.checkpoint)!r} is not a directory")
+    try:
+        path = export_pretrained(args.checkpoint, args.out, dtype=args.dtype, command=args.train_command)
+    except ValueError as error:
+        raise SystemExit(f"pushgrasp export: {error}") from error
+    print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
+    return 0

@@ -17,6 +17,7 @@ from __future__ import annotations
 import re
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -127,7 +128,7 @@ def _agent_state(obj: Any) -> dict[str, Any] | None:
     return None
 
 
-def _checkpoint_directory(path: Path) -> Path:
+def checkpoint_directory(path: Path) -> Path:
     """The checkpoint directory for ``path``: itself (it has a manifest), or the newest one that verifies
     under ``path/checkpoints`` or ``path``."""
     from pushgrasp.training.checkpoint import MANIFEST_NAME, latest_checkpoint
@@ -148,13 +149,22 @@ def _policy_from_state_file(path: Path, device: str) -> GreedyAgentPolicy:
     import torch
 
     from pushgrasp.agents.medqn import MEDQNAgent, MEDQNConfig
+    from pushgrasp.agents.pretrained import is_pretrained, load_pretrained
 
     try:
-        state = _agent_state(torch.load(path, map_location=device, weights_only=True))
+        document = torch.load(path, map_location=device, weights_only=True)
     except Exception as error:  # not a torch file, or one holding more than plain tensors and containers
         raise ValueError(f"cannot read an agent state from {str(path)!r}: {error}") from error
+    if is_pretrained(document):
+        model = load_pretrained(document, device=device, path=path)
+        defaults = {k: model.env[k] for k in ("robot", "resolution", "heightmap") if k in model.env}
+        return GreedyAgentPolicy(model.agent, name=model.agent_name, source=str(path), env_defaults=defaults)
+    state = _agent_state(document)
     if state is None:
-        raise ValueError(f"{str(path)!r} holds no ME-DQN agent state (a MEDQNAgent.state_dict())")
+        raise ValueError(
+            f"{str(path)!r} holds neither a pretrained model (pushgrasp export) nor an ME-DQN agent state "
+            "(a MEDQNAgent.state_dict())"
+        )
     config = MEDQNConfig.from_dict(state["config"])
     agent = MEDQNAgent(config, tuple(int(v) for v in state["heightmap_shape"]), device=device)
     agent.load_state_dict(state)
@@ -164,21 +174,30 @@ def _policy_from_state_file(path: Path, device: str) -> GreedyAgentPolicy:
 def load_policy(checkpoint_path: str | Path, device: str = "cpu") -> GreedyAgentPolicy:
     """The trained agent of ``checkpoint_path``, acting greedily.
 
-    ``checkpoint_path`` is a training checkpoint directory (``ckpt-NNNNNNNN``, verified and read with
+    ``checkpoint_path`` is a name of :data:`pushgrasp.agents.pretrained.PRETRAINED` (``default``: the
+    model shipped in the package; a name is taken as one only when no such path exists), a pretrained
+    file (``pushgrasp export``), a training checkpoint directory (``ckpt-NNNNNNNN``, verified and read with
     :func:`pushgrasp.training.loop.load_agent`), a run directory or its ``checkpoints/`` (the newest
     checkpoint that verifies), or a ``.pt`` file holding a ``MEDQNAgent.state_dict()`` (at the top level or
-    under ``"agent"``). A checkpoint's run config names the policy (the agent variant) and supplies the
-    training robot, resolution and heightmap source as defaults for the evaluation.
+    under ``"agent"``). A checkpoint's or pretrained file's training config names the policy (the agent
+    variant) and supplies the training robot, resolution and heightmap source as defaults for the
+    evaluation.
     """
+    from pushgrasp.agents.pretrained import PRETRAINED, pretrained_path
+
     path = Path(checkpoint_path)
+    if not path.exists() and str(checkpoint_path) in PRETRAINED:
+        path = pretrained_path(str(checkpoint_path))
     if not path.exists():
-        raise ValueError(f"checkpoint {str(path)!r} does not exist")
+        raise ValueError(
+            f"checkpoint {str(path)!r} does not exist (shipped models by name: {', '.join(sorted(PRETRAINED))})"
+        )
     if path.is_file():
         return _policy_from_state_file(path, device)
     from pushgrasp.training.checkpoint import CheckpointError
     from pushgrasp.training.loop import load_agent
 
-    directory = _checkpoint_directory(path)
+    directory = checkpoint_directory(path)
     try:
         agent, train_config = load_agent(directory, device=device)
     except CheckpointError as error:
@@ -229,11 +248,13 @@ def run_trial(
     trial: TrialSpec,
     frames: list[Image.Image] | None = None,
     qmap_dir: Path | None = None,
+    on_step: Callable[[Action, dict[str, Any]], None] | None = None,
 ) -> EpisodeStats:
     """Run one trial from ``env.reset(seed=trial.seed, options=trial.reset_options)``.
 
     ``frames`` collects a picture per action (and the final heightmap); ``qmap_dir`` gets one Q-map PNG
-    per decision when the policy has ``q_maps``.
+    per decision when the policy has ``q_maps``; ``on_step(action, info)`` is called after each step
+    (progress bars).
     """
     options = {k: list(v) if isinstance(v, list | tuple) else v for k, v in trial.reset_options.items()}
     obs, info = env.reset(seed=trial.seed, options=options)
@@ -278,6 +299,8 @@ def run_trial(
         stats.sim_faults += int(info["sim_fault"] is not None)
         stats.sim_seconds += float(info["sim_seconds"])
         done = terminated or truncated
+        if on_step is not None:
+            on_step(action, info)
     if frames is not None:
         color = obs["color"]
         frames.append(Image.fromarray(color).resize((color.shape[1] * 2, color.shape[0] * 2), Image.NEAREST))

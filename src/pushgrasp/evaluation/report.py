@@ -468,7 +468,7 @@ def _outcome_table(
 
 def table_clutter(results: Sequence[dict[str, Any]]) -> str:
     """Table 4's form (+ Figure 12's action efficiency and VPG's grasp-to-push ratio)."""
-    title = "Clutter of unknown objects (Table 4 form, mean %, 95 % CI):"
+    title = "Clutter (Table 4 form, mean %, 95 % CI):"
     return "\n".join(_outcome_table(results, title, "Scene", "Trials", total=None))
 
 

@@ -1,0 +1,185 @@
+"""Trained models shipped inside the package, and the export that turns a training checkpoint into one.
+
+A pretrained file holds what acting needs and nothing of training's state (no target network, optimizer
+or replay): the online network's weights (fp32 by default, so the file acts exactly like its checkpoint; ``float16``
+halves the size and moved the fast-1000 model's Q-maps by < 1 % of their range, same argmax on 3 scenes),
+the agent config that rebuilds the network, the heightmap shape, the whole training config, the simulator
+settings the policy was trained under, and where it came from (run, checkpoint iteration, seed, command,
+training wall time, library versions). It is one ``torch.save`` dict readable with ``weights_only=True``::
+
+    pushgrasp export --checkpoint runs/ship --out my-model.pt      # from a run's newest checkpoint
+    pushgrasp evaluate --checkpoint my-model.pt --protocol clutter # any command taking --checkpoint
+    pushgrasp evaluate --checkpoint default ...                    # the model shipped in the package
+
+Names in :data:`PRETRAINED` (``default``) resolve to files in this package's ``weights/`` folder.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+
+PRETRAINED_FORMAT = "pushgrasp.pretrained/1"
+WEIGHTS_DIR = Path(__file__).with_name("weights")
+PRETRAINED: dict[str, str] = {"default": "medqn-fast-blocks.pt"}
+"""Shipped models by name → file in :data:`WEIGHTS_DIR`."""
+_DTYPES = {"float16": torch.float16, "bfloat16": torch.bfloat16, "float32": torch.float32}
+
+
+@dataclass(frozen=True)
+class Pretrained:
+    """A loaded pretrained file: the agent (acting only) and what the file says about it."""
+
+    agent: Any
+    """A :class:`~pushgrasp.agents.medqn.MEDQNAgent` with the file's weights in fp32."""
+    agent_name: str
+    """The variant it was trained as (``medqn``, ``vpg``, …)."""
+    env: dict[str, Any]
+    """The training simulator settings: ``robot``, ``resolution``, ``heightmap``, ``object_set``."""
+    provenance: dict[str, Any]
+    train_config: dict[str, Any]
+    path: Path
+
+
+def pretrained_path(name: str) -> Path:
+    """The file of the shipped model ``name`` (a key of :data:`PRETRAINED`)."""
+    if name not in PRETRAINED:
+        raise ValueError(f"unknown pretrained model {name!r}; expected one of {sorted(PRETRAINED)}")
+    path = WEIGHTS_DIR / PRETRAINED[name]
+    if not path.is_file():
+        raise ValueError(f"pretrained model {name!r} is missing from the package (expected {str(path)!r})")
+    return path
+
+
+def is_pretrained(obj: Any) -> bool:
+    """Whether a loaded file is a pretrained model (this module's format)."""
+    return isinstance(obj, dict) and obj.get("format") == PRETRAINED_FORMAT
+
+
+def _training_wall_seconds(run_dir: Path, iteration: int) -> float | None:
+    """Sum of the run log's per-iteration ``seconds`` up to ``iteration`` (``None`` without a log)."""
+    log = run_dir / "log.csv"
+    if not log.is_file():
+        return None
+    total = 0.0
+    with log.open(newline="") as handle:
+        for row in csv.DictReader(handle):
+            if int(row["iteration"]) > iteration:
+                break
+            total += float(row["seconds"] or 0.0)
+    return total
+
+
+def export_pretrained(
+    checkpoint: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    dtype: str = "float32",
+    command: str | Sequence[str] | None = None,
+) -> Path:
+    """Write the pretrained file of a training ``checkpoint`` (a checkpoint directory, or a run directory
+    and its newest checkpoint that verifies) to ``out``, atomically; returns ``out``.
+
+    ``dtype`` stores the floating-point weights as ``float32`` (default), ``float16`` or ``bfloat16``;
+    ``command`` (the training command line) is recorded in the provenance."""
+    from pushgrasp.evaluation.evaluate import checkpoint_directory
+    from pushgrasp.training.checkpoint import verify_checkpoint
+    from pushgrasp.training.config import config_from_dict
+    from pushgrasp.training.loop import load_agent
+
+    if dtype not in _DTYPES:
+        raise ValueError(f"dtype must be one of {sorted(_DTYPES)}, got {dtype!r}")
+    directory = checkpoint_directory(Path(checkpoint))
+    loaded = verify_checkpoint(directory)
+    train_dict = loaded.metadata["config"]
+    config = config_from_dict(train_dict)
+    agent, _ = load_agent(directory)
+    weights = {
+        key: value.to(_DTYPES[dtype]) if value.is_floating_point() else value
+        for key, value in agent.online.state_dict().items()
+    }
+    run_dir = directory.parent.parent if directory.parent.name == "checkpoints" else directory.parent
+    if isinstance(command, Sequence) and not isinstance(command, str):
+        command = " ".join(command)
+    document = {
+        "format": PRETRAINED_FORMAT,
+        "agent_name": config.agent_name,
+        "agent_config": agent.config.to_dict(),
+        "heightmap_shape": list(agent.heightmap_shape),
+        "network": weights,
+        "dtype": dtype,
+        "env": {
+            "robot": config.env.robot,
+            "resolution": config.env.resolution,
+            "heightmap": config.env.heightmap_source,
+            "object_set": config.env.object_set,
+        },
+        "train_config": train_dict,
+        "provenance": {
+            "run": run_dir.name,
+            "checkpoint": directory.name,
+            "iteration": loaded.iteration,
+            "checkpoint_created_utc": loaded.manifest.get("created_utc"),
+            "seed": config.training.seed,
+            "preset": config.preset,
+            "command": command,
+            "training_wall_seconds": _training_wall_seconds(run_dir, loaded.iteration),
+            "versions": loaded.manifest.get("versions", {}),
+        },
+    }
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    handle = tempfile.NamedTemporaryFile(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp", delete=False)
+    try:
+        with handle:
+            torch.save(document, handle)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(handle.name, out)
+    except BaseException:
+        Path(handle.name).unlink(missing_ok=True)
+        raise
+    return out
+
+
+def load_pretrained(
+    source: str | os.PathLike[str] | dict[str, Any], device: str = "cpu", path: Path | None = None
+) -> Pretrained:
+    """The model of a pretrained file: a name of :data:`PRETRAINED`, a path, or the already-loaded dict."""
+    from pushgrasp.agents.medqn import MEDQNAgent, MEDQNConfig
+
+    if isinstance(source, dict):
+        document = source
+    else:
+        path = pretrained_path(str(source)) if str(source) in PRETRAINED else Path(source)
+        try:
+            document = torch.load(path, map_location=device, weights_only=True)
+        except Exception as error:  # not a torch file, or not plain tensors and containers
+            raise ValueError(f"cannot read a pretrained model from {str(path)!r}: {error}") from error
+    where = str(path) if path is not None else "the given document"
+    if not is_pretrained(document):
+        raise ValueError(f"{where} is not a pretrained model (format {PRETRAINED_FORMAT!r})")
+    config = MEDQNConfig.from_dict(document["agent_config"])
+    shape = tuple(int(v) for v in document["heightmap_shape"])
+    agent = MEDQNAgent(config, shape, device=device)
+    reference = agent.online.state_dict()
+    weights = {
+        key: value.to(reference[key].dtype) if key in reference else value
+        for key, value in document["network"].items()
+    }
+    agent.online.load_state_dict(weights)  # strict: a file for another architecture fails here
+    agent.sync_target()
+    return Pretrained(
+        agent=agent,
+        agent_name=str(document.get("agent_name", "medqn")),
+        env=dict(document.get("env", {})),
+        provenance=dict(document.get("provenance", {})),
+        train_config=dict(document.get("train_config", {})),
+        path=path if path is not None else Path(""),
+    )

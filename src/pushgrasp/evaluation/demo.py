@@ -1,0 +1,160 @@
+"""``pushgrasp demo``: the shipped model clears a random table in the simulator, with pictures.
+
+The newcomer's first job. It loads a trained model (``default``: the one shipped in the package), drops
+10 objects at random (the clutter protocol's scenes, so trial ``i`` of seed ``s`` is the scene
+``pushgrasp evaluate --protocol clutter --seed s`` meets at trial ``i``), lets the model act greedily for
+at most 30 actions per table, and writes to ``OUT`` (default ``./pushgrasp-demo/``):
+
+- ``episode.gif`` (and ``episode-<i>.gif`` for further tables): the heightmaps with each action drawn;
+- ``qmaps/step-NN.png``: for each decision of the first table, the push and grasp Q-maps (best rotation
+  per pixel) over the heightmap, the chosen action marked;
+- ``result.json``: the evaluation result document (``pushgrasp evaluate``'s format).
+
+It prints the metrics table (completion, grasp success, action efficiency) at the end; a progress bar
+counts actions on stderr.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from pushgrasp.agents.policy import Action
+from pushgrasp.evaluation.metrics import EpisodeStats
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """One demo run."""
+
+    checkpoint: str = "default"
+    """A shipped model by name, a pretrained file, or a training checkpoint / run directory."""
+    out: str = "pushgrasp-demo"
+    """Output folder for the GIF(s), Q-map pictures and result JSON."""
+    tables: int = 1
+    """Tables to clear, one after the other (pictures: a GIF each; Q-maps of the first)."""
+    objects: int = 10
+    object_set: str | None = None
+    """Objects by set name; ``None``: the set the model was trained on (``blocks``), else ``blocks``."""
+    max_actions: int = 30
+    seed: int = 0
+    torch_threads: int | None = None
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("tables", "objects", "max_actions"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        if not 1 <= self.objects <= 30:
+            raise ValueError(f"objects must be 1..30, got {self.objects}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+        if self.torch_threads is not None and (
+            isinstance(self.torch_threads, bool) or self.torch_threads < 1
+        ):
+            raise ValueError(f"torch_threads must be an integer >= 1, got {self.torch_threads!r}")
+
+
+@dataclass(frozen=True)
+class DemoResult:
+    result: dict[str, Any]
+    """The evaluation result document of the tables cleared."""
+    gifs: list[Path]
+    qmaps: list[Path]
+    result_path: Path
+
+
+def _training_object_set(checkpoint: str) -> str | None:
+    """The object set a pretrained file records (``None`` for other sources)."""
+    import torch
+
+    from pushgrasp.agents.pretrained import PRETRAINED, is_pretrained, pretrained_path
+
+    path = Path(checkpoint)
+    if not path.exists() and checkpoint in PRETRAINED:
+        path = pretrained_path(checkpoint)
+    if not path.is_file():
+        return None
+    try:
+        document = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception:  # load_policy reports unreadable files
+        return None
+    return document.get("env", {}).get("object_set") if is_pretrained(document) else None
+
+
+def run_demo(config: DemoConfig) -> DemoResult:
+    """Clear ``config.tables`` random tables with the model; write pictures and the result to ``config.out``."""
+    from pushgrasp.evaluation.evaluate import load_policy, make_env, resolution_for_shape, run_trial
+    from pushgrasp.evaluation.pictures import save_gif
+    from pushgrasp.evaluation.protocols import EvalSettings, make_plan
+    from pushgrasp.evaluation.report import build_result, write_json_atomic
+
+    object_set = config.object_set or _training_object_set(config.checkpoint) or "blocks"
+    plan = make_plan(  # checks the object set and counts before the model or a simulator loads
+        EvalSettings(
+            protocol="clutter",
+            trials=config.tables,
+            objects=config.objects,
+            seed=config.seed,
+            object_set=object_set,
+            max_actions=config.max_actions,
+        )
+    )
+    if config.torch_threads is not None:
+        import torch
+
+        torch.set_num_threads(config.torch_threads)
+    policy = load_policy(config.checkpoint)
+    defaults = policy.env_defaults
+    resolution = defaults.get("resolution") or resolution_for_shape(policy.heightmap_shape)
+    env = make_env(
+        plan,
+        defaults.get("robot") or "floating",
+        resolution,
+        policy.num_rotations,
+        defaults.get("heightmap") or "ortho",
+    )
+    out = Path(config.out)
+    out.mkdir(parents=True, exist_ok=True)
+    qmap_dir = out / "qmaps"
+    for stale in qmap_dir.glob("step-*.png"):  # pictures of an earlier, longer demo would mislead
+        stale.unlink()
+    trials: list[EpisodeStats] = []
+    gifs: list[Path] = []
+    bar = tqdm(
+        total=config.tables * config.max_actions,
+        desc="clearing the table",
+        unit="action",
+        file=sys.stderr,
+        disable=not config.progress,
+        leave=False,
+    )
+
+    def on_step(action: Action, info: dict[str, Any]) -> None:
+        bar.update(1)
+        outcome = "ok" if action.primitive == 0 or info["grasp_success"] else "missed"
+        bar.set_postfix(
+            last=f"{'grasp' if action.primitive == 1 else 'push'} {outcome}", left=info["objects_left"]
+        )
+
+    try:
+        for number, trial in enumerate(plan.trials):
+            frames: list = []
+            stats = run_trial(
+                env, policy, trial, frames=frames, qmap_dir=qmap_dir if number == 0 else None, on_step=on_step
+            )
+            bar.update((number + 1) * config.max_actions - bar.n)  # a cleared table ends early
+            trials.append(stats)
+            name = "episode.gif" if number == 0 else f"episode-{number + 1}.gif"
+            gifs.append(save_gif(frames, out / name))
+    finally:
+        bar.close()
+        env.close()
+    result = build_result("clutter", policy.name, config.checkpoint, config.seed, trials, plan.groups)
+    result_path = write_json_atomic(out / "result.json", result)
+    return DemoResult(result, gifs, sorted(qmap_dir.glob("step-*.png")), result_path)

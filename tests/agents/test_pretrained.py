@@ -1,0 +1,157 @@
+"""Pretrained files: export from a training checkpoint, load anywhere ``--checkpoint`` is taken, and the
+model shipped in the package."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from pushgrasp.agents.pretrained import (
+    PRETRAINED,
+    PRETRAINED_FORMAT,
+    export_pretrained,
+    load_pretrained,
+    pretrained_path,
+)
+from pushgrasp.evaluation.evaluate import load_policy
+
+TINY_TRAINING = [
+    "env.num_objects=2",
+    "env.resolution=0.008",
+    "env.max_actions=3",
+    "network.rotations=4",
+    "replay.capacity=64",
+    "training.learning_starts=2",
+    "training.checkpoint_every=4",
+    "training.eval_every=0",
+    "training.torch_threads=1",
+]
+
+
+def pushgrasp(*args, check=True, cwd=None):
+    result = subprocess.run(
+        [sys.executable, "-m", "pushgrasp", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=cwd,
+    )
+    if check:
+        assert result.returncode == 0, result.stderr[-3000:]
+    return result
+
+
+@pytest.fixture(scope="module")
+def trained_run(tmp_path_factory):
+    """A 4-iteration run of the real trainer (56² heightmaps, 4 rotations), so it has learned something."""
+    run = tmp_path_factory.mktemp("train") / "run"
+    pushgrasp(
+        "train",
+        "--run-dir",
+        run,
+        "--iterations",
+        "4",
+        "--no-progress",
+        "--seed",
+        "3",
+        "--set",
+        *TINY_TRAINING,
+    )
+    return run
+
+
+def _obs(shape, seed=0):
+    rng = np.random.default_rng(seed)
+    color = rng.integers(0, 255, (*shape, 3), dtype=np.uint8)
+    depth = rng.uniform(0.0, 0.05, shape).astype(np.float32)
+    return {"color": color, "depth": depth}
+
+
+def test_export_keeps_the_network_config_and_provenance(trained_run, tmp_path):
+    out = export_pretrained(trained_run, tmp_path / "m.pt", dtype="float16", command="pushgrasp train ...")
+    document = torch.load(out, weights_only=True)
+    assert document["format"] == PRETRAINED_FORMAT and document["agent_name"] == "medqn"
+    assert document["env"] == {
+        "robot": "floating",
+        "resolution": 0.008,
+        "heightmap": "ortho",
+        "object_set": "blocks",
+    }
+    floats = [t for t in document["network"].values() if t.is_floating_point()]
+    assert floats and all(t.dtype == torch.float16 for t in floats)
+    provenance = document["provenance"]
+    assert provenance["iteration"] == 4 and provenance["seed"] == 3 and provenance["run"] == "run"
+    assert provenance["command"] == "pushgrasp train ..." and provenance["training_wall_seconds"] > 0
+    assert document["train_config"]["network"]["rotations"] == 4
+    assert not list(tmp_path.glob(".*.tmp"))  # written atomically, nothing left behind
+
+
+def test_an_exported_policy_acts_like_its_checkpoint(trained_run, tmp_path):
+    checkpoint = load_policy(trained_run)
+    for dtype, tolerance in (("float32", 1e-6), ("float16", 5e-2)):
+        path = export_pretrained(trained_run, tmp_path / f"{dtype}.pt", dtype=dtype)
+        exported = load_policy(path)
+        assert exported.heightmap_shape == checkpoint.heightmap_shape == (56, 56)
+        assert exported.env_defaults == {"robot": "floating", "resolution": 0.008, "heightmap": "ortho"}
+        obs = _obs(exported.heightmap_shape)
+        q_checkpoint, q_exported = checkpoint.q_maps(obs), exported.q_maps(obs)
+        scale = float(np.abs(q_checkpoint).max()) + 1e-6
+        assert np.abs(q_checkpoint - q_exported).max() / scale < tolerance, dtype
+    float32 = load_policy(tmp_path / "float32.pt")
+    rng = np.random.default_rng(0)
+    assert float32.act(obs, rng) == checkpoint.act(obs, np.random.default_rng(0))
+
+
+def test_bad_files_and_names_are_reported(tmp_path):
+    with pytest.raises(ValueError, match="unknown pretrained model 'nope'"):
+        pretrained_path("nope")
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"not a torch file")
+    with pytest.raises(ValueError, match="cannot read"):
+        load_pretrained(junk)
+    torch.save({"format": "something/else"}, tmp_path / "other.pt")
+    with pytest.raises(ValueError, match="not a pretrained model"):
+        load_pretrained(tmp_path / "other.pt")
+    with pytest.raises(ValueError, match="does not exist"):
+        load_policy(tmp_path / "missing")
+    with pytest.raises(ValueError, match="dtype"):
+        export_pretrained(tmp_path, tmp_path / "x.pt", dtype="int8")
+
+
+def test_export_cli_writes_a_file_evaluate_accepts(trained_run, tmp_path):
+    out = tmp_path / "cli.pt"
+    result = pushgrasp("export", "--checkpoint", trained_run, "--out", out, "--command", "train it")
+    assert str(out) in result.stdout and out.stat().st_size > 0
+    evaluated = pushgrasp(
+        "evaluate", "--checkpoint", out, "--protocol", "clutter", "--trials", "1", "--objects", "2",
+        "--max-actions", "2", "--no-progress", "--torch-threads", "1",
+    )  # fmt: skip
+    assert "Table 4" in evaluated.stdout
+    missing = pushgrasp("export", "--checkpoint", tmp_path / "none", "--out", out, check=False)
+    assert missing.returncode != 0 and "is not a directory" in missing.stderr
+
+
+# -- the shipped model ---------------------------------------------------------------------------------
+
+
+def test_the_shipped_model_is_small_self_describing_and_loads_by_name():
+    path = pretrained_path("default")
+    assert path.name == PRETRAINED["default"] and path.stat().st_size <= 30 * 1024 * 1024
+    document = torch.load(path, weights_only=True)
+    assert document["format"] == PRETRAINED_FORMAT and document["agent_name"] == "medqn"
+    assert document["env"]["object_set"] == "blocks"
+    provenance = document["provenance"]
+    assert provenance["iteration"] >= 1000 and provenance["command"].startswith("pushgrasp train")
+    policy = load_policy("default")
+    assert policy.name == "medqn" and policy.heightmap_shape == (112, 112) and policy.num_rotations == 16
+    action = policy.act(_obs(policy.heightmap_shape), np.random.default_rng(0))
+    assert action.primitive in (0, 1) and 0 <= action.rotation < 16
+
+
+def test_a_local_path_named_like_a_shipped_model_wins(tmp_path, monkeypatch, trained_run):
+    monkeypatch.chdir(tmp_path)
+    export_pretrained(trained_run, Path("default"))
+    assert load_policy("default").heightmap_shape == (56, 56)  # the local file, not the shipped 112² one

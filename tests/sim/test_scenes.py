@@ -13,6 +13,7 @@ from pushgrasp.sim.scenes import (
     VPG_COLORS,
     arrange,
     drop_random,
+    drop_specs,
     remove_objects,
     scene_to_test_case,
     settle,
@@ -219,3 +220,21 @@ def test_settle_is_bounded_and_stops_early(client):
         remove_objects(client, scene)
     with pytest.raises(ValueError):
         settle(client, [], max_steps=-1)
+
+
+def test_drop_specs_is_drop_random_with_the_picks_given():
+    blocks = get_object_set("blocks")
+    first, second = fresh_client(), fresh_client()
+    try:
+        rng = np.random.default_rng(5)
+        scene = drop_random(first, VPG_WORKSPACE, blocks, 3, rng)
+        again = np.random.default_rng(5)
+        picks = again.integers(len(blocks.specs), size=3)  # drop_random's draw of the objects
+        given = drop_specs(second, VPG_WORKSPACE, [blocks.specs[int(p)] for p in picks], again)
+        assert [o.spec.name for o in given] == [o.spec.name for o in scene]
+        np.testing.assert_array_equal(poses(second, given), poses(first, scene))
+        with pytest.raises(ValueError, match=r"expected 1\.\.30 specs, got 0"):
+            drop_specs(second, VPG_WORKSPACE, [], again)
+    finally:
+        first.disconnect()
+        second.disconnect()

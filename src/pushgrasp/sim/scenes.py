@@ -203,7 +203,7 @@ def drop_random(
     if min(drop_settle_steps, final_settle_steps, max_redrops) < 0:
         raise ValueError("settle budgets and max_redrops must be >= 0")
     area = workspace.shrunk(DROP_MARGIN)
-    if not (area.x_max > area.x_min and area.y_max > area.y_min):
+    if not (area.x_max > area.x_min and area.y_max > area.y_min):  # before any rng draw
         raise ValueError(f"workspace {workspace} is too small for a {DROP_MARGIN} m drop margin")
 
     specs = object_set.specs
@@ -211,9 +211,39 @@ def drop_random(
         picks = np.full(count, rng.integers(len(specs)))
     else:
         picks = rng.integers(len(specs), size=count)
+    return drop_specs(
+        client,
+        workspace,
+        [specs[int(pick)] for pick in picks],
+        rng,
+        drop_settle_steps=drop_settle_steps,
+        final_settle_steps=final_settle_steps,
+        max_redrops=max_redrops,
+    )
+
+
+def drop_specs(
+    client: BulletClient,
+    workspace: Workspace,
+    specs: Sequence[ObjectSpec],
+    rng: np.random.Generator,
+    drop_settle_steps: int = 60,
+    final_settle_steps: int = 480,
+    max_redrops: int = 3,
+) -> list[SceneObject]:
+    """Drop the given ``specs`` one after another with :func:`drop_random`'s rules and step budgets (the
+    objects are chosen by the caller, e.g. the ``single`` protocol's one object of a class)."""
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    if not 1 <= len(specs) <= MAX_OBJECTS:
+        raise ValueError(f"expected 1..{MAX_OBJECTS} specs, got {len(specs)}")
+    if min(drop_settle_steps, final_settle_steps, max_redrops) < 0:
+        raise ValueError("settle budgets and max_redrops must be >= 0")
+    area = workspace.shrunk(DROP_MARGIN)
+    if not (area.x_max > area.x_min and area.y_max > area.y_min):
+        raise ValueError(f"workspace {workspace} is too small for a {DROP_MARGIN} m drop margin")
     scene: list[SceneObject] = []
-    for i, pick in enumerate(picks):
-        spec = specs[int(pick)]
+    for i, spec in enumerate(specs):
         rgba = (*(float(c) for c in VPG_COLORS[i % len(VPG_COLORS)]), 1.0)
         body = spawn_object(client, spec, [workspace.center[0], workspace.center[1], 5.0], rgba=rgba)
         _drop(client, body, area, rng, [o.body_id for o in scene])
@@ -233,7 +263,7 @@ def drop_random(
     strays = [b for b in bodies if _outside(client, b, workspace)]
     if strays:
         logger.warning(
-            "drop_random: bodies %s still outside the workspace after %d redrops", strays, max_redrops
+            "drop_specs: bodies %s still outside the workspace after %d redrops", strays, max_redrops
         )
     return scene
 

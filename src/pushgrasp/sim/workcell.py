@@ -29,10 +29,9 @@ from pushgrasp.sim.objects import (
     clear_shape_cache,
     get_object_set,
     object_set_from_mesh_dir,
-    spawn_object,
 )
 from pushgrasp.sim.robots import make_robot
-from pushgrasp.sim.scenes import SceneObject, arrange, drop_random, remove_objects, settle
+from pushgrasp.sim.scenes import SceneObject, arrange, drop_random, drop_specs, remove_objects, settle
 from pushgrasp.sim.table import create_table
 from pushgrasp.sim.testcases import load_test_case
 from pushgrasp.sim.workspace import Workspace
@@ -153,7 +152,7 @@ class WorkCell:
             case = load_test_case(case_file, mesh_names=set(self.object_set.names))
         self._build_world()
         if specs is not None:
-            self.objects = self._drop_specs(specs, rng)
+            self.objects = drop_specs(self.client, self.workspace, specs, rng)
         elif case is not None:
             self.objects = arrange(self.client, self.workspace, case, self.object_set)
         else:
@@ -162,33 +161,6 @@ class WorkCell:
                 self.client, self.workspace, self.object_set, num_objects, rng, structure
             )
         self._drop_objects_outside()
-
-    def _drop_specs(
-        self, specs: Sequence, rng: np.random.Generator, max_redrops: int = 3
-    ) -> list[SceneObject]:
-        """Drop the given specs one after another, with :func:`scenes.drop_random`'s rules and budgets."""
-        # drop_random draws its own picks from the set; this is its loop with the picks given.
-        area = self.workspace.shrunk(scenes.DROP_MARGIN)
-        start = [self.workspace.center[0], self.workspace.center[1], 5.0]
-        placed: list[SceneObject] = []
-        for i, spec in enumerate(specs):
-            rgba = (*(float(c) for c in scenes.VPG_COLORS[i % len(scenes.VPG_COLORS)]), 1.0)
-            body = spawn_object(self.client, spec, start, rgba=rgba)
-            scenes._drop(self.client, body, area, rng, [o.body_id for o in placed])
-            placed.append(SceneObject(body, spec, rgba))
-            settle(self.client, [o.body_id for o in placed], max_steps=60)
-        bodies = [o.body_id for o in placed]
-        scenes._settle_on_table(self.client, bodies, 480)
-        for _ in range(max_redrops):  # bounded: rolling objects may leave the table
-            strays = [b for b in bodies if scenes._outside(self.client, b, self.workspace)]
-            if not strays:
-                break
-            for body in strays:
-                others = [b for b in bodies if b != body and b not in strays]
-                scenes._drop(self.client, body, area, rng, others)
-                settle(self.client, bodies, max_steps=60)
-            scenes._settle_on_table(self.client, bodies, 480)
-        return placed
 
     def object_ids(self) -> list[int]:
         return [o.body_id for o in self.objects]

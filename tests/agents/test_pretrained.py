@@ -95,7 +95,16 @@ def test_an_exported_policy_acts_like_its_checkpoint(trained_run, tmp_path):
         path = export_pretrained(trained_run, tmp_path / f"{dtype}.pt", dtype=dtype)
         exported = load_policy(path)
         assert exported.heightmap_shape == checkpoint.heightmap_shape == (56, 56)
-        assert exported.env_defaults == {"robot": "floating", "resolution": 0.008, "heightmap": "ortho"}
+        assert (
+            exported.env_defaults
+            == checkpoint.env_defaults
+            == {
+                "robot": "floating",
+                "resolution": 0.008,
+                "heightmap": "ortho",
+                "object_set": "blocks",
+            }
+        )
         obs = _obs(exported.heightmap_shape)
         q_checkpoint, q_exported = checkpoint.q_maps(obs), exported.q_maps(obs)
         scale = float(np.abs(q_checkpoint).max()) + 1e-6

@@ -69,24 +69,6 @@ class DemoResult:
     result_path: Path
 
 
-def _training_object_set(checkpoint: str) -> str | None:
-    """The object set a pretrained file records (``None`` for other sources)."""
-    import torch
-
-    from pushgrasp.agents.pretrained import PRETRAINED, is_pretrained, pretrained_path
-
-    path = Path(checkpoint)
-    if not path.exists() and checkpoint in PRETRAINED:
-        path = pretrained_path(checkpoint)
-    if not path.is_file():
-        return None
-    try:
-        document = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception:  # load_policy reports unreadable files
-        return None
-    return document.get("env", {}).get("object_set") if is_pretrained(document) else None
-
-
 def run_demo(config: DemoConfig) -> DemoResult:
     """Clear ``config.tables`` random tables with the model; write pictures and the result to ``config.out``."""
     from pushgrasp.evaluation.evaluate import load_policy, make_env, resolution_for_shape, run_trial
@@ -94,8 +76,14 @@ def run_demo(config: DemoConfig) -> DemoResult:
     from pushgrasp.evaluation.protocols import EvalSettings, make_plan
     from pushgrasp.evaluation.report import build_result, write_json_atomic
 
-    object_set = config.object_set or _training_object_set(config.checkpoint) or "blocks"
-    plan = make_plan(  # checks the object set and counts before the model or a simulator loads
+    if config.torch_threads is not None:
+        import torch
+
+        torch.set_num_threads(config.torch_threads)
+    policy = load_policy(config.checkpoint)
+    defaults = policy.env_defaults
+    object_set = config.object_set or defaults.get("object_set") or "blocks"
+    plan = make_plan(  # checks the object set before a simulator starts or a file is written
         EvalSettings(
             protocol="clutter",
             trials=config.tables,
@@ -105,12 +93,6 @@ def run_demo(config: DemoConfig) -> DemoResult:
             max_actions=config.max_actions,
         )
     )
-    if config.torch_threads is not None:
-        import torch
-
-        torch.set_num_threads(config.torch_threads)
-    policy = load_policy(config.checkpoint)
-    defaults = policy.env_defaults
     resolution = defaults.get("resolution") or resolution_for_shape(policy.heightmap_shape)
     env = make_env(
         plan,

@@ -98,7 +98,8 @@ class GreedyAgentPolicy:
         self.name = name
         self.source = source
         self.env_defaults: dict[str, Any] = dict(env_defaults or {})
-        """The training run's ``robot``, ``resolution`` and ``heightmap`` (when the checkpoint says)."""
+        """The training run's ``robot``, ``resolution``, ``heightmap`` and ``object_set`` (when the checkpoint
+        says); evaluation takes the first three as defaults, the demo the object set too."""
         self.heightmap_shape: tuple[int, int] = tuple(agent.heightmap_shape)
         self.num_rotations: int = int(agent.num_rotations)
         self._last_obs: dict[str, np.ndarray] | None = None
@@ -157,7 +158,9 @@ def _policy_from_state_file(path: Path, device: str) -> GreedyAgentPolicy:
         raise ValueError(f"cannot read an agent state from {str(path)!r}: {error}") from error
     if is_pretrained(document):
         model = load_pretrained(document, device=device, path=path)
-        defaults = {k: model.env[k] for k in ("robot", "resolution", "heightmap") if k in model.env}
+        defaults = {
+            k: model.env[k] for k in ("robot", "resolution", "heightmap", "object_set") if k in model.env
+        }
         return GreedyAgentPolicy(model.agent, name=model.agent_name, source=str(path), env_defaults=defaults)
     state = _agent_state(document)
     if state is None:
@@ -205,7 +208,12 @@ def load_policy(checkpoint_path: str | Path, device: str = "cpu") -> GreedyAgent
     except (KeyError, FileNotFoundError) as error:
         raise ValueError(f"checkpoint {str(directory)!r} lacks {error}") from error
     env = train_config.env
-    defaults = {"robot": env.robot, "resolution": env.resolution, "heightmap": env.heightmap_source}
+    defaults = {
+        "robot": env.robot,
+        "resolution": env.resolution,
+        "heightmap": env.heightmap_source,
+        "object_set": env.object_set,
+    }
     return GreedyAgentPolicy(
         agent, name=train_config.agent_name, source=str(directory), env_defaults=defaults
     )

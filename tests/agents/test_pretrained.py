@@ -164,3 +164,71 @@ def test_a_local_path_named_like_a_shipped_model_wins(tmp_path, monkeypatch, tra
     monkeypatch.chdir(tmp_path)
     export_pretrained(trained_run, Path("default"))
     assert load_policy("default").heightmap_shape == (56, 56)  # the local file, not the shipped 112² one
+
+
+# -- the evaluation policy: no second try where the scene has not changed ---------------------------------
+
+
+class _PeakAgent:
+    """Q-maps with one grasp peak at (20, 30) and a lower one at (40, 10), whatever the observation."""
+
+    heightmap_shape = (56, 56)
+    num_rotations = 4
+    primitives = (0, 1)
+    last_q_maps = None
+
+    class online:  # mimics the agent's attribute
+        @staticmethod
+        def q_maps(color, depth):
+            q = np.zeros((2, 4, 56, 56), dtype=np.float32)
+            q[1, 2, 20, 30], q[1, 1, 40, 10], q[0, 0, 5, 5] = 3.0, 2.0, 1.0
+            return q
+
+
+def test_greedy_policy_does_not_repeat_an_action_on_an_unchanged_scene():
+    from pushgrasp.evaluation.evaluate import GreedyAgentPolicy
+
+    policy = GreedyAgentPolicy(_PeakAgent(), env_defaults={"resolution": 0.008}, repeat_radius=0.02)
+    obs = _obs((56, 56))
+    rng = np.random.default_rng(0)
+    first = policy.act(obs, rng)
+    assert (first.primitive, first.rotation, first.row, first.col) == (1, 2, 20, 30)
+    same_scene = {"color": obs["color"], "depth": obs["depth"].copy()}
+    second, third = policy.act(same_scene, rng), policy.act(same_scene, rng)
+    assert (second.primitive, second.row, second.col) == (1, 40, 10)  # the next-best grasp, 2+ cells away
+    assert (third.primitive, third.row, third.col) == (0, 5, 5)  # then a push
+    changed = {"color": obs["color"], "depth": obs["depth"] + 0.05}  # the whole table moved 5 cm
+    assert policy.act(changed, rng) == first  # a changed scene forgets what was tried
+    policy.act(changed, rng)
+    policy.reset()
+    assert policy.act(changed, rng) == first  # so does a new trial
+    plain = GreedyAgentPolicy(_PeakAgent(), env_defaults={"resolution": 0.008}, repeat_radius=0)
+    plain.agent.act = lambda o, r, step, greedy: (first, {})
+    assert plain.act(obs, rng) == plain.act(same_scene, rng) == first
+    with pytest.raises(ValueError, match="repeat_radius"):
+        GreedyAgentPolicy(_PeakAgent(), repeat_radius=-1)
+
+
+# -- fine-tuning from a pretrained file ---------------------------------------------------------------
+
+
+def test_a_run_can_start_from_pretrained_weights(trained_run, tmp_path):
+    from pushgrasp.training.checkpoint import list_checkpoints
+
+    donor = export_pretrained(trained_run, tmp_path / "donor.pt")
+    run = tmp_path / "finetune"
+    result = pushgrasp(
+        "train", "--run-dir", run, "--iterations", "1", "--no-progress", "--seed", "4",
+        "--set", *TINY_TRAINING, f"training.init_from={donor}", "agent.lr=1e-4",
+    )  # fmt: skip
+    assert "initialised from" in result.stderr
+    (_, newest), *_ = reversed(list_checkpoints(run / "checkpoints"))
+    start = load_policy(newest).agent.online.state_dict()  # one iteration: no gradient step yet
+    for key, value in load_policy(donor).agent.online.state_dict().items():
+        torch.testing.assert_close(start[key], value)
+    missing = pushgrasp(
+        "train", "--run-dir", tmp_path / "bad", "--iterations", "1", "--no-progress",
+        "--set", *TINY_TRAINING, "training.init_from=nowhere", check=False,
+    )  # fmt: skip
+    assert missing.returncode != 0 and "training.init_from='nowhere' does not exist" in missing.stderr
+    assert not (tmp_path / "bad").exists()

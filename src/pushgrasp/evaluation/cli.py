@@ -81,6 +81,13 @@ def add_evaluate_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument(
         "--torch-threads", type=_positive_int, help="torch CPU threads for a checkpoint (default: torch's)"
     )
+    parser.add_argument(
+        "--repeat-radius",
+        type=float,
+        default=0.02,
+        help="a checkpoint skips actions within this many metres of those already tried on an unchanged "
+        "scene (default 0.02; 0: plain argmax)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.set_defaults(handler=cmd_evaluate)
     return parser
@@ -107,6 +114,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         heightmap=args.heightmap,
         device=args.device,
         torch_threads=args.torch_threads,
+        repeat_radius=args.repeat_radius,
         save_pictures=None if args.save_pictures is None else str(args.save_pictures),
         progress=not args.no_progress,
     )
@@ -246,6 +254,13 @@ def add_compare_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--mesh-dir", type=Path, help="cases: directory with the meshes the case files name")
     parser.add_argument("--device", default="cpu", help="torch device of the learned agents' evaluation")
     parser.add_argument(
+        "--repeat-radius",
+        type=float,
+        default=0.02,
+        help="learned agents skip actions within this many metres of those already tried on an unchanged "
+        "scene (default 0.02; 0: plain argmax)",
+    )
+    parser.add_argument(
         "--window", type=_positive_int, default=200, help="rolling window in grasps (VPG: 200)"
     )
     parser.add_argument("--list-agents", action="store_true", help="print every agent by name and exit")
@@ -287,6 +302,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
             cases_dir=None if args.cases is None else str(args.cases),
             mesh_dir=None if args.mesh_dir is None else str(args.mesh_dir),
             device=args.device,
+            repeat_radius=args.repeat_radius,
             window=args.window,
             progress=not args.no_progress,
         )
@@ -296,16 +312,6 @@ def cmd_compare(args: argparse.Namespace) -> int:
     print(result.markdown)
     print(f"\ntable written to {result.table_path}")
     return 0
-
-
-if __name__ == "__main__":  # pragma: no cover - the package's main CLI registers these
-    root = argparse.ArgumentParser(prog="pushgrasp")
-    sub = root.add_subparsers(dest="command", required=True)
-    add_evaluate_parser(sub)
-    add_plot_parser(sub)
-    add_compare_parser(sub)
-    namespace = root.parse_args()
-    sys.exit(namespace.handler(namespace))
 
 
 def add_demo_parser(subparsers) -> argparse.ArgumentParser:
@@ -395,3 +401,15 @@ def cmd_export(args: argparse.Namespace) -> int:
         raise SystemExit(f"pushgrasp export: {error}") from error
     print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
     return 0
+
+
+if __name__ == "__main__":  # pragma: no cover - the package's main CLI registers these
+    root = argparse.ArgumentParser(prog="pushgrasp")
+    sub = root.add_subparsers(dest="command", required=True)
+    add_evaluate_parser(sub)
+    add_plot_parser(sub)
+    add_compare_parser(sub)
+    add_demo_parser(sub)
+    add_export_parser(sub)
+    namespace = root.parse_args()
+    sys.exit(namespace.handler(namespace))

@@ -83,6 +83,9 @@ class CompareConfig:
     mesh_dir: str | None = None
     device: str = "cpu"
     """Torch device of the learned agents' evaluation."""
+    repeat_radius: float = 0.02
+    """Learned agents skip actions near those already tried on an unchanged scene (``pushgrasp evaluate
+    --repeat-radius``); 0: the plain argmax."""
     window: int = 200
     """Rolling window in grasps for Table 5 and the curves (VPG: 200)."""
     progress: bool = True
@@ -105,6 +108,8 @@ class CompareConfig:
             raise CompareError(f"unknown protocol {self.protocol!r}; expected one of {PROTOCOLS}")
         if isinstance(self.eval_seed, bool) or not isinstance(self.eval_seed, int) or self.eval_seed < 0:
             raise CompareError(f"eval_seed must be an integer >= 0, got {self.eval_seed!r}")
+        if isinstance(self.repeat_radius, bool) or not self.repeat_radius >= 0:
+            raise CompareError(f"repeat_radius must be >= 0 metres, got {self.repeat_radius!r}")
         if isinstance(self.window, bool) or not isinstance(self.window, int) or self.window < 1:
             raise CompareError(f"window must be an integer >= 1, got {self.window!r}")
 
@@ -350,6 +355,8 @@ def _eval_key(plan: ComparePlan, job: EvalJob, checkpoint: Any) -> dict[str, Any
         "mesh_dir": None if c.mesh_dir is None else str(Path(c.mesh_dir).resolve()),
         "agent": job.agent,
     }
+    if checkpoint is not None:
+        key["repeat_radius"] = c.repeat_radius
     if checkpoint is None:  # a rule agent: the simulator settings are given, not read from a checkpoint
         key.update(
             robot=env.robot,
@@ -395,7 +402,7 @@ def _evaluate(plan: ComparePlan, job: EvalJob, checkpoint: Path | None) -> dict[
         "progress": c.progress,
     }
     if checkpoint is not None:  # robot, resolution and heightmap: the checkpoint's training run's
-        return evaluate(EvaluationConfig(checkpoint=str(checkpoint), **common))
+        return evaluate(EvaluationConfig(checkpoint=str(checkpoint), repeat_radius=c.repeat_radius, **common))
     env = job.config.env
     policy = make_rule_policy(
         job.agent, resolution=env.resolution, num_rotations=job.config.network.rotations

@@ -65,6 +65,9 @@ class EvaluationConfig:
     torch_threads: int | None = None
     """``torch.set_num_threads`` for a checkpoint's network; ``None`` leaves torch's default (on a shared
     2-core machine 1 thread is ~4× faster than 2 competing with another process)."""
+    repeat_radius: float = 0.02
+    """A checkpoint's policy skips actions within this many metres of those it already tried on an unchanged
+    scene (:class:`GreedyAgentPolicy`); 0: the plain argmax."""
     save_pictures: str | None = None
     progress: bool = True
 
@@ -85,7 +88,17 @@ class EvaluationConfig:
 
 
 class GreedyAgentPolicy:
-    """A trained :class:`~pushgrasp.agents.medqn.MEDQNAgent` acting greedily (argmax of its Q-maps)."""
+    """A trained :class:`~pushgrasp.agents.medqn.MEDQNAgent` acting greedily (argmax of its Q-maps), that
+    does not try again where it has just failed.
+
+    A greedy Markov policy that meets the same heightmap again makes the same choice again: after a grasp
+    that missed without moving anything (or a fault the simulator undid) it would repeat that grasp until
+    the action budget runs out — measured on the shipped model, a third of 10-block tables were lost this
+    way. So, while the scene stays unchanged (VPG's change detector, :func:`~pushgrasp.sim.rewards.scene_changed`,
+    between consecutive observations), the pixels within ``repeat_radius`` metres of the actions already
+    tried are taken out of the argmax (for that primitive, every rotation); any change of the scene, or a
+    new trial (:meth:`reset`), forgets them. ``repeat_radius=0`` gives the plain argmax.
+    """
 
     def __init__(
         self,
@@ -93,7 +106,10 @@ class GreedyAgentPolicy:
         name: str = "medqn",
         source: str | None = None,
         env_defaults: dict[str, Any] | None = None,
+        repeat_radius: float = 0.02,
     ) -> None:
+        if not repeat_radius >= 0:
+            raise ValueError(f"repeat_radius must be >= 0 metres, got {repeat_radius!r}")
         self.agent = agent
         self.name = name
         self.source = source
@@ -102,17 +118,54 @@ class GreedyAgentPolicy:
         says); evaluation takes the first three as defaults, the demo the object set too."""
         self.heightmap_shape: tuple[int, int] = tuple(agent.heightmap_shape)
         self.num_rotations: int = int(agent.num_rotations)
+        self.repeat_radius = float(repeat_radius)
         self._last_obs: dict[str, np.ndarray] | None = None
+        """The observation of the latest ``act`` (identity: :meth:`q_maps` reuses its maps)."""
+        self._last_q: np.ndarray | None = None
+        self._last_depth: np.ndarray | None = None
+        self._tried: list[Action] = []
+        """Actions taken since the scene last changed."""
+
+    def reset(self) -> None:
+        """Forget the tried actions (called at the start of every trial)."""
+        self._last_obs, self._last_q, self._last_depth, self._tried = None, None, None, []
+
+    def _resolution(self) -> float:
+        return float(self.env_defaults.get("resolution") or resolution_for_shape(self.heightmap_shape))
 
     def act(self, obs: dict[str, np.ndarray], rng: np.random.Generator) -> Action:
-        action, _info = self.agent.act(obs, rng, step=0, greedy=True)
-        self._last_obs = obs
+        from pushgrasp.sim.rewards import scene_changed
+
+        if self.repeat_radius == 0:
+            action, _info = self.agent.act(obs, rng, step=0, greedy=True)
+            self._last_obs, self._last_q = obs, self.agent.last_q_maps
+            return action
+        depth = np.array(obs["depth"], dtype=np.float32)  # a copy: the next observation is compared with it
+        if self._last_depth is None or scene_changed(self._last_depth, depth, self._resolution()):
+            self._tried = []
+        q = self.agent.online.q_maps(obs["color"], depth)
+        if not np.isfinite(q).all():
+            raise FloatingPointError("the network's Q-maps are not finite; cannot choose an action")
+        choice = np.full_like(q, -np.inf)
+        allowed = list(self.agent.primitives)
+        choice[allowed] = q[allowed]
+        radius = round(self.repeat_radius / self._resolution())
+        for tried in self._tried:
+            rows = slice(max(0, tried.row - radius), tried.row + radius + 1)
+            cols = slice(max(0, tried.col - radius), tried.col + radius + 1)
+            choice[tried.primitive, :, rows, cols] = -np.inf
+        if not np.isfinite(choice).any():  # everything tried: start over rather than fail
+            self._tried = []
+            choice[allowed] = q[allowed]
+        action = Action(*(int(v) for v in np.unravel_index(int(np.argmax(choice)), choice.shape)))
+        self._tried.append(action)
+        self._last_obs, self._last_q, self._last_depth = obs, q, depth
         return action
 
     def q_maps(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """``[2, R, H, W]`` Q-maps of ``obs`` (those of the last ``act`` when it was for this ``obs``)."""
-        if obs is self._last_obs and self.agent.last_q_maps is not None:
-            return self.agent.last_q_maps
+        if obs is self._last_obs and self._last_q is not None:
+            return self._last_q
         return self.agent.online.q_maps(obs["color"], obs["depth"])
 
 
@@ -266,6 +319,9 @@ def run_trial(
     """
     options = {k: list(v) if isinstance(v, list | tuple) else v for k, v in trial.reset_options.items()}
     obs, info = env.reset(seed=trial.seed, options=options)
+    reset_policy = getattr(policy, "reset", None)
+    if callable(reset_policy):  # a policy with memory (GreedyAgentPolicy's tried actions) starts afresh
+        reset_policy()
     rng = np.random.default_rng(trial.policy_seed)
     stats = EpisodeStats(scene=trial.scene, objects=int(info["objects_left"]))
     resolution = env.workspace.resolution
@@ -342,6 +398,7 @@ def _setup(config: EvaluationConfig, policy: Policy | None) -> _Setup:
 
             torch.set_num_threads(config.torch_threads)
         policy = load_policy(config.checkpoint, device=config.device)
+        policy.repeat_radius = float(config.repeat_radius)
     defaults = dict(getattr(policy, "env_defaults", None) or {})
     robot = config.robot or defaults.get("robot") or "floating"
     heightmap = config.heightmap or defaults.get("heightmap") or "ortho"
@@ -377,6 +434,8 @@ def check_config(config: EvaluationConfig, policy_given: bool = False) -> None:
         isinstance(config.torch_threads, bool) or config.torch_threads < 1
     ):
         raise ValueError(f"torch_threads must be an integer >= 1, got {config.torch_threads!r}")
+    if isinstance(config.repeat_radius, bool) or not config.repeat_radius >= 0:
+        raise ValueError(f"repeat_radius must be >= 0 metres, got {config.repeat_radius!r}")
     if config.resolution is not None and not config.resolution > 0:
         raise ValueError(f"resolution must be > 0 metres, got {config.resolution}")
     if config.heightmap is not None and config.heightmap not in HEIGHTMAP_SOURCES:

@@ -148,7 +148,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     try:
         result = train(config, args.run_dir, resume=args.resume, progress=not args.no_progress)
-    except (FileExistsError, RunLockedError, ResumeError, InsufficientDiskSpaceError) as error:
+    except (FileExistsError, RunLockedError, ResumeError, InsufficientDiskSpaceError, ValueError) as error:
         return _fail(str(error))
     print(
         f"trained {result.iterations} iterations ({result.episodes} episodes) in {result.run_dir}"

@@ -173,6 +173,10 @@ class TrainingConfig:
     """``torch.use_deterministic_algorithms(True)`` (CUDA needs ``CUBLAS_WORKSPACE_CONFIG=:4096:8``)."""
     tensorboard: bool = True
     """Write TensorBoard scalars to ``RUN_DIR/tensorboard``."""
+    init_from: str | None = None
+    """Start the networks from these weights (a pretrained file, a checkpoint or run directory — anything
+    ``--checkpoint`` takes): a fine-tune. Online and target networks are loaded; optimizer, replay,
+    counters and schedules start fresh. ``None``: random initialisation."""
 
     def __post_init__(self) -> None:
         _check_int("training.iterations", self.iterations, 1)

@@ -235,6 +235,33 @@ def load_agent(checkpoint: str | os.PathLike[str], device: str = "cpu") -> tuple
     return agent, config
 
 
+def _check_init_from(source: str) -> None:
+    from pushgrasp.agents.pretrained import PRETRAINED
+
+    if not Path(source).exists() and source not in PRETRAINED:
+        raise ValueError(
+            f"training.init_from={source!r} does not exist; expected a pretrained file, a checkpoint or run "
+            f"directory, or one of {sorted(PRETRAINED)}"
+        )
+
+
+def _initialise_from(agent: MEDQNAgent, source: str, device: str) -> None:
+    """Load the online (and target) network weights of ``source`` into ``agent`` — a fine-tune's start."""
+    from pushgrasp.evaluation.evaluate import load_policy
+
+    donor = load_policy(source, device=device).agent
+    if donor.heightmap_shape != agent.heightmap_shape:
+        raise ValueError(
+            f"training.init_from={source!r} was trained on {donor.heightmap_shape} heightmaps, this run has "
+            f"{agent.heightmap_shape}"
+        )
+    try:
+        agent.online.load_state_dict(donor.online.state_dict())
+    except RuntimeError as error:  # another trunk, width or head: the state dicts do not match
+        raise ValueError(f"training.init_from={source!r} holds another network: {error}") from error
+    agent.sync_target()
+
+
 def _replay(config: TrainConfig, directory: Path) -> PrioritizedReplay:
     h, w = config.heightmap_shape
     r = config.replay
@@ -331,6 +358,8 @@ def train(
     receives notices (corrupt checkpoints, resume point; default: stderr)."""
     say = _reporter(report)
     paths = RunPaths(Path(run_dir))
+    if config.training.init_from is not None and not resume:
+        _check_init_from(config.training.init_from)  # before the run directory (and its lock) is made
     with _run_lock(paths.lock):
         return _train_locked(config, paths, resume, eval_hook, progress, say)
 
@@ -421,6 +450,9 @@ def _train_locked(
         replay = PrioritizedReplay.load(ckpt.path / "replay", storage_dir=replay_dir, rng=replay_rng)
     else:
         torch.manual_seed(streams["torch_seed"])
+        if cfg_t.init_from is not None:
+            _initialise_from(agent, cfg_t.init_from, device)
+            say(f"networks initialised from {cfg_t.init_from}")
         shutil.rmtree(replay_dir, ignore_errors=True)
         replay = _replay(config, replay_dir)
     _align_csv(paths, state, ckpt, resume, say)

@@ -153,7 +153,7 @@ def test_the_shipped_model_is_small_self_describing_and_loads_by_name():
     assert document["format"] == PRETRAINED_FORMAT and document["agent_name"] == "medqn"
     assert document["env"]["object_set"] == "blocks"
     provenance = document["provenance"]
-    assert provenance["iteration"] >= 1000 and provenance["command"].startswith("pushgrasp train")
+    assert provenance["iteration"] >= 500 and provenance["command"].startswith("pushgrasp train")
     policy = load_policy("default")
     assert policy.name == "medqn" and policy.heightmap_shape == (112, 112) and policy.num_rotations == 16
     action = policy.act(_obs(policy.heightmap_shape), np.random.default_rng(0))

@@ -589,8 +589,13 @@ def _markdown(plan: ComparePlan, summary: dict[str, Any], documents: dict[str, d
         + (f", overrides `{' '.join(c.overrides)}`" if c.overrides else "")
         + ".",
         f"Evaluation: protocol `{c.protocol}`, {_trials(plan.trials)}, evaluation seed {c.eval_seed} (the same "
-        "scenes for every agent); learned agents act greedily from their run's newest checkpoint, rule agents "
-        "are evaluated once (they depend on no training seed).",
+        "scenes for every agent); learned agents act greedily from their run's newest checkpoint"
+        + (
+            f", skipping actions within {c.repeat_radius:g} m of those already tried on an unchanged scene"
+            if c.repeat_radius > 0
+            else " (plain argmax)"
+        )
+        + "; rule agents are evaluated once (they depend on no training seed).",
         "",
         f"## Table 4 form ({c.protocol}): mean over seeds (range over seeds)",
         "",

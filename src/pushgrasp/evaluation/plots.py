@@ -65,9 +65,22 @@ TABLEAU = (
 """VPG's plot colours (Tableau palette), RGB 0–255."""
 
 
-def _color(i: int) -> tuple[float, float, float]:
+def _color(i: int, n: int = 0) -> tuple[float, float, float]:
+    """Colour of series ``i`` of ``n``: VPG's palette, or matplotlib's 20-colour one when it would repeat."""
+    if n > len(TABLEAU):
+        from matplotlib import colormaps
+
+        return tuple(colormaps["tab20"](i % 20)[:3])
     r, g, b = TABLEAU[i % len(TABLEAU)]
     return (r / 255, g / 255, b / 255)
+
+
+def _legend(axes, entries: int) -> None:
+    """Lower right inside the axes, or beside them when there are too many entries to leave the curves visible."""
+    if entries > 8:
+        axes.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
+    else:
+        axes.legend(loc="lower right")
 
 
 # ------------------------------------------------------------------------------------------ reading
@@ -327,10 +340,10 @@ def plot_grasp_success(logs: Sequence[TrainingLog], path: str | Path, window: in
     usable = [log for log in logs if log.has_grasps]
     if not usable:
         raise ValueError("no run has grasp attempts with a known grasp_success to plot")
-    figure = _figure()
+    figure = _figure(width=10.0 if len(usable) + 2 > 8 else 8.0)
     axes = figure.add_subplot(1, 1, 1)
     for i, log in enumerate(usable):
-        color = _color(i)
+        color = _color(i, len(usable))
         solid = rolling_grasp_success(log.primitive, log.grasp_success, window)
         dashed = rolling_grasp_success(
             log.primitive, log.grasp_success, window, mask=grasp_after_push_mask(log)
@@ -343,7 +356,7 @@ def plot_grasp_success(logs: Sequence[TrainingLog], path: str | Path, window: in
     axes.set_xlabel("Training iterations")
     axes.set_ylabel(f"Grasp success (%, last {window} grasps)")
     axes.grid(True, color=(0.85, 0.85, 0.85))
-    axes.legend(loc="lower right")
+    _legend(axes, len(usable) + 2)
     figure.tight_layout()
     return _save(figure, path)
 
@@ -353,16 +366,16 @@ def plot_reward(logs: Sequence[TrainingLog], path: str | Path, window: int = 200
     usable = [log for log in logs if log.has_reward]
     if not usable:
         raise ValueError("no run has a reward column to plot")
-    figure = _figure()
+    figure = _figure(width=10.0 if len(usable) > 8 else 8.0)
     axes = figure.add_subplot(1, 1, 1)
     for i, log in enumerate(usable):
-        color = _color(i)
+        color = _color(i, len(usable))
         axes.plot(log.iteration, log.reward, color=color, linewidth=0.5, alpha=0.2, label="_nolegend_")
         axes.plot(log.iteration, rolling_mean(log.reward, window), color=color, linewidth=2, label=log.label)
     axes.set_xlabel("Training iterations")
     axes.set_ylabel(f"Reward (faint: per iteration; solid: mean of last {window})")
     axes.grid(True, color=(0.85, 0.85, 0.85))
-    axes.legend(loc="lower right")
+    _legend(axes, len(usable))
     figure.tight_layout()
     return _save(figure, path)
 

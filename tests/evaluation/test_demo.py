@@ -40,12 +40,13 @@ def test_demo_writes_its_pictures_into_pushgrasp_demo(tmp_path):
 def test_a_second_shorter_demo_leaves_no_stale_pictures(tmp_path):
     common = ("--objects", "2", "--torch-threads", "1", "--no-progress")
     pushgrasp("demo", *common, "--max-actions", "3", cwd=tmp_path)
+    pushgrasp("demo", *common, "--max-actions", "1", "--tables", "3", cwd=tmp_path)
     pushgrasp("demo", *common, "--max-actions", "1", "--tables", "2", "--out", "pushgrasp-demo", cwd=tmp_path)
     out = tmp_path / "pushgrasp-demo"
     document = json.loads((out / "result.json").read_text())
     assert len(document["trials"]) == 2
     assert len(list((out / "qmaps").glob("step-*.png"))) == document["trials"][0]["actions"] == 1
-    assert (out / "episode-2.gif").is_file()
+    assert (out / "episode-2.gif").is_file() and not (out / "episode-3.gif").exists()
 
 
 @pytest.mark.parametrize(

@@ -104,7 +104,7 @@ def run_demo(config: DemoConfig) -> DemoResult:
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
     qmap_dir = out / "qmaps"
-    for stale in qmap_dir.glob("step-*.png"):  # pictures of an earlier, longer demo would mislead
+    for stale in [*qmap_dir.glob("step-*.png"), *out.glob("episode-*.gif")]:  # an earlier, longer demo's
         stale.unlink()
     trials: list[EpisodeStats] = []
     gifs: list[Path] = []

@@ -27,7 +27,7 @@ TINY = [
 ]
 
 
-def pushgrasp_compare(out: Path, iterations: int) -> subprocess.CompletedProcess:
+def pushgrasp_compare(out: Path, iterations: int, *extra: str) -> subprocess.CompletedProcess:
     argv = ["compare", "--agents", "medqn,heuristic", "--iterations", str(iterations), "--seeds", "1,2"]
     argv += [
         "--protocol",
@@ -41,7 +41,7 @@ def pushgrasp_compare(out: Path, iterations: int) -> subprocess.CompletedProcess
         "--eval-seed",
         "7",
     ]
-    argv += ["--out", str(out), "--set", *TINY]
+    argv += [*extra, "--out", str(out), "--set", *TINY]
     result = subprocess.run(
         [sys.executable, "-m", "pushgrasp", *argv], capture_output=True, text=True, timeout=600
     )
@@ -111,6 +111,12 @@ def test_compare_trains_evaluates_tabulates_and_reuses(tmp_path):
     assert "medqn-s1: evaluating (checkpoint ckpt-00000008)" in third.stderr
     assert len(read_csv_rows(out / "runs" / "medqn-s2" / "log.csv")) == 8
 
+    # another evaluation policy for the learned agents (the plain argmax) re-evaluates them only
+    fourth = pushgrasp_compare(out, 8, "--repeat-radius", "0")
+    assert "training" not in fourth.stderr and "heuristic: reusing" in fourth.stderr
+    assert fourth.stderr.count("evaluating (checkpoint ckpt-00000008)") == 2
+    assert "(plain argmax)" in (out / "compare.md").read_text()
+
     # a different config for the same runs is refused before any work
     with pytest.raises(CompareError, match=r"trained with another config \(env.num_objects: 2 → 3"):
         plan_compare(
@@ -157,6 +163,7 @@ def test_compare_cases_protocol_with_a_rule_agent(tmp_path):
         ({"protocol": "tower"}, "unknown protocol 'tower'"),
         ({"protocol": "cases", "objects": 3}, "protocol 'cases' takes no objects setting"),
         ({"overrides": ("agent.lrr=1",)}, "did you mean lr"),
+        ({"repeat_radius": -0.01}, "repeat_radius must be >= 0"),
     ],
 )
 def test_compare_rejects_bad_settings_before_work(tmp_path, changes, message):

@@ -355,8 +355,6 @@ def _eval_key(plan: ComparePlan, job: EvalJob, checkpoint: Any) -> dict[str, Any
         "mesh_dir": None if c.mesh_dir is None else str(Path(c.mesh_dir).resolve()),
         "agent": job.agent,
     }
-    if checkpoint is not None:
-        key["repeat_radius"] = c.repeat_radius
     if checkpoint is None:  # a rule agent: the simulator settings are given, not read from a checkpoint
         key.update(
             robot=env.robot,
@@ -369,6 +367,7 @@ def _eval_key(plan: ComparePlan, job: EvalJob, checkpoint: Any) -> dict[str, Any
             checkpoint=checkpoint.path.resolve().relative_to(plan.out.resolve()).as_posix(),
             checkpoint_iteration=checkpoint.iteration,
             checkpoint_created=checkpoint.manifest.get("created_utc"),  # a re-trained run is another one
+            repeat_radius=c.repeat_radius,  # the learned policy's no-retry rule
         )
     return key
 

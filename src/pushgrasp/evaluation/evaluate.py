@@ -93,8 +93,8 @@ class GreedyAgentPolicy:
 
     A greedy Markov policy that meets the same heightmap again makes the same choice again: after a grasp
     that missed without moving anything (or a fault the simulator undid) it would repeat that grasp until
-    the action budget runs out — measured on the shipped model, a third of 10-block tables were lost this
-    way. So, while the scene stays unchanged (VPG's change detector, :func:`~pushgrasp.sim.rewards.scene_changed`,
+    the action budget runs out — without this rule the shipped model left 4 of its 30 test tables
+    uncleared (BENCHMARKS.md). So, while the scene stays unchanged (VPG's change detector, :func:`~pushgrasp.sim.rewards.scene_changed`,
     between consecutive observations), the pixels within ``repeat_radius`` metres of the actions already
     tried are taken out of the argmax (for that primitive, every rotation); any change of the scene, or a
     new trial (:meth:`reset`), forgets them. ``repeat_radius=0`` gives the plain argmax.

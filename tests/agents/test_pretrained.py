@@ -86,7 +86,7 @@ def test_export_keeps_the_network_config_and_provenance(trained_run, tmp_path):
     assert provenance["iteration"] == 4 and provenance["seed"] == 3 and provenance["run"] == "run"
     assert provenance["command"] == "pushgrasp train ..." and provenance["training_wall_seconds"] > 0
     assert document["train_config"]["network"]["rotations"] == 4
-    assert not list(tmp_path.glob(".*.tmp"))  # written atomically, nothing left behind
+    assert not list(tmp_path.glob(".*tmp*"))  # written atomically, nothing left behind
 
 
 def test_an_exported_policy_acts_like_its_checkpoint(trained_run, tmp_path):

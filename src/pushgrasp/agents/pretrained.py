@@ -18,13 +18,14 @@ from __future__ import annotations
 
 import csv
 import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import torch
+
+from pushgrasp.replay.storage import atomic_write
 
 PRETRAINED_FORMAT = "pushgrasp.pretrained/1"
 WEIGHTS_DIR = Path(__file__).with_name("weights")
@@ -135,16 +136,7 @@ def export_pretrained(
     }
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    handle = tempfile.NamedTemporaryFile(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp", delete=False)
-    try:
-        with handle:
-            torch.save(document, handle)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(handle.name, out)
-    except BaseException:
-        Path(handle.name).unlink(missing_ok=True)
-        raise
+    atomic_write(out, lambda handle: torch.save(document, handle))
     return out
 
 

@@ -170,15 +170,17 @@ class StepRecord:
 
 def atomic_write_json(path: Path, payload: dict[str, Any]) -> None:
     """Write JSON to ``path`` through a temporary file and ``os.replace`` (never half-written)."""
-    _atomic_write(path, lambda handle: handle.write(json.dumps(payload, indent=2).encode()))
+    atomic_write(path, lambda handle: handle.write(json.dumps(payload, indent=2).encode()))
 
 
 def atomic_write_npy(path: Path, array: np.ndarray) -> None:
     """``np.save`` to ``path`` atomically."""
-    _atomic_write(path, lambda handle: np.save(handle, array, allow_pickle=False))
+    atomic_write(path, lambda handle: np.save(handle, array, allow_pickle=False))
 
 
-def _atomic_write(path: Path, write: Any) -> None:
+def atomic_write(path: Path, write: Any) -> None:
+    """Call ``write(handle)`` on a temporary binary file beside ``path``, fsync it, rename it to ``path``
+    (never half-written) and fsync the directory."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:

@@ -1,14 +1,13 @@
 """Pretrained files: export from a training checkpoint, load anywhere ``--checkpoint`` is taken, and the
 model shipped in the package."""
 
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
+from cli_helpers import TINY_TRAINING, pushgrasp
 from pushgrasp.agents.pretrained import (
     PRETRAINED,
     PRETRAINED_FORMAT,
@@ -17,50 +16,6 @@ from pushgrasp.agents.pretrained import (
     pretrained_path,
 )
 from pushgrasp.evaluation.evaluate import load_policy
-
-TINY_TRAINING = [
-    "env.num_objects=2",
-    "env.resolution=0.008",
-    "env.max_actions=3",
-    "network.rotations=4",
-    "replay.capacity=64",
-    "training.learning_starts=2",
-    "training.checkpoint_every=4",
-    "training.eval_every=0",
-    "training.torch_threads=1",
-]
-
-
-def pushgrasp(*args, check=True, cwd=None):
-    result = subprocess.run(
-        [sys.executable, "-m", "pushgrasp", *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        cwd=cwd,
-    )
-    if check:
-        assert result.returncode == 0, result.stderr[-3000:]
-    return result
-
-
-@pytest.fixture(scope="module")
-def trained_run(tmp_path_factory):
-    """A 4-iteration run of the real trainer (56² heightmaps, 4 rotations), so it has learned something."""
-    run = tmp_path_factory.mktemp("train") / "run"
-    pushgrasp(
-        "train",
-        "--run-dir",
-        run,
-        "--iterations",
-        "4",
-        "--no-progress",
-        "--seed",
-        "3",
-        "--set",
-        *TINY_TRAINING,
-    )
-    return run
 
 
 def _obs(shape, seed=0):
@@ -83,7 +38,7 @@ def test_export_keeps_the_network_config_and_provenance(trained_run, tmp_path):
     floats = [t for t in document["network"].values() if t.is_floating_point()]
     assert floats and all(t.dtype == torch.float16 for t in floats)
     provenance = document["provenance"]
-    assert provenance["iteration"] == 4 and provenance["seed"] == 3 and provenance["run"] == "run"
+    assert provenance["iteration"] == 4 and provenance["seed"] == 1 and provenance["run"] == "run"
     assert provenance["command"] == "pushgrasp train ..." and provenance["training_wall_seconds"] > 0
     assert document["train_config"]["network"]["rotations"] == 4
     assert not list(tmp_path.glob(".*tmp*"))  # written atomically, nothing left behind

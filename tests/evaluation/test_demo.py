@@ -1,26 +1,12 @@
 """``pushgrasp demo``: the shipped model clears a table, with the metrics table, GIF and Q-map pictures."""
 
 import json
-import subprocess
-import sys
 
 import pytest
 
+from cli_helpers import pushgrasp
 from pushgrasp.evaluation.demo import DemoConfig
 from pushgrasp.evaluation.report import validate_result
-
-
-def pushgrasp(*args, cwd, check=True):
-    result = subprocess.run(
-        [sys.executable, "-m", "pushgrasp", *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        cwd=cwd,
-    )
-    if check:
-        assert result.returncode == 0, result.stderr[-3000:]
-    return result
 
 
 def test_demo_writes_its_pictures_into_pushgrasp_demo(tmp_path):

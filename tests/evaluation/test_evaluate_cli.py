@@ -2,38 +2,17 @@
 
 import json
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from cli_helpers import pushgrasp
 from pushgrasp.evaluation.report import RESULT_KEYS, TRIAL_KEYS, validate_result
 
 SHARED = Path(__file__).resolve().parents[2].parent / "shared"
 CASES = SHARED / "reference" / "vpg" / "test-cases"
 BLOCKS = SHARED / "reference" / "vpg" / "blocks"
-TINY_TRAINING = [
-    "env.num_objects=2",
-    "env.resolution=0.008",
-    "env.max_actions=3",
-    "network.rotations=4",
-    "replay.capacity=64",
-    "training.learning_starts=2",
-    "training.checkpoint_every=4",
-    "training.eval_every=0",
-    "training.torch_threads=1",
-]
-
-
-def pushgrasp(*args, check=True):
-    result = subprocess.run(
-        [sys.executable, "-m", "pushgrasp", *map(str, args)], capture_output=True, text=True, timeout=300
-    )
-    if check:
-        assert result.returncode == 0, result.stderr[-3000:]
-    return result
 
 
 def test_evaluate_clutter_writes_the_json_table_and_gif(tmp_path):
@@ -128,27 +107,6 @@ def test_plot_command(tmp_path):
         assert (out / name).stat().st_size > 0 and str(out / name) in result.stdout
     missing = pushgrasp("plot", "--out", out, check=False)
     assert missing.returncode != 0 and "at least one RUN_DIR" in missing.stderr
-
-
-@pytest.fixture(scope="module")
-def trained_run(tmp_path_factory):
-    """A 4-iteration training run of the real trainer: 56² heightmaps, 4 rotations."""
-    run = tmp_path_factory.mktemp("train") / "run"
-    pushgrasp(
-        "train",
-        "--run-dir",
-        run,
-        "--iterations",
-        "4",
-        "--no-progress",
-        "--preset",
-        "fast",
-        "--seed",
-        "1",
-        "--set",
-        *TINY_TRAINING,
-    )
-    return run
 
 
 def test_evaluate_a_checkpoint_greedily_with_q_map_pictures(trained_run, tmp_path):

@@ -2,7 +2,7 @@
 
 A pretrained file holds what acting needs and nothing of training's state (no target network, optimizer
 or replay): the online network's weights (fp32 by default, so the file acts exactly like its checkpoint; ``float16``
-halves the size and moved the fast-1000 model's Q-maps by < 1 % of their range, same argmax on 3 scenes),
+halves the size at the cost of rounding the Q-maps slightly — ``tests/agents/test_pretrained.py`` bounds it),
 the agent config that rebuilds the network, the heightmap shape, the whole training config, the simulator
 settings the policy was trained under, and where it came from (run, checkpoint iteration, seed, command,
 training wall time, library versions). It is one ``torch.save`` dict readable with ``weights_only=True``::

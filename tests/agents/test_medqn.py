@@ -728,3 +728,20 @@ def test_epsilon_decay_fraction_follows_the_run_length() -> None:
     assert short.epsilon(100) == pytest.approx(0.1) and long.epsilon(100) > 0.45
     assert long.epsilon(1000) == pytest.approx(0.1) and long.epsilon(3999) == pytest.approx(0.1)
     assert MEDQNAgent(config, (H, W)).epsilon(config.epsilon_decay_steps) == pytest.approx(0.1)
+
+
+def test_lr_end_decays_the_optimizer_rate_over_the_run() -> None:
+    config = _config(lr=1e-3, lr_end=1e-4)
+    agent = MEDQNAgent(config, (H, W), run_steps=4)
+    rng = np.random.default_rng(0)
+    seen = []
+    for _ in range(6):
+        _, metrics = agent.train_step(_batch(rng, [[GRASP, 0, 3, 4]]))
+        seen.append(metrics["lr"])
+        assert agent.optimizer.param_groups[0]["lr"] == pytest.approx(metrics["lr"])
+    assert seen == pytest.approx([1e-3, 7.75e-4, 5.5e-4, 3.25e-4, 1e-4, 1e-4])
+    # Without the run's length (e.g. an evaluation agent) or without lr_end the rate stays constant.
+    assert MEDQNAgent(config, (H, W)).learning_rate(10**6) == pytest.approx(1e-3)
+    assert MEDQNAgent(_config(lr=1e-3), (H, W), run_steps=4).learning_rate(3) == pytest.approx(1e-3)
+    with pytest.raises(ValueError, match="lr_end"):
+        _config(lr_end=0.0)

@@ -260,6 +260,11 @@ class MEDQNConfig:
     """τ of Polyak averaging (also applied to float buffers such as BN running statistics)."""
     lr: float = 1e-4
     """Adam learning rate (paper: 1e-4)."""
+    lr_end: float | None = None
+    """If set, the learning rate falls linearly from ``lr`` to ``lr_end`` over the run's gradient steps (the
+    trainer passes the run's iterations as ``run_steps``) and stays there; ``None`` (or an agent built without
+    ``run_steps``): constant ``lr``. A high rate learns fast early but keeps the late weights moving, so a
+    run's final checkpoint is a draw from a wide spread."""
     adam_betas: tuple[float, float] = (0.95, 0.999)
     """Adam β; β1 = 0.95 reads the paper's "momentum coefficient 0.95"."""
     weight_decay: float = 0.0
@@ -347,6 +352,8 @@ class MEDQNConfig:
         if self.polyak_tau <= 0:
             raise ValueError(f"polyak_tau must lie in (0, 1], got {self.polyak_tau}")
         _positive("lr", self.lr)
+        if self.lr_end is not None:
+            _positive("lr_end", self.lr_end)
         betas = tuple(self.adam_betas)
         if len(betas) != 2:
             raise ValueError(f"adam_betas must be two numbers in [0, 1), got {self.adam_betas!r}")
@@ -917,6 +924,8 @@ class MEDQNAgent:
                 weight_decay=config.weight_decay,
             )
         self.epsilon_schedule = config.epsilon(run_steps)
+        self.run_steps = run_steps
+        """The run's length in iterations (drives ``lr_end``); ``None`` outside a training run."""
         self.target_entropy = (
             config.target_entropy
             if config.target_entropy is not None
@@ -941,6 +950,15 @@ class MEDQNAgent:
     def epsilon(self, step: int) -> float:
         """ε at environment step ``step``."""
         return self.epsilon_schedule.value(step)
+
+    def learning_rate(self, updates: int | None = None) -> float:
+        """The learning rate of gradient step ``updates`` (default: the next one, :attr:`num_updates`)."""
+        cfg = self.config
+        if cfg.lr_end is None or not self.run_steps:
+            return float(cfg.lr)
+        done = self.num_updates if updates is None else updates
+        frac = min(1.0, done / self.run_steps)
+        return float(cfg.lr + (cfg.lr_end - cfg.lr) * frac)
 
     def _get_rng(self) -> dict[str, Tensor | None]:
         cuda = torch.cuda.get_rng_state(self.device) if self.device.type == "cuda" else None
@@ -1192,6 +1210,9 @@ class MEDQNAgent:
                 raise FloatingPointError(
                     f"non-finite loss {total} or gradient norm {grad_norm}; no step taken"
                 )
+            lr = self.learning_rate()
+            for group in self.optimizer.param_groups:
+                group["lr"] = lr
             self.optimizer.step()
         self.num_updates += 1
         self._update_target()
@@ -1213,6 +1234,7 @@ class MEDQNAgent:
             "eta": info["eta"],
             "next_entropy": next_entropy,
             "grad_norm": grad_norm,
+            "lr": lr,
             "num_updates": float(self.num_updates),
         }
         return priorities, metrics

@@ -45,6 +45,7 @@ CSV_COLUMNS: tuple[str, ...] = (
     "grad_norm",
     "td_abs",  # mean |TD error| of the sampled batch(es)
     "beta",  # importance-sampling exponent used by the replay
+    "lr",  # learning rate of the iteration's gradient steps (agent.lr_end decays it over the run)
     "clamped",  # bootstrapped V(s′) outside the return range the reward and γ allow (clamped into it)
     "replay_size",
     "gradient_steps",  # cumulative

@@ -840,7 +840,7 @@ def _learn(
             continue
         replay.update_priorities(batch.indices, td_abs)
         state.gradient_steps += 1
-        for key in ("loss", "mean_q", "target_q", "grad_norm", "td_abs", "clamped"):
+        for key in ("loss", "mean_q", "target_q", "grad_norm", "td_abs", "clamped", "lr"):
             metrics.setdefault(key, []).append(float(step_metrics[key]))
     result = {key: float(np.mean(values)) for key, values in metrics.items()}
     result["beta"] = beta

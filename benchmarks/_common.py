@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 import datetime as _dt
-import json
 import os
 import platform
 import statistics
-import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
+
+from pushgrasp.io import atomic_write_json
 
 
 def _cpu_model() -> str:
@@ -51,12 +51,4 @@ def time_calls(fn: Callable[[], object], repeats: int) -> dict:
 
 def write_json(path: str | Path, payload: dict) -> Path:
     """Write ``payload`` to ``path`` atomically."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as handle:
-        json.dump(payload, handle, indent=2)
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
-    return path
+    return atomic_write_json(path, payload)

@@ -37,9 +37,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_replay
 from _common import machine, write_json
 from pushgrasp.replay import ReplaySample
-from pushgrasp.training.config import apply_overrides, preset
+from pushgrasp.training.envs import make_env
+from pushgrasp.training.learners import build_agent
 from pushgrasp.training.logging import read_csv_rows
-from pushgrasp.training.loop import build_agent, make_env, train
+from pushgrasp.training.loop import train
+from pushgrasp.training.presets import apply_overrides, preset
 
 PRECISIONS = (("fp32", False), ("bf16", False), ("bf16", True))
 MAX_LOAD = 1.5

@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import machine, write_json
 from pushgrasp.agents.heuristic import HeuristicPolicy, heuristic_maps
 from pushgrasp.agents.policy import GRASP, PUSH, Action
-from pushgrasp.evaluation.metrics import EpisodeStats, summarize
+from pushgrasp.agents.rollout import EpisodeStats, summarize
 from pushgrasp.sim.arranged import ARRANGED, ARRANGEMENTS
 from pushgrasp.sim.env import PushGraspEnv
 

@@ -25,6 +25,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import machine, write_json
 from pushgrasp.evaluation.plots import grasps_seen, read_training_log, rolling_grasp_success
+from pushgrasp.evaluation.report import load_result
 
 WINDOW = 200
 TAIL = 500
@@ -56,19 +57,15 @@ def run_figures(run: Path) -> dict:
     return figures
 
 
-def _value(aggregate) -> float | None:
-    return aggregate["value"] if isinstance(aggregate, dict) else aggregate
-
-
 def result_figures(path: Path) -> dict:
-    result = json.loads(path.read_text())
+    result = load_result(path)  # a result of the older format comes back in the current one
     trials = result["trials"]
     return {
         "result": str(path),
         "protocol": result["protocol"],
         "trials": len(trials),
-        **{k: _value(result[k]) for k in ("completion", "grasp_success", "action_efficiency")},
-        **{k: _value(result[k]) for k in ("vpg_completion", "vpg_grasp_success", "vpg_action_efficiency")},
+        **{k: result[k] for k in ("completion", "grasp_success", "action_efficiency")},
+        **{k: result[k] for k in ("vpg_completion", "vpg_grasp_success", "vpg_action_efficiency")},
         "pushes_per_trial": float(np.mean([t["pushes"] for t in trials])),
         "trials_with_a_push": int(sum(t["pushes"] > 0 for t in trials)),
     }

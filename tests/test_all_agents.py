@@ -14,6 +14,7 @@ import textwrap
 
 import pytest
 
+from cli_helpers import TINY_TRAINING, tiny_training
 from pushgrasp.agents import POLICIES
 from pushgrasp.agents.medqn import MEDQN_VARIANTS
 from pushgrasp.agents.registry import AGENTS, agent_kind, get_agent, list_agents, parse_agent_list
@@ -21,18 +22,7 @@ from pushgrasp.evaluation.report import validate_result
 from pushgrasp.training.checkpoint import list_checkpoints, verify_checkpoint
 from pushgrasp.training.logging import CSV_COLUMNS, TIMING_COLUMNS, read_csv_rows
 
-ITERATIONS = 6
-TINY = [
-    "env.num_objects=2",
-    "env.resolution=0.008",
-    "env.max_actions=3",
-    "network.rotations=4",
-    "replay.capacity=16",
-    "training.learning_starts=3",
-    "training.checkpoint_every=4",
-    "training.eval_every=0",
-    "training.torch_threads=1",
-]
+ITERATIONS = 6  # TINY_TRAINING checkpoints every 4: checkpoints at 4 and 6 (the final one)
 EVAL = ["--protocol", "clutter", "--trials", "1", "--objects", "2", "--max-actions", "3", "--no-progress"]
 
 DRIVER = textwrap.dedent(
@@ -75,7 +65,12 @@ DRIVER = textwrap.dedent(
 def all_agents(tmp_path_factory):
     root = tmp_path_factory.mktemp("agents")
     agents = {name: spec.kind for name, spec in AGENTS.items()}
-    args = [str(root), str(ITERATIONS), json.dumps(TINY), json.dumps([*EVAL, "--torch-threads", "1"])]
+    args = [
+        str(root),
+        str(ITERATIONS),
+        json.dumps(TINY_TRAINING),
+        json.dumps([*EVAL, "--torch-threads", "1"]),
+    ]
     result = subprocess.run(
         [sys.executable, "-c", DRIVER, *args, json.dumps(agents)], capture_output=True, text=True, timeout=600
     )
@@ -99,6 +94,7 @@ def test_registry_covers_every_method():
         list_agents("neural")
 
 
+@pytest.mark.slow  # the all_agents fixture: every agent trains and is evaluated
 @pytest.mark.parametrize("name", list(AGENTS))
 def test_agent_trains_and_evaluates(all_agents, name):
     root, report = all_agents
@@ -115,10 +111,21 @@ def test_agent_trains_and_evaluates(all_agents, name):
     assert [it for it, _ in list_checkpoints(run_dir / "checkpoints")] == [6, 4]
     files = set(verify_checkpoint(run_dir / "checkpoints" / "ckpt-00000006").manifest["files"])
     config = json.loads((run_dir / "config.json").read_text())
+    steps = [int(r["gradient_steps"]) for r in rows]
+    assert steps == sorted(steps), "gradient steps are cumulative"
+    for row in rows:
+        assert row["grasp_success"] in ("0", "1") and row["explored"] in ("0", "1")
+        assert row["primitive"] == "grasp" or row["grasp_success"] == "0"
+        assert 0 <= int(row["objects_left"]) <= 2
     if agent_kind(name) == "learned":
         assert config["agent_name"] == name
         assert {"agent.pt", "trainer.json"} <= files
-        assert int(rows[-1]["gradient_steps"]) > 0 and rows[-1]["loss"] != ""
+        # TINY_TRAINING: learning starts with the 2nd transition, so the first row has no loss and the last has
+        assert rows[0]["loss"] == "" and steps[0] == 0
+        assert steps[-1] > 0 and rows[-1]["loss"] != ""
+        # a row has a loss exactly when the iteration took gradient steps
+        took_steps = [after > before for before, after in zip([0, *steps], steps, strict=False)]
+        assert [r["loss"] != "" for r in rows] == took_steps
     else:
         assert config["agent"] == name and config["format"] == "pushgrasp.rule-run/1"
         assert files == {"trainer.json"}
@@ -129,21 +136,44 @@ def test_agent_trains_and_evaluates(all_agents, name):
 
     result = validate_result(json.loads((root / f"{name}.json").read_text()))
     assert result["agent"] == name and result["protocol"] == "clutter" and len(result["trials"]) == 1
-    assert 1 <= result["trials"][0]["actions"] <= 3
+    (trial,) = result["trials"]
+    assert trial["objects"] == 2 and 1 <= trial["actions"] <= 3
+    assert trial["pushes"] + trial["grasp_attempts"] == trial["actions"]
+    assert 0 <= trial["grasp_successes"] <= trial["grasp_attempts"]
+    assert trial["cleared"] or trial["actions"] == 3  # not cleared: it ran out of actions
+    outcomes = trial["outcomes"]  # one letter per action: G grasped, F/f missed, P/p pushed
+    assert len(outcomes) == trial["actions"] and outcomes.count("G") == trial["grasp_successes"]
+    assert sum(c in "GFf" for c in outcomes) == trial["grasp_attempts"]
+    if name == "grasp-only":
+        assert trial["pushes"] == 0
+    # one trial: the figures are that trial's, by the project's rules
+    attempts = trial["grasp_attempts"]
+    assert result["completion"] == pytest.approx(100.0 * trial["cleared"])
+    assert result["grasp_success"] == pytest.approx(
+        100.0 * trial["grasp_successes"] / attempts if attempts else 0.0
+    )
+    assert result["action_efficiency"] == pytest.approx(100.0 * min(2, trial["actions"]) / trial["actions"])
 
 
-def test_all_agents_timing(all_agents):
-    _, report = all_agents
+@pytest.mark.slow  # the all_agents fixture
+def test_all_agents_timing_covers_their_logged_iterations(all_agents):
+    root, report = all_agents
     seconds = {name: round(entry["seconds"], 1) for name, entry in report.items()}
-    print(f"train + evaluate seconds per agent: {seconds}")
-    assert set(seconds) == set(AGENTS)
+    print(f"train + evaluate seconds per agent: {seconds}")  # shown with -s
+    assert list(report) == list(AGENTS)
+    for name, entry in report.items():
+        logged = [float(r["seconds"]) for r in read_csv_rows(root / name / "log.csv")]
+        assert len(logged) == ITERATIONS and all(s > 0 for s in logged), name
+        # the driver's clock runs around the whole command, the log's around each iteration inside it
+        assert sum(logged) < entry["seconds"], (name, sum(logged), entry["seconds"])
 
 
 def test_rule_agent_resume_is_exact(tmp_path):
-    from pushgrasp.training.config import make_config
-    from pushgrasp.training.rule_loop import train_rule_agent
+    from pushgrasp.training.loop import train_rule_agent
+    from pushgrasp.training.presets import make_config
 
-    overrides = [*TINY, "training.checkpoint_every=3", "training.tensorboard=false"]
+    # a checkpoint every 3 iterations besides each run's final one
+    overrides = tiny_training("training.checkpoint_every=3", "training.tensorboard=false")
     straight = make_config("fast", overrides=overrides, iterations=8, seed=5)
     train_rule_agent("random", straight, tmp_path / "straight", progress=False)
     # 5 iterations (the last checkpoint is mid-episode), then resumed to 8 from that checkpoint
@@ -171,11 +201,11 @@ def test_rule_agent_resume_is_exact(tmp_path):
 
 def test_rule_and_learned_runs_refuse_each_other(tmp_path, capsys):
     from pushgrasp.cli import main
-    from pushgrasp.training.config import make_config
-    from pushgrasp.training.loop import ResumeError
-    from pushgrasp.training.rule_loop import train_rule_agent
+    from pushgrasp.training.loop import train_rule_agent
+    from pushgrasp.training.presets import make_config
+    from pushgrasp.training.run import ResumeError
 
-    config = make_config("fast", overrides=[*TINY, "training.tensorboard=false"], iterations=2)
+    config = make_config("fast", overrides=[*TINY_TRAINING, "training.tensorboard=false"], iterations=2)
     train_rule_agent("heuristic", config, tmp_path / "h", progress=False)
     assert main(["train", "--agent", "medqn", "--run-dir", str(tmp_path / "h"), "--resume"]) == 2
     assert "holds a 'heuristic' run, not a 'medqn' run" in capsys.readouterr().err

@@ -9,14 +9,13 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from pushgrasp.evaluation.metrics import EpisodeStats, summarize
-
-
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
+from pushgrasp.agents import POLICIES
+from pushgrasp.agents.rollout import EpisodeStats, summarize
+from pushgrasp.checks import positive_int_arg
+from pushgrasp.io import check_writable
+from pushgrasp.sim.objects import OBJECT_SETS
+from pushgrasp.sim.robots import ROBOTS
+from pushgrasp.sim.workcell import DROP_SCENES, HEIGHTMAP_SOURCES
 
 
 def _object_count(text: str) -> int:
@@ -31,26 +30,24 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     run = sub.add_parser("run", help="run a policy for a few episodes and print what happened")
-    run.add_argument("--policy", default="heuristic", choices=["heuristic", "random"])
-    run.add_argument("--scene", default="random", choices=["random", "same", "different", "case"])
+    run.add_argument("--policy", default="heuristic", choices=list(POLICIES))
+    run.add_argument("--scene", default="random", choices=[*DROP_SCENES, "case"])
     run.add_argument("--objects", type=_object_count, default=10, help="objects per random scene (1–30)")
-    run.add_argument("--episodes", type=_positive_int, default=3)
-    run.add_argument("--robot", default="floating", help="robot by name: floating or ur5")
-    run.add_argument(
-        "--object-set", default="blocks", help="object set by name (blocks, unknown-train, unknown-test)"
-    )
+    run.add_argument("--episodes", type=positive_int_arg, default=3)
+    run.add_argument("--robot", default="floating", help=f"robot by name: {', '.join(ROBOTS)}")
+    run.add_argument("--object-set", default="blocks", help=f"object set by name ({', '.join(OBJECT_SETS)})")
     run.add_argument("--case", type=Path, help="a test-case file in VPG's format (implies --scene case)")
     run.add_argument("--mesh-dir", type=Path, help="directory with the meshes the objects or case file name")
     run.add_argument(
         "--resolution", type=float, default=0.002, help="heightmap cell in metres (0.002 or 0.004)"
     )
     run.add_argument(
-        "--max-actions", type=_positive_int, default=30, help="actions before an episode is cut off"
+        "--max-actions", type=positive_int_arg, default=30, help="actions before an episode is cut off"
     )
     run.add_argument(
         "--heightmap",
         default="ortho",
-        choices=["ortho", "camera", "rig"],
+        choices=HEIGHTMAP_SOURCES,
         help="heightmap source: orthographic render, the RGB-D camera, or two cameras fused",
     )
     run.add_argument("--seed", type=int, default=0)
@@ -99,6 +96,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise SystemExit(f"pushgrasp run: mesh directory {str(args.mesh_dir)!r} does not exist")
     if args.resolution <= 0:
         raise SystemExit(f"pushgrasp run: --resolution must be > 0 metres, got {args.resolution}")
+    if args.save_gif is not None:  # before the episodes, not after them
+        try:
+            check_writable(args.save_gif, "--save-gif")
+        except ValueError as error:
+            raise SystemExit(f"pushgrasp run: {error}") from error
     if args.case is not None:
         _check_case_file(args.case, args.mesh_dir)
 
@@ -160,12 +162,12 @@ def _make_env(env_class, args: argparse.Namespace, scene: str):
 def _check_case_file(path: Path, mesh_dir: Path | None) -> None:
     """Parse the case file before any simulator starts, so a bad line is reported at once."""
     from pushgrasp.sim.objects import get_object_set, object_set_from_mesh_dir
-    from pushgrasp.sim.testcases import TestCaseError, load_test_case
+    from pushgrasp.sim.testcases import load_test_case
 
-    specs = object_set_from_mesh_dir(mesh_dir) if mesh_dir else get_object_set("blocks")
     try:
+        specs = object_set_from_mesh_dir(mesh_dir) if mesh_dir else get_object_set("blocks")
         load_test_case(path, mesh_names=set(specs.names))
-    except TestCaseError as error:
+    except (ValueError, FileNotFoundError) as error:  # TestCaseError and an unusable mesh included
         raise SystemExit(f"pushgrasp run: {error}") from error
 
 

@@ -11,11 +11,10 @@ from cli_helpers import TINY_TRAINING, pushgrasp
 from pushgrasp.agents.pretrained import (
     PRETRAINED,
     PRETRAINED_FORMAT,
-    export_pretrained,
     load_pretrained,
     pretrained_path,
 )
-from pushgrasp.evaluation.evaluate import load_policy
+from pushgrasp.training.loading import export_pretrained, load_policy
 
 
 def _obs(shape, seed=0):
@@ -100,8 +99,41 @@ def test_export_cli_writes_a_file_evaluate_accepts(trained_run, tmp_path):
 
 # -- the shipped model ---------------------------------------------------------------------------------
 
+TABLE, BLOCK = (71, 71, 76), (73, 113, 156)
+"""The table's and a blue VPG block's colours in the simulator's orthographic heightmaps."""
+CELL = 0.004
+"""The shipped model's heightmap cell (112² over VPG's 0.448 m workspace)."""
 
-def test_the_shipped_model_is_small_self_describing_and_loads_by_name():
+
+def tabletop(*blocks: tuple[int, int, int, int]) -> dict[str, np.ndarray]:
+    """A hand-made 112² observation: the bare table with 5 cm tall blocks ``(row, col, half_rows,
+    half_cols)`` covering rows ``row - half_rows .. row + half_rows - 1`` (and the same for columns)."""
+    color = np.empty((112, 112, 3), np.uint8)
+    color[:] = TABLE
+    depth = np.zeros((112, 112), np.float32)
+    for row, col, half_rows, half_cols in blocks:
+        cells = np.s_[row - half_rows : row + half_rows, col - half_cols : col + half_cols]
+        color[cells], depth[cells] = BLOCK, 0.05
+    return {"color": color, "depth": depth}
+
+
+def metres_from_centre(action, block) -> float:
+    row, col = block[0] - 0.5, block[1] - 0.5  # the middle of the block's cells
+    return CELL * float(np.hypot(action.row - row, action.col - col))
+
+
+def rotation_steps(a: int, b: int, rotations: int = 16) -> int:
+    """How many rotation steps apart two rotations are, either way round."""
+    return min((a - b) % rotations, (b - a) % rotations)
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    torch.set_num_threads(1)
+    return load_policy("default")
+
+
+def test_the_shipped_model_is_small_self_describing_and_loads_by_name(shipped):
     path = pretrained_path("default")
     assert path.name == PRETRAINED["default"] and path.stat().st_size <= 30 * 1024 * 1024
     document = torch.load(path, weights_only=True)
@@ -109,10 +141,68 @@ def test_the_shipped_model_is_small_self_describing_and_loads_by_name():
     assert document["env"]["object_set"] == "blocks"
     provenance = document["provenance"]
     assert provenance["iteration"] >= 500 and provenance["command"].startswith("pushgrasp train")
-    policy = load_policy("default")
-    assert policy.name == "medqn" and policy.heightmap_shape == (112, 112) and policy.num_rotations == 16
-    action = policy.act(_obs(policy.heightmap_shape), np.random.default_rng(0))
-    assert action.primitive in (0, 1) and 0 <= action.rotation < 16
+    assert shipped.name == "medqn" and shipped.heightmap_shape == (112, 112) and shipped.num_rotations == 16
+    assert shipped.env_defaults["resolution"] == CELL
+
+
+# What the shipped model reliably does on hand-made tables (measured: a lone 4.8 cm block at each of 49
+# places, 12 cells apart, is grasped within 2.6 cm of its centre, 45 of them within 2 cm; a bar at each of 25
+# places, both ways round, within 2 cm and across its narrow side; each of 20 random pairs at one of its
+# blocks). A loader that gets the weights wrong (a fresh network pushes, its grasp Q-values are ≈ 1.5), or
+# transposes the image (the blocks below lie off the diagonal: it would grasp 27 cm away, or along a bar), or
+# swaps the colour channels (grasp Q ≈ 17) fails.
+
+
+@pytest.mark.parametrize("block", [(32, 80, 6, 6), (80, 32, 6, 6), (44, 68, 6, 6), (24, 56, 6, 6)])
+def test_the_shipped_model_grasps_a_lone_block_near_its_centre(shipped, block):
+    shipped.reset()
+    obs = tabletop(block)
+    action = shipped.act(obs, np.random.default_rng(0))
+    assert action.primitive == 1, action
+    assert metres_from_centre(action, block) <= 0.02, action
+    q = shipped.q_maps(obs)
+    assert q.shape == (2, 16, 112, 112) and np.isfinite(q).all()
+    assert 10.0 < q[1].max() < 15.0  # measured 12.4-12.9: a grasp is worth ~10 and clears the table
+    assert q[1].max() > q[0].max() + 3.0  # a grasp beats any push here
+
+
+@pytest.mark.parametrize(
+    ("bar", "across"),
+    [
+        ((40, 72, 6, 12), (4, 12)),
+        ((72, 40, 6, 12), (4, 12)),
+        ((40, 72, 12, 6), (0, 8)),
+        ((72, 40, 12, 6), (0, 8)),
+    ],
+)
+def test_the_shipped_model_closes_across_a_bars_narrow_side(shipped, bar, across):
+    """A 4.8 × 9.6 cm bar along the columns (world x) or the rows (world y): rotation k closes the fingers
+    along (cos k·22.5°, sin k·22.5°), so across a bar along x is k = 4 or 12, across one along y k = 0 or 8."""
+    shipped.reset()
+    action = shipped.act(tabletop(bar), np.random.default_rng(0))
+    assert action.primitive == 1 and metres_from_centre(action, bar) <= 0.02, action
+    assert min(rotation_steps(action.rotation, k) for k in across) <= 1, action
+
+
+@pytest.mark.parametrize(
+    "blocks",
+    [
+        ((32, 80, 6, 6), (80, 32, 6, 6)),
+        ((40, 40, 6, 6), (72, 80, 6, 6)),
+        ((56, 40, 6, 6), (56, 72, 6, 6)),
+    ],
+)
+def test_the_shipped_model_grasps_one_of_two_blocks(shipped, blocks):
+    shipped.reset()
+    action = shipped.act(tabletop(*blocks), np.random.default_rng(0))
+    assert action.primitive == 1, action
+    assert min(metres_from_centre(action, b) for b in blocks) <= 0.02, action
+
+
+def test_the_shipped_model_values_an_empty_table_below_a_block(shipped):
+    empty = shipped.q_maps(tabletop())[1].max()
+    block = shipped.q_maps(tabletop((32, 80, 6, 6)))[1].max()
+    assert empty < 0.6 * block  # measured 6.4 against 12.8: nothing there to grasp
 
 
 def test_a_local_path_named_like_a_shipped_model_wins(tmp_path, monkeypatch, trained_run):
@@ -141,7 +231,7 @@ class _PeakAgent:
 
 
 def test_greedy_policy_does_not_repeat_an_action_on_an_unchanged_scene():
-    from pushgrasp.evaluation.evaluate import GreedyAgentPolicy
+    from pushgrasp.agents.greedy import GreedyAgentPolicy
 
     policy = GreedyAgentPolicy(_PeakAgent(), env_defaults={"resolution": 0.008}, repeat_radius=0.02)
     obs = _obs((56, 56))
@@ -157,11 +247,34 @@ def test_greedy_policy_does_not_repeat_an_action_on_an_unchanged_scene():
     policy.act(changed, rng)
     policy.reset()
     assert policy.act(changed, rng) == first  # so does a new trial
-    plain = GreedyAgentPolicy(_PeakAgent(), env_defaults={"resolution": 0.008}, repeat_radius=0)
-    plain.agent.act = lambda o, r, step, greedy: (first, {})
-    assert plain.act(obs, rng) == plain.act(same_scene, rng) == first
     with pytest.raises(ValueError, match="repeat_radius"):
         GreedyAgentPolicy(_PeakAgent(), repeat_radius=-1)
+
+
+def test_repeat_radius_zero_is_the_agents_plain_argmax_which_repeats_itself(shipped):
+    """With ``repeat_radius=0`` the policy is the agent's own greedy ``act``: the argmax of its Q-maps, the
+    same action again on the unchanged scene; the default radius moves off it."""
+    from pushgrasp.agents.greedy import GreedyAgentPolicy
+    from pushgrasp.agents.policy import Action
+
+    agent, rng = shipped.agent, np.random.default_rng(0)
+    obs = tabletop((32, 80, 6, 6))
+    same_scene = {"color": obs["color"].copy(), "depth": obs["depth"].copy()}
+    q = agent.online.q_maps(obs["color"], obs["depth"])
+    argmax = Action(*(int(v) for v in np.unravel_index(int(np.argmax(q)), q.shape)))
+    plain = GreedyAgentPolicy(agent, env_defaults=shipped.env_defaults, repeat_radius=0)
+    first = plain.act(obs, rng)
+    assert first == argmax and first.primitive == 1
+    assert plain.act(same_scene, rng) == plain.act(same_scene, rng) == first
+    np.testing.assert_array_equal(plain.q_maps(same_scene), q)
+    default = GreedyAgentPolicy(agent, env_defaults=shipped.env_defaults)  # 2 cm: 5 cells
+    assert default.act(obs, rng) == first
+    second = default.act(same_scene, rng)
+    assert second != first
+    assert (
+        second.primitive != first.primitive
+        or max(abs(second.row - first.row), abs(second.col - first.col)) > 5
+    )
 
 
 # -- fine-tuning from a pretrained file ---------------------------------------------------------------

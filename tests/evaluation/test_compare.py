@@ -2,51 +2,39 @@
 
 import json
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
+from cli_helpers import TINY_TRAINING, pushgrasp
 from pushgrasp.evaluation.compare import CompareConfig, CompareError, compare, plan_compare
-from pushgrasp.evaluation.report import validate_result
+from pushgrasp.evaluation.report import AGGREGATE_KEYS, TIME_KEYS, validate_result
+from pushgrasp.sim.testcases import VPG_TEST_CASES_DIR
 from pushgrasp.training.logging import read_csv_rows
 
-SHARED = Path(__file__).resolve().parents[2].parent / "shared"
-CASES = SHARED / "reference" / "vpg" / "test-cases"
-TINY = [
-    "env.num_objects=2",
-    "env.resolution=0.008",
-    "env.max_actions=3",
-    "network.rotations=4",
-    "replay.capacity=16",
-    "training.learning_starts=3",
-    "training.checkpoint_every=4",
-    "training.eval_every=0",
-    "training.torch_threads=1",
-]
+COMPARE = ["compare", "--agents", "medqn,heuristic", "--seeds", "1,2", "--protocol", "clutter"]
+COMPARE += ["--trials", "2", "--objects", "2", "--max-actions", "3", "--eval-seed", "7"]
 
 
-def pushgrasp_compare(out: Path, iterations: int, *extra: str) -> subprocess.CompletedProcess:
-    argv = ["compare", "--agents", "medqn,heuristic", "--iterations", str(iterations), "--seeds", "1,2"]
-    argv += [
-        "--protocol",
-        "clutter",
-        "--trials",
-        "2",
-        "--objects",
-        "2",
-        "--max-actions",
-        "3",
-        "--eval-seed",
-        "7",
-    ]
-    argv += [*extra, "--out", str(out), "--set", *TINY]
-    result = subprocess.run(
-        [sys.executable, "-m", "pushgrasp", *argv], capture_output=True, text=True, timeout=600
-    )
-    assert result.returncode == 0, result.stderr[-3000:]
-    return result
+def pushgrasp_compare(out: Path, iterations: int, *extra: str):
+    """``pushgrasp compare`` of medqn and the heuristic, 2 seeds, tiny training runs of ``iterations``."""
+    argv = [*COMPARE, "--iterations", iterations, *extra, "--out", out, "--set", *TINY_TRAINING]
+    return pushgrasp(*argv, timeout=600)
+
+
+def _in_old_format(document: dict) -> dict:
+    """A result as ``pushgrasp.result/1`` wrote it: each aggregate a ``"value"`` object, the wall-clock
+    figures under ``"wall"``."""
+
+    def entry(key: str) -> dict:
+        rows = {group: row[key] for group, row in document["by_group"].items()}
+        return {"value": document[key], **document["intervals"][key], "by_group": rows}
+
+    old = {k: document[k] for k in ("protocol", "agent", "checkpoint", "seed", "trials")}
+    old.update({key: entry(key) for key in AGGREGATE_KEYS})
+    for key in TIME_KEYS:
+        old[key]["wall"] = entry(f"wall_{key}")
+    return old
 
 
 def _stamps(out: Path) -> dict[str, float]:
@@ -55,6 +43,7 @@ def _stamps(out: Path) -> dict[str, float]:
     return {str(p.relative_to(out)): p.stat().st_mtime_ns for p in paths}
 
 
+@pytest.mark.slow  # four training runs, then the command three more times
 def test_compare_trains_evaluates_tabulates_and_reuses(tmp_path):
     out = tmp_path / "cmp"
     first = pushgrasp_compare(out, 6)
@@ -83,9 +72,9 @@ def test_compare_trains_evaluates_tabulates_and_reuses(tmp_path):
     heuristic_row = next(
         line for line in table.splitlines() if line.startswith("| heuristic | rule | 2 | 1 | 6 |")
     )
-    completion = results["heuristic"]["completion"]["value"]
+    completion = results["heuristic"]["completion"]
     assert f"| {completion:.1f} |" in heuristic_row
-    values = sorted(results[f"medqn-s{s}"]["grasp_success"]["value"] for s in (1, 2))
+    values = sorted(results[f"medqn-s{s}"]["grasp_success"] for s in (1, 2))
     assert f"{sum(values) / 2:.1f}" in medqn_row  # mean over the two seeds
     assert first.stdout.startswith("# Comparison: medqn, heuristic")
 
@@ -125,7 +114,7 @@ def test_compare_trains_evaluates_tabulates_and_reuses(tmp_path):
                 iterations=8,
                 out=str(out),
                 seeds=(1,),
-                overrides=(*TINY, "env.num_objects=3"),
+                overrides=(*TINY_TRAINING, "env.num_objects=3"),
             )
         )
 
@@ -133,7 +122,7 @@ def test_compare_trains_evaluates_tabulates_and_reuses(tmp_path):
 def test_compare_cases_protocol_with_a_rule_agent(tmp_path):
     cases = tmp_path / "cases"
     cases.mkdir()
-    shutil.copy(CASES / "test-10-obj-00.txt", cases / "test-10-obj-00.txt")
+    shutil.copy(VPG_TEST_CASES_DIR / "test-10-obj-00.txt", cases / "test-10-obj-00.txt")  # as packaged
     config = CompareConfig(
         agents=("random",),
         iterations=3,
@@ -141,7 +130,7 @@ def test_compare_cases_protocol_with_a_rule_agent(tmp_path):
         protocol="cases",
         cases_dir=str(cases),
         max_actions=2,
-        overrides=(*TINY, "training.tensorboard=false"),
+        overrides=(*TINY_TRAINING, "training.tensorboard=false"),
         progress=False,
     )
     notes = []
@@ -150,8 +139,14 @@ def test_compare_cases_protocol_with_a_rule_agent(tmp_path):
     document = validate_result(json.loads((tmp_path / "cmp" / "results" / "random.json").read_text()))
     assert document["protocol"] == "cases" and [t["scene"] for t in document["trials"]] == ["test-10-obj-00"]
     assert "## Table 4 form (cases)" in result.markdown and "test-10-obj-00" in result.markdown
+    # a result file in the older format is reused as it is: the same figures, the same tables
+    path = tmp_path / "cmp" / "results" / "random.json"
+    path.write_text(json.dumps(_in_old_format(document)))
+    assert validate_result(json.loads(path.read_text())) == document
+    before = len(notes)
     again = compare(config, report=notes.append)
     assert again.trained == [] and again.evaluated == [] and again.markdown == result.markdown
+    assert any(n.endswith(f"random: reusing {path}") for n in notes[before:])
 
 
 @pytest.mark.parametrize(

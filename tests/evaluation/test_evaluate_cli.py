@@ -2,17 +2,79 @@
 
 import json
 import shutil
-from pathlib import Path
+from statistics import mean
 
 import numpy as np
 import pytest
 
 from cli_helpers import pushgrasp
 from pushgrasp.evaluation.report import RESULT_KEYS, TRIAL_KEYS, validate_result
+from pushgrasp.sim.objects import BLOCKS_DIR
+from pushgrasp.sim.testcases import VPG_TEST_CASES_DIR
 
-SHARED = Path(__file__).resolve().parents[2].parent / "shared"
-CASES = SHARED / "reference" / "vpg" / "test-cases"
-BLOCKS = SHARED / "reference" / "vpg" / "blocks"
+CASES = VPG_TEST_CASES_DIR  # the package's own copies of VPG's test cases and blocks
+BLOCKS = BLOCKS_DIR
+
+
+def _vpg_kept(outcomes: str) -> str:
+    """The actions VPG's main.py would have run: it resets the scene once its push + grasp no-change counters
+    pass 10, testing them before counting the latest action (so one more action runs)."""
+    counters = {"push": 0, "grasp": 0}
+    for k, code in enumerate(outcomes, start=1):
+        counter = "grasp" if code in "GFf" else "push"
+        counters[counter] = 0 if code.isupper() else counters[counter] + 1
+        if sum(counters.values()) > 10:
+            return outcomes[: k + 1]
+    return outcomes
+
+
+def figures_of(trials: list[dict]) -> dict:
+    """Every figure of a result recomputed from its trial records (report.py's formulas, written out)."""
+    n = len(trials)
+    kept = [(_vpg_kept(t["outcomes"]), t["objects"]) for t in trials]
+    complete = [(codes, objects) for codes, objects in kept if objects >= 1 and codes.count("G") >= objects]
+    grasps = sum(t["grasp_successes"] for t in trials)
+    figures = {
+        "completion": 100 * sum(t["cleared"] for t in trials) / n,
+        "grasp_success": 100
+        * mean(t["grasp_successes"] / t["grasp_attempts"] if t["grasp_attempts"] else 0 for t in trials),
+        "action_efficiency": 100
+        * mean(min(t["objects"], t["actions"]) / t["actions"] if t["actions"] else 0 for t in trials),
+        "vpg_completion": 100 * len(complete) / n,
+        "vpg_grasp_success": (
+            100 * mean(c.count("G") / sum(x in "GFf" for x in c) for c, _ in complete) if complete else None
+        ),
+        "vpg_action_efficiency": 100 * mean(objects / len(c) for c, objects in complete)
+        if complete
+        else None,
+    }
+    for clock, prefix in (("sim_seconds", ""), ("wall_seconds", "wall_")):
+        seconds = sum(t[clock] for t in trials)
+        figures[f"{prefix}grasps_per_hour"] = 3600 * grasps / seconds if seconds > 0 else None
+        figures[f"{prefix}seconds_per_object"] = seconds / grasps if grasps else None
+    return figures
+
+
+def assert_figures_match_the_trials(document: dict) -> None:
+    """The figures, overall and per group, are what the trial records give; the records are consistent."""
+    trials = document["trials"]
+    for t in trials:  # one outcome letter per action, consistent with the counts
+        assert len(t["outcomes"]) == t["actions"] == t["pushes"] + t["grasp_attempts"]
+        assert t["outcomes"].count("G") == t["grasp_successes"] <= t["grasp_attempts"]
+        assert sum(c in "Pp" for c in t["outcomes"]) == t["pushes"]
+
+    def check(figures: dict, got) -> None:
+        for key, value in figures.items():
+            assert got(key) == (None if value is None else pytest.approx(value)), key
+
+    check(figures_of(trials), lambda key: document[key])
+    groups = {}
+    for t in trials:
+        groups.setdefault(t["scene"].split("/")[0], []).append(t)
+    assert set(document["by_group"]) == set(groups)
+    for group, members in groups.items():
+        check(figures_of(members), lambda key, g=group: document["by_group"][g][key]["value"])
+        assert document["by_group"][group]["completion"]["n"] == len(members)
 
 
 def test_evaluate_clutter_writes_the_json_table_and_gif(tmp_path):
@@ -41,11 +103,7 @@ def test_evaluate_clutter_writes_the_json_table_and_gif(tmp_path):
     assert len(document["trials"]) == 2
     assert all(list(t) == list(TRIAL_KEYS) and t["objects"] == 3 for t in document["trials"])
     assert all(t["sim_seconds"] > 0 and t["wall_seconds"] > 0 for t in document["trials"])
-    assert 0 <= document["completion"]["value"] <= 100
-    for t in document["trials"]:  # one outcome letter per action, consistent with the counts
-        assert len(t["outcomes"]) == t["actions"] and t["outcomes"].count("G") == t["grasp_successes"]
-        assert sum(c in "Pp" for c in t["outcomes"]) == t["pushes"]
-    assert 0 <= document["vpg_completion"]["value"] <= 100
+    assert_figures_match_the_trials(document)
     assert "Table 4" in result.stdout and "| heuristic | clutter-3 | 2 |" in result.stdout
     assert "VPG's rules: completion (%)" in result.stdout
     assert "trial" in result.stderr  # the progress bar
@@ -81,7 +139,10 @@ def test_evaluate_cases_on_two_copied_case_files(tmp_path):
     document = json.loads(out.read_text())
     assert [t["scene"] for t in document["trials"]] == ["test-10-obj-00", "test-10-obj-03"]
     assert all(t["actions"] <= 4 for t in document["trials"])
-    assert list(document["completion"]["by_group"]) == ["test-10-obj-00", "test-10-obj-03"]
+    assert list(document["by_group"]) == ["test-10-obj-00", "test-10-obj-03"]
+    # the objects each file places inside the workspace (VPG parks its spares beside and below the table)
+    assert [t["objects"] for t in document["trials"]] == [4, 5]
+    assert_figures_match_the_trials(document)
     assert "**all cases**" in result.stdout
     assert result.stderr.count("trial/s") == 0  # --no-progress
 
@@ -136,6 +197,7 @@ def test_evaluate_a_checkpoint_greedily_with_q_map_pictures(trained_run, tmp_pat
     assert document["agent"] == "medqn" and document["checkpoint"] == str(trained_run)
     assert [t["scene"].split("/")[0] for t in document["trials"]] == ["cube", "cylinder", "other"]
     assert "Table 2" in result.stdout
+    assert_figures_match_the_trials(document)
     qmaps = sorted((pictures / "trial-000-qmaps").glob("step-*.png"))
     assert len(qmaps) == document["trials"][0]["actions"] >= 1
     assert sorted(p.name for p in pictures.glob("*.gif")) == [
@@ -158,8 +220,8 @@ def test_the_trainers_log_reads_as_a_training_log(trained_run):
 def test_load_policy_from_a_checkpoint_dir_and_a_state_file(trained_run, tmp_path):
     import torch
 
-    from pushgrasp.evaluation.evaluate import load_policy
     from pushgrasp.training.checkpoint import list_checkpoints
+    from pushgrasp.training.loading import load_policy
 
     torch.set_num_threads(1)
     (_, newest), *_ = list_checkpoints(trained_run / "checkpoints")
@@ -182,7 +244,7 @@ def test_load_policy_from_a_checkpoint_dir_and_a_state_file(trained_run, tmp_pat
     with pytest.raises(ValueError, match=r"agent takes \(56, 56\)"):
         evaluate(EvaluationConfig("clutter", checkpoint=str(trained_run), resolution=0.004, progress=False))
     (tmp_path / "junk.pt").write_bytes(b"not a torch file")
-    with pytest.raises(ValueError, match="cannot read an agent state"):
+    with pytest.raises(ValueError, match="is not a pushgrasp checkpoint/agent file"):
         load_policy(tmp_path / "junk.pt")
     with pytest.raises(ValueError, match="no usable checkpoint"):
         load_policy(tmp_path)

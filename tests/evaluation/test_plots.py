@@ -1,18 +1,24 @@
 """Training-log reading, the rolling grasp success, Table 5, the PNGs, and Q-map pictures."""
 
 import csv
+import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 from PIL import Image
 
 from pushgrasp.agents.policy import Action
+from pushgrasp.agents.rollout import EpisodeStats
 from pushgrasp.evaluation import plots
-from pushgrasp.evaluation.metrics import EpisodeStats
 from pushgrasp.evaluation.qmaps import best_rotation, qmap_picture, save_qmap_picture
-from pushgrasp.evaluation.report import build_result, write_json_atomic
+from pushgrasp.evaluation.report import build_result, load_result, markdown_table
+from pushgrasp.io import atomic_write_json
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+OLD_RESULT = (
+    Path(__file__).resolve().parents[2] / "benchmarks" / "results" / "issue9" / "heuristic-clutter.json"
+)
 
 
 def _write_log(path, rows, header=("iteration", "episode", "primitive", "grasp_success", "reward")):
@@ -135,7 +141,9 @@ def test_plot_command_writes_every_png(tmp_path):
     for agent, successes in (("heuristic", 9), ("random", 3)):
         trials = [EpisodeStats("clutter-10", 10, 12, 10, successes, 2, successes == 10)] * 3
         results.append(
-            write_json_atomic(tmp_path / f"{agent}.json", build_result("clutter", agent, None, 0, trials))
+            atomic_write_json(
+                tmp_path / f"{agent}.json", build_result("clutter", agent, None, 0, trials), allow_nan=False
+            )
         )
     written = plots.plot_all([a, b], results, tmp_path / "out", labels=["ME-DQN", "DQN"], window=50)
     names = sorted(p.name for p in written)
@@ -146,6 +154,21 @@ def test_plot_command_writes_every_png(tmp_path):
     table5 = (tmp_path / "out" / "table5.md").read_text()
     assert "| ME-DQN |" in table5 and "| DQN |" in table5
     assert "Table 4" in (tmp_path / "out" / "tables.md").read_text()
+
+
+def test_plot_reads_a_result_of_the_older_format_beside_a_new_one(tmp_path):
+    assert isinstance(json.loads(OLD_RESULT.read_text())["action_efficiency"], dict)  # pushgrasp.result/1
+    trials = [EpisodeStats("clutter-10", 10, 12, 10, 9, 2, False)] * 3
+    new = atomic_write_json(
+        tmp_path / "random.json", build_result("clutter", "random", None, 0, trials), allow_nan=False
+    )
+    written = plots.plot_all([], [OLD_RESULT, new], tmp_path / "out")
+    assert sorted(p.name for p in written) == ["action_efficiency.png", "tables.md"]
+    _assert_png(tmp_path / "out" / "action_efficiency.png")
+    tables = (tmp_path / "out" / "tables.md").read_text()
+    assert tables == markdown_table([load_result(OLD_RESULT), load_result(new)]) + "\n"
+    old = json.loads(OLD_RESULT.read_text())
+    assert f"| {old['completion']['value']:.1f} [" in tables and "| random | clutter-10 | 3 |" in tables
 
 
 def test_plot_refuses_runs_without_grasps(tmp_path):

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from pushgrasp.geometry.workspace import Workspace
 from pushgrasp.models.rotation import (
     CanvasGeometry,
     action_direction,
@@ -16,7 +17,6 @@ from pushgrasp.models.rotation import (
     rotate_out,
     rotation_angle,
 )
-from pushgrasp.sim.workspace import Workspace
 
 
 def _blobs(h: int, w: int, centres: list[tuple[float, float]], sigma: float = 1.5) -> torch.Tensor:

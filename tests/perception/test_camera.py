@@ -7,8 +7,8 @@ import dataclasses
 import numpy as np
 import pytest
 
+from pushgrasp.geometry.workspace import VPG_WORKSPACE, Workspace
 from pushgrasp.perception.camera import CameraConfig, add_depth_noise, overhead_camera, realsense_d435i
-from pushgrasp.sim.workspace import VPG_WORKSPACE, Workspace
 
 
 def _camera(**overrides: object) -> CameraConfig:

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
+from pushgrasp.geometry.workspace import Workspace
 from pushgrasp.perception.camera import dual_view_rig
 from pushgrasp.perception.heightmap import fuse_heightmaps
 from pushgrasp.sim.camera_render import heightmap_from_camera, render_orthographic_heightmap
 from pushgrasp.sim.workcell import WorkCell, WorkCellConfig
-from pushgrasp.sim.workspace import Workspace
 
 
 def test_max_height_and_mean_colour_of_seeing_views():

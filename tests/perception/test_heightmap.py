@@ -8,6 +8,7 @@ import sys
 import numpy as np
 import pytest
 
+from pushgrasp.geometry.workspace import VPG_WORKSPACE, Workspace
 from pushgrasp.perception.camera import CameraConfig, overhead_camera, realsense_d435i
 from pushgrasp.perception.heightmap import (
     depth_to_points,
@@ -16,7 +17,6 @@ from pushgrasp.perception.heightmap import (
     transform_points,
     valid_depth_mask,
 )
-from pushgrasp.sim.workspace import VPG_WORKSPACE, Workspace
 
 TABLE_RGB = (80, 80, 90)
 BOX_RGB = (200, 30, 20)

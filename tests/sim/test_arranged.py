@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from pushgrasp.geometry.workspace import VPG_WORKSPACE
 from pushgrasp.sim.arranged import (
     ARRANGED,
     ARRANGED_SCENES,
@@ -19,7 +20,6 @@ from pushgrasp.sim.env import PushGraspEnv
 from pushgrasp.sim.objects import get_object_set, local_points
 from pushgrasp.sim.testcases import quaternion_to_matrix
 from pushgrasp.sim.workcell import SCENES, WorkCell, WorkCellConfig
-from pushgrasp.sim.workspace import VPG_WORKSPACE
 from pushgrasp.training.config import EnvConfig
 
 KINDS = sorted(ARRANGEMENTS)

@@ -10,12 +10,12 @@ import pytest
 from pybullet_utils.bullet_client import BulletClient
 from scipy import ndimage
 
+from pushgrasp.geometry.workspace import VPG_WORKSPACE, Workspace
 from pushgrasp.perception.camera import CameraConfig, overhead_camera, realsense_d435i
 from pushgrasp.perception.heightmap import rgbd_to_heightmap
 from pushgrasp.sim.camera_render import heightmap_from_camera, render_orthographic_heightmap, render_rgbd
 from pushgrasp.sim.client import create_client
 from pushgrasp.sim.table import create_table
-from pushgrasp.sim.workspace import VPG_WORKSPACE, Workspace
 
 RESOLUTIONS = [0.002, 0.004]  # 224² and 112²
 

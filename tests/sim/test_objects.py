@@ -11,8 +11,10 @@ import pybullet
 import pytest
 from scipy.spatial import ConvexHull
 
+from pushgrasp.geometry.workspace import VPG_WORKSPACE
 from pushgrasp.sim import objects as objects_module
 from pushgrasp.sim.client import create_client
+from pushgrasp.sim.meshes import read_obj_vertices
 from pushgrasp.sim.objects import (
     BLOCKS_DIR,
     OBJECT_SETS,
@@ -24,12 +26,10 @@ from pushgrasp.sim.objects import (
     get_object_set,
     local_points,
     object_set_from_mesh_dir,
-    read_obj_vertices,
     spawn_object,
 )
 from pushgrasp.sim.scenes import settle
 from pushgrasp.sim.table import create_table
-from pushgrasp.sim.workspace import VPG_WORKSPACE
 
 SHARED = Path(__file__).resolve().parents[2].parent / "shared"
 VPG_BLOCKS = SHARED / "reference" / "vpg" / "blocks"

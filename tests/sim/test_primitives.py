@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from pushgrasp.geometry.workspace import VPG_WORKSPACE, Workspace
 from pushgrasp.sim.client import create_client
 from pushgrasp.sim.primitives import DEFAULT_PRIMITIVES, PrimitiveConfig, grasp, push
 from pushgrasp.sim.robots import ROBOTS, make_robot
 from pushgrasp.sim.table import create_table
-from pushgrasp.sim.workspace import VPG_WORKSPACE, Workspace
 
 WS = VPG_WORKSPACE
 CENTRE = (-0.5, 0.0)

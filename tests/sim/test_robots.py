@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from pushgrasp.geometry.workspace import VPG_WORKSPACE
 from pushgrasp.sim.client import create_client
 from pushgrasp.sim.robots import ROBOTS, UR5, FloatingGripper, Robot, make_robot
 from pushgrasp.sim.robots.base import wrap_half_turn
@@ -16,7 +17,6 @@ from pushgrasp.sim.robots.floating import floating_urdf_path
 from pushgrasp.sim.robots.gripper import DEFAULT_GRIPPER, FINGER_LINKS, joint_and_link_indices
 from pushgrasp.sim.robots.ur5 import HOME, _model
 from pushgrasp.sim.table import create_table
-from pushgrasp.sim.workspace import VPG_WORKSPACE
 
 WS = VPG_WORKSPACE
 FREE = (-0.5, 0.0, 0.3)

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from pushgrasp.geometry.workspace import VPG_WORKSPACE
 from pushgrasp.sim.client import create_client
 from pushgrasp.sim.objects import get_object_set, local_points
 from pushgrasp.sim.scenes import (
@@ -26,7 +27,6 @@ from pushgrasp.sim.testcases import (
     save_test_case,
     vpg_test_case_paths,
 )
-from pushgrasp.sim.workspace import VPG_WORKSPACE
 
 SHARED = Path(__file__).resolve().parents[2].parent / "shared"
 VPG_CASES = SHARED / "reference" / "vpg" / "test-cases"

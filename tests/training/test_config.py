@@ -7,18 +7,20 @@ from pathlib import Path
 import pytest
 
 from pushgrasp.training.config import (
-    PRESETS,
     ConfigError,
     TrainConfig,
-    apply_overrides,
     config_from_dict,
     config_to_dict,
-    describe_keys,
     load_config,
-    make_config,
-    preset,
     save_config,
     valid_keys,
+)
+from pushgrasp.training.presets import (
+    PRESETS,
+    apply_overrides,
+    describe_keys,
+    make_config,
+    preset,
     with_agent_variant,
 )
 
@@ -44,7 +46,7 @@ def test_presets_hold_what_the_issue_asks_for():
 @pytest.mark.parametrize("name", sorted(PRESETS))
 def test_exported_preset_files_match_the_code(name):
     stale = (
-        f"configs/{name}.json is stale: re-export with pushgrasp.training.config.export_presets('configs')"
+        f"configs/{name}.json is stale: re-export with pushgrasp.training.presets.export_presets('configs')"
     )
     assert json.loads((CONFIGS / f"{name}.json").read_text()) == config_to_dict(preset(name)), stale
     assert load_config(CONFIGS / f"{name}.json") == preset(name)

@@ -11,46 +11,25 @@ import os
 import shutil
 import signal
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 import torch
 
+from cli_helpers import RESUME_CHECKPOINT_EVERY, RESUME_TRAINING, pushgrasp, pushgrasp_command
 from pushgrasp.training.checkpoint import PAUSE_ENV, latest_checkpoint
 from pushgrasp.training.logging import TIMING_COLUMNS, read_csv_rows
 
-K = 5
-TINY = [
-    "env.num_objects=2",
-    "env.resolution=0.008",
-    "env.max_actions=3",  # episodes of ≤ 3 actions: the checkpoint at K = 5 falls inside one
-    "network.rotations=4",
-    "replay.capacity=64",
-    "training.learning_starts=2",
-    f"training.checkpoint_every={K}",
-    "training.eval_every=0",
-    "training.torch_threads=1",
-    # ε relative to the run length would stretch when a run of K is resumed to 2K: a fixed ramp here.
-    "agent.epsilon_decay_fraction=none",
-]
+K = RESUME_CHECKPOINT_EVERY
+pytestmark = pytest.mark.slow  # every test here shares the `runs` fixture: three training runs
 
 
-def _cmd(run_dir: Path, iterations: int, resume: bool = False) -> list[str]:
-    cmd = [
-        sys.executable,
-        "-m",
-        "pushgrasp",
-        "train",
-        "--run-dir",
-        str(run_dir),
-        "--iterations",
-        str(iterations),
-    ]
-    cmd += ["--no-progress"]
+def _args(run_dir: Path, iterations: int, resume: bool = False) -> list[str]:
+    """``pushgrasp train`` arguments: a fresh run (fast preset, seed 3, RESUME_TRAINING) or a resume."""
+    args = ["train", "--run-dir", run_dir, "--iterations", iterations, "--no-progress"]
     if resume:
-        return [*cmd, "--resume"]
-    return [*cmd, "--preset", "fast", "--seed", "3", "--set", *TINY]
+        return [*args, "--resume"]
+    return [*args, "--preset", "fast", "--seed", "3", "--set", *RESUME_TRAINING]
 
 
 def _env() -> dict[str, str]:
@@ -58,11 +37,7 @@ def _env() -> dict[str, str]:
 
 
 def _train(run_dir: Path, iterations: int, resume: bool = False) -> subprocess.CompletedProcess:
-    result = subprocess.run(
-        _cmd(run_dir, iterations, resume), capture_output=True, text=True, timeout=300, env=_env()
-    )
-    assert result.returncode == 0, result.stderr[-3000:]
-    return result
+    return pushgrasp(*_args(run_dir, iterations, resume), env=_env())
 
 
 def _flatten(tree, prefix=""):
@@ -132,7 +107,10 @@ def test_sigkill_while_saving_then_resume(runs, tmp_path):
     flag = tmp_path / "paused"
     env = {**_env(), PAUSE_ENV: f"after:replay:{flag}"}
     proc = subprocess.Popen(
-        _cmd(c, 2 * K, resume=True), env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE
+        pushgrasp_command(*_args(c, 2 * K, resume=True)),
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
     )
     try:
         for _ in range(1200):  # ≤ 120 s to reach the 2K checkpoint's hook
@@ -176,9 +154,8 @@ def test_corrupt_newest_checkpoint_is_reported_and_the_previous_used(runs, tmp_p
 def test_resume_refuses_a_changed_config(runs, tmp_path):
     e = tmp_path / "E"
     shutil.copytree(runs["B-at-K"], e)
-    cmd = [*_cmd(e, 2 * K, resume=True), "--set", "agent.lr=0.5"]
-    result = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=_env())
+    result = pushgrasp(*_args(e, 2 * K, resume=True), "--set", "agent.lr=0.5", env=_env(), check=False)
     assert result.returncode == 2
     assert "agent.lr: 0.001 → 0.5" in result.stderr
-    fresh = subprocess.run(_cmd(e, 2 * K), capture_output=True, text=True, timeout=300, env=_env())
+    fresh = pushgrasp(*_args(e, 2 * K), env=_env(), check=False)
     assert fresh.returncode == 2 and "already holds a run" in fresh.stderr

@@ -6,31 +6,19 @@ import sys
 
 import pytest
 
+from cli_helpers import SMOKE_TRAINING, TINY_TRAINING, pushgrasp
 from pushgrasp.cli import main
 from pushgrasp.training.checkpoint import list_checkpoints, verify_checkpoint
 from pushgrasp.training.config import load_config
 from pushgrasp.training.logging import CSV_COLUMNS, read_csv_rows
 
-SMOKE = [
-    "env.num_objects=2",
-    "env.resolution=0.008",
-    "network.rotations=4",
-    "replay.capacity=40",
-    "training.learning_starts=10",
-    "training.checkpoint_every=15",
-    "training.eval_every=15",
-    "training.eval_episodes=1",
-    "training.eval_max_actions=2",
-    "training.torch_threads=1",
-]
-
 
 def test_smoke_run_writes_log_tensorboard_config_and_checkpoints(tmp_path):
     run_dir = tmp_path / "run"
-    cmd = [sys.executable, "-m", "pushgrasp", "train", "--preset", "fast", "--iterations", "30"]
-    cmd += ["--run-dir", str(run_dir), "--seed", "2", "--set", *SMOKE[:5], "agent.lr=3e-4", *SMOKE[5:]]
-    result = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-    assert result.returncode == 0, result.stderr[-3000:]
+    result = pushgrasp(
+        "train", "--preset", "fast", "--iterations", "30", "--run-dir", run_dir, "--seed", "2",
+        "--set", *SMOKE_TRAINING, "agent.lr=3e-4",
+    )  # fmt: skip
     assert "trained 30 iterations" in result.stdout
     assert "train fast/medqn" in result.stderr  # the progress bar goes to stderr
 
@@ -42,7 +30,8 @@ def test_smoke_run_writes_log_tensorboard_config_and_checkpoints(tmp_path):
     assert len(rows) == 30 and list(rows[0]) == list(CSV_COLUMNS)
     assert [int(r["iteration"]) for r in rows] == list(range(30))
     learning = [r for r in rows if r["loss"]]
-    assert learning and int(learning[0]["iteration"]) == 9  # the 10th transition starts learning
+    # SMOKE_TRAINING: the 10th transition starts learning, one gradient step per iteration from then on
+    assert learning and int(learning[0]["iteration"]) == 9
     assert all(r["primitive"] in ("push", "grasp") for r in rows)
     assert all(float(r["seconds"]) > 0 and 0 <= float(r["epsilon"]) <= 1 for r in rows)
     assert int(rows[-1]["gradient_steps"]) == 21
@@ -60,7 +49,7 @@ def test_smoke_run_writes_log_tensorboard_config_and_checkpoints(tmp_path):
     assert manifest["metadata"]["csv_rows"] == 30
     assert {"agent.pt", "trainer.json", "replay/replay.json"} <= set(manifest["files"])
 
-    from pushgrasp.training.loop import load_agent
+    from pushgrasp.training.loading import load_agent
 
     agent, saved = load_agent(run_dir / "checkpoints" / "ckpt-00000030")
     assert saved == config and agent.num_updates == 21
@@ -68,26 +57,16 @@ def test_smoke_run_writes_log_tensorboard_config_and_checkpoints(tmp_path):
 
 def test_vpg_variant_also_trains_on_the_current_transition(tmp_path):
     run_dir = tmp_path / "vpg"
-    cmd = [
-        sys.executable,
-        "-m",
-        "pushgrasp",
-        "train",
-        "--preset",
-        "fast",
-        "--agent",
-        "vpg",
-        "--iterations",
-        "5",
-    ]
-    cmd += ["--run-dir", str(run_dir), "--no-progress", "--set", *SMOKE[:4], "training.learning_starts=3"]
-    cmd += ["training.eval_every=0", "training.torch_threads=1"]
-    result = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-    assert result.returncode == 0, result.stderr[-3000:]
+    pushgrasp(
+        "train", "--preset", "fast", "--agent", "vpg", "--iterations", "5", "--run-dir", run_dir,
+        "--no-progress", "--set", *TINY_TRAINING,
+    )  # fmt: skip
     config = load_config(run_dir / "config.json")
     assert config.env.reward == "vpg" and config.replay.mode == "rank" and config.training.train_on_current
     steps = [int(r["gradient_steps"]) for r in read_csv_rows(run_dir / "log.csv")]
-    assert steps == [0, 0, 2, 4, 6]  # the current transition + one replayed batch per iteration
+    # learning starts with the 2nd transition (TINY_TRAINING); then the current transition + one replayed
+    # batch per iteration
+    assert steps == [0, 2, 4, 6, 8]
 
 
 @pytest.mark.parametrize(

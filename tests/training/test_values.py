@@ -11,8 +11,9 @@ import pytest
 from cli_helpers import TINY_TRAINING, pushgrasp
 from pushgrasp.replay.prioritized import ReplaySample
 from pushgrasp.sim.rewards import StepBounds, make_reward, return_bounds
-from pushgrasp.training.config import make_config
-from pushgrasp.training.loop import LoopState, _episode_value_error, _reset_episode, with_value_bounds
+from pushgrasp.training.episodes import LoopState, episode_value_error, reset_episode
+from pushgrasp.training.learners import with_value_bounds
+from pushgrasp.training.presets import make_config
 from pushgrasp.training.probe import _summarise, discounted_returns
 
 
@@ -37,8 +38,8 @@ def test_discounted_returns_by_hand():
 def test_episode_value_error_is_q_minus_the_achieved_return():
     state = LoopState(episode_q=[4.0, 11.0], episode_rewards=[0.0, 10.0])
     # G = [0 + 0.5·10, 10] = [5, 10]; errors −1 and +1.
-    assert _episode_value_error(state, 0.5) == pytest.approx(0.0)
-    assert math.isnan(_episode_value_error(LoopState(), 0.5))
+    assert episode_value_error(state, 0.5) == pytest.approx(0.0)
+    assert math.isnan(episode_value_error(LoopState(), 0.5))
 
 
 def test_with_value_bounds_reads_objects_left_of_the_next_state():
@@ -109,12 +110,12 @@ def test_sparse_training_scenes_are_a_function_of_the_episode_seed():
     config = make_config("fast", overrides=["env.min_objects=2", "env.num_objects=6"])
     env = Recorder()
     for episode in [*range(40), 3]:
-        _reset_episode(env, config, episode)
+        reset_episode(env, config, episode)
     counts = [options["num_objects"] for _, options in env.calls]
     assert set(counts) == {2, 3, 4, 5, 6}  # uniform over the range …
     assert env.calls[-1] == env.calls[3]  # … and the same for the same episode (exact resume)
     plain = Recorder()
-    _reset_episode(plain, make_config("fast", overrides=["env.min_objects=none"]), 3)
+    reset_episode(plain, make_config("fast", overrides=["env.min_objects=none"]), 3)
     assert plain.calls == [(env.calls[3][0], {})]
     with pytest.raises(ValueError, match="min_objects"):
         make_config("fast", overrides=["env.min_objects=11"])

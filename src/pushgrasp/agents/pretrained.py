@@ -1,4 +1,5 @@
-"""Trained models shipped inside the package, and the export that turns a training checkpoint into one.
+"""Trained models shipped inside the package, and their file format (the export that turns a
+training checkpoint into one is :func:`pushgrasp.training.loading.export_pretrained`).
 
 A pretrained file holds what acting needs and nothing of training's state (no target network, optimizer
 or replay): the online network's weights (fp32 by default, so the file acts exactly like its checkpoint; ``float16``
@@ -16,22 +17,21 @@ Names in :data:`PRETRAINED` (``default``) resolve to files in this package's ``w
 
 from __future__ import annotations
 
-import csv
 import os
-from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from pushgrasp.replay.storage import atomic_write
+from pushgrasp.agents.medqn import MEDQNAgent, MEDQNConfig
 
 PRETRAINED_FORMAT = "pushgrasp.pretrained/1"
 WEIGHTS_DIR = Path(__file__).with_name("weights")
 PRETRAINED: dict[str, str] = {"default": "medqn-fast-blocks.pt"}
 """Shipped models by name → file in :data:`WEIGHTS_DIR`."""
-_DTYPES = {"float16": torch.float16, "bfloat16": torch.bfloat16, "float32": torch.float32}
+WEIGHT_DTYPES = {"float16": torch.float16, "bfloat16": torch.bfloat16, "float32": torch.float32}
+"""Storage types a pretrained file's weights may have (``pushgrasp export --dtype``)."""
 
 
 @dataclass(frozen=True)
@@ -64,88 +64,10 @@ def is_pretrained(obj: Any) -> bool:
     return isinstance(obj, dict) and obj.get("format") == PRETRAINED_FORMAT
 
 
-def _training_wall_seconds(run_dir: Path, iteration: int) -> float | None:
-    """Sum of the run log's per-iteration ``seconds`` up to ``iteration`` (``None`` without a log)."""
-    log = run_dir / "log.csv"
-    if not log.is_file():
-        return None
-    total = 0.0
-    with log.open(newline="") as handle:
-        for row in csv.DictReader(handle):
-            if int(row["iteration"]) > iteration:
-                break
-            total += float(row["seconds"] or 0.0)
-    return total
-
-
-def export_pretrained(
-    checkpoint: str | os.PathLike[str],
-    out: str | os.PathLike[str],
-    dtype: str = "float32",
-    command: str | Sequence[str] | None = None,
-) -> Path:
-    """Write the pretrained file of a training ``checkpoint`` (a checkpoint directory, or a run directory
-    and its newest checkpoint that verifies) to ``out``, atomically; returns ``out``.
-
-    ``dtype`` stores the floating-point weights as ``float32`` (default), ``float16`` or ``bfloat16``;
-    ``command`` (the training command line) is recorded in the provenance."""
-    from pushgrasp.evaluation.evaluate import checkpoint_directory
-    from pushgrasp.training.checkpoint import verify_checkpoint
-    from pushgrasp.training.config import config_from_dict
-    from pushgrasp.training.loop import load_agent
-
-    if dtype not in _DTYPES:
-        raise ValueError(f"dtype must be one of {sorted(_DTYPES)}, got {dtype!r}")
-    directory = checkpoint_directory(Path(checkpoint))
-    loaded = verify_checkpoint(directory)
-    train_dict = loaded.metadata["config"]
-    config = config_from_dict(train_dict)
-    agent, _ = load_agent(directory)
-    weights = {
-        key: value.to(_DTYPES[dtype]) if value.is_floating_point() else value
-        for key, value in agent.online.state_dict().items()
-    }
-    run_dir = directory.parent.parent if directory.parent.name == "checkpoints" else directory.parent
-    if isinstance(command, Sequence) and not isinstance(command, str):
-        command = " ".join(command)
-    document = {
-        "format": PRETRAINED_FORMAT,
-        "agent_name": config.agent_name,
-        "agent_config": agent.config.to_dict(),
-        "heightmap_shape": list(agent.heightmap_shape),
-        "network": weights,
-        "dtype": dtype,
-        "env": {
-            "robot": config.env.robot,
-            "resolution": config.env.resolution,
-            "heightmap": config.env.heightmap_source,
-            "object_set": config.env.object_set,
-        },
-        "train_config": train_dict,
-        "provenance": {
-            "run": run_dir.name,
-            "checkpoint": directory.name,
-            "iteration": loaded.iteration,
-            "checkpoint_created_utc": loaded.manifest.get("created_utc"),
-            "seed": config.training.seed,
-            "preset": config.preset,
-            "command": command,
-            "training_wall_seconds": _training_wall_seconds(run_dir, loaded.iteration),
-            "versions": loaded.manifest.get("versions", {}),
-        },
-    }
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write(out, lambda handle: torch.save(document, handle))
-    return out
-
-
 def load_pretrained(
     source: str | os.PathLike[str] | dict[str, Any], device: str = "cpu", path: Path | None = None
 ) -> Pretrained:
     """The model of a pretrained file: a name of :data:`PRETRAINED`, a path, or the already-loaded dict."""
-    from pushgrasp.agents.medqn import MEDQNAgent, MEDQNConfig
-
     if isinstance(source, dict):
         document = source
     else:

@@ -3,7 +3,7 @@
 * ``learned`` — the variants of :data:`pushgrasp.agents.medqn.MEDQN_VARIANTS` (ME-DQN, its ablations, the VPG
   baselines): trained by :func:`pushgrasp.training.loop.train`, evaluated from a checkpoint.
 * ``rule`` — the non-learning policies of :data:`pushgrasp.agents.POLICIES` (``heuristic``, ``random``):
-  "trained" by :func:`pushgrasp.training.rule_loop.train_rule_agent` (the same episodes and log columns,
+  "trained" by :func:`pushgrasp.training.loop.train_rule_agent` (the same episodes and log columns,
   nothing learned) so their curves can be overlaid, and evaluated directly by name.
 
 Importing this module imports torch (through ``MEDQN_VARIANTS``); command-line parsers therefore name no

@@ -7,16 +7,23 @@ import argparse
 import sys
 from pathlib import Path
 
+from pushgrasp.checks import positive_int_arg
 from pushgrasp.evaluation.protocols import PROTOCOLS
+from pushgrasp.io import check_writable
+from pushgrasp.sim.workcell import HEIGHTMAP_SOURCES
 
 PROTOCOL_CHOICES = tuple(PROTOCOLS)
 
 
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
+def check_outputs(command: str, *outputs: tuple[Path | None, str, bool]) -> None:
+    """``SystemExit("pushgrasp COMMAND: ...")`` unless every output ``(path, flag, is a directory)`` given
+    (``path`` not ``None``) can be written: checked before the work, so none of it is lost at the end."""
+    for path, flag, directory in outputs:
+        if path is not None:
+            try:
+                check_writable(path, flag, directory=directory)
+            except ValueError as error:
+                raise SystemExit(f"pushgrasp {command}: {error}") from error
 
 
 def _seed(text: str) -> int:
@@ -47,11 +54,11 @@ def add_evaluate_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--protocol", required=True, choices=PROTOCOL_CHOICES)
     parser.add_argument(
         "--trials",
-        type=_positive_int,
+        type=positive_int_arg,
         help="trials (cases: runs per case file); default single 48, clutter 20, structure 20, cases 1",
     )
     parser.add_argument(
-        "--objects", type=_positive_int, help="objects per scene for clutter/structure (default 10)"
+        "--objects", type=positive_int_arg, help="objects per scene for clutter/structure (default 10)"
     )
     parser.add_argument(
         "--seed", type=_seed, default=0, help="scenes depend on this and the trial index only"
@@ -73,16 +80,16 @@ def add_evaluate_parser(subparsers) -> argparse.ArgumentParser:
         "--object-set", help="object set (default: unknown-test for single and clutter, blocks for structure)"
     )
     parser.add_argument(
-        "--max-actions", type=_positive_int, help="actions per trial (default 3 single, else 30)"
+        "--max-actions", type=positive_int_arg, help="actions per trial (default 3 single, else 30)"
     )
     parser.add_argument(
         "--heightmap",
-        choices=["ortho", "camera", "rig"],
+        choices=HEIGHTMAP_SOURCES,
         help="heightmap source (default: the checkpoint's, else ortho)",
     )
     parser.add_argument("--device", default="cpu", help="torch device for a checkpoint's network")
     parser.add_argument(
-        "--torch-threads", type=_positive_int, help="torch CPU threads for a checkpoint (default: torch's)"
+        "--torch-threads", type=positive_int_arg, help="torch CPU threads for a checkpoint (default: torch's)"
     )
     parser.add_argument(
         "--repeat-radius",
@@ -98,9 +105,11 @@ def add_evaluate_parser(subparsers) -> argparse.ArgumentParser:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from pushgrasp.evaluation.evaluate import EvaluationConfig, evaluate
-    from pushgrasp.evaluation.report import markdown_table, write_json_atomic
+    from pushgrasp.evaluation.report import markdown_table
+    from pushgrasp.io import atomic_write_json
 
     _check_agent_arguments(args)
+    check_outputs("evaluate", (args.out, "--out", False), (args.save_pictures, "--save-pictures", True))
     config = EvaluationConfig(
         protocol=args.protocol,
         agent=args.agent,
@@ -127,7 +136,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         raise SystemExit(f"pushgrasp evaluate: {error}") from error
     print(markdown_table(result))
     if args.out is not None:
-        write_json_atomic(args.out, result)
+        try:
+            atomic_write_json(args.out, result, allow_nan=False)
+        except OSError as error:  # checked above, but the disk may still be full or read-only
+            raise SystemExit(f"pushgrasp evaluate: cannot write --out {str(args.out)!r}: {error}") from error
         print(f"\nresult written to {args.out}")
     if args.save_pictures is not None:
         print(f"pictures written to {args.save_pictures}")
@@ -150,7 +162,7 @@ def _check_agent_arguments(args: argparse.Namespace) -> None:
             )
     elif args.checkpoint is not None and args.checkpoint.is_dir():
         from pushgrasp.training.config import ConfigError
-        from pushgrasp.training.rule_loop import read_rule_run
+        from pushgrasp.training.run import read_rule_run
 
         for run_dir in (args.checkpoint, args.checkpoint.parent, args.checkpoint.parent.parent):
             try:
@@ -186,7 +198,7 @@ def add_plot_parser(subparsers) -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--window",
-        type=_positive_int,
+        type=positive_int_arg,
         default=200,
         help="rolling window in grasps (VPG: 200); Table 5 counts a level once the window is full",
     )
@@ -201,6 +213,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
         raise SystemExit("pushgrasp plot: give at least one RUN_DIR or --results JSON")
     if args.labels and len(args.labels) != len(args.runs):
         raise SystemExit(f"pushgrasp plot: {len(args.labels)} labels for {len(args.runs)} runs")
+    check_outputs("plot", (args.out, "--out", True))
     try:
         written = plots.plot_all(args.runs, args.results, args.out, labels=args.labels, window=args.window)
     except (ValueError, FileNotFoundError) as error:
@@ -232,7 +245,7 @@ def add_compare_parser(subparsers) -> argparse.ArgumentParser:
         "everything; a killed compare continues where it stopped.",
     )
     parser.add_argument("--agents", help="comma-separated agent names, e.g. medqn,vpg,grasp-only,heuristic")
-    parser.add_argument("--iterations", type=_positive_int, help="training iterations of every run")
+    parser.add_argument("--iterations", type=positive_int_arg, help="training iterations of every run")
     parser.add_argument(
         "--seeds", type=_seed_list, default=(1,), help="comma-separated training seeds (default 1)"
     )
@@ -250,11 +263,15 @@ def add_compare_parser(subparsers) -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="training config overrides shared by every run (see pushgrasp train --list-keys)",
     )
-    parser.add_argument("--trials", type=_positive_int, help="evaluation trials (cases: runs per case file)")
     parser.add_argument(
-        "--objects", type=_positive_int, help="objects per evaluation scene (clutter, structure)"
+        "--trials", type=positive_int_arg, help="evaluation trials (cases: runs per case file)"
     )
-    parser.add_argument("--max-actions", type=_positive_int, help="actions per evaluation trial (default 30)")
+    parser.add_argument(
+        "--objects", type=positive_int_arg, help="objects per evaluation scene (clutter, structure)"
+    )
+    parser.add_argument(
+        "--max-actions", type=positive_int_arg, help="actions per evaluation trial (default 30)"
+    )
     parser.add_argument("--eval-seed", type=_seed, default=0, help="evaluation seed: the same scenes for all")
     parser.add_argument("--cases", type=Path, metavar="DIR", help="cases: directory of VPG test-case files")
     parser.add_argument("--mesh-dir", type=Path, help="cases: directory with the meshes the case files name")
@@ -268,7 +285,7 @@ def add_compare_parser(subparsers) -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--window",
-        type=_positive_int,
+        type=positive_int_arg,
         default=200,
         help="rolling window in grasps (VPG: 200); Table 5 counts a level once the window is full",
     )
@@ -291,9 +308,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     ]
     if missing:
         raise SystemExit(f"pushgrasp compare: {', '.join(missing)} required")
+    check_outputs("compare", (args.out, "--out", True))
 
     from pushgrasp.evaluation.compare import CompareConfig, compare
-    from pushgrasp.training.loop import ResumeError, RunLockedError
+    from pushgrasp.training.run import ResumeError, RunLockedError
 
     try:
         config = CompareConfig(
@@ -336,12 +354,12 @@ def add_demo_parser(subparsers) -> argparse.ArgumentParser:
         "--checkpoint", default="default", help="default, a pretrained .pt, a checkpoint or run directory"
     )
     parser.add_argument("--out", type=Path, default=Path("pushgrasp-demo"), help="output folder")
-    parser.add_argument("--tables", type=_positive_int, default=1, help="tables to clear (default 1)")
-    parser.add_argument("--objects", type=_positive_int, default=10, help="objects per table (1-30)")
+    parser.add_argument("--tables", type=positive_int_arg, default=1, help="tables to clear (default 1)")
+    parser.add_argument("--objects", type=positive_int_arg, default=10, help="objects per table (1-30)")
     parser.add_argument("--object-set", help="object set (default: the model's training set, blocks)")
-    parser.add_argument("--max-actions", type=_positive_int, default=30, help="actions per table")
+    parser.add_argument("--max-actions", type=positive_int_arg, default=30, help="actions per table")
     parser.add_argument("--seed", type=_seed, default=0, help="scene seed (clutter protocol's scenes)")
-    parser.add_argument("--torch-threads", type=_positive_int, help="torch CPU threads (default: torch's)")
+    parser.add_argument("--torch-threads", type=positive_int_arg, help="torch CPU threads (default: torch's)")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.set_defaults(handler=cmd_demo)
     return parser
@@ -351,6 +369,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from pushgrasp.evaluation.demo import DemoConfig, run_demo
     from pushgrasp.evaluation.report import markdown_table
 
+    check_outputs("demo", (args.out, "--out", True))
     try:
         config = DemoConfig(
             checkpoint=str(args.checkpoint),
@@ -392,7 +411,7 @@ def add_export_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--checkpoint", type=Path, required=True, help="checkpoint or run directory")
     parser.add_argument("--out", type=Path, required=True, help="the pretrained .pt file to write")
     parser.add_argument(
-        "--dtype", default="float32", choices=["float32", "float16", "bfloat16"], help="weight storage"
+        "--dtype", default="float32", help="weight storage: float32, or float16 / bfloat16 for half the size"
     )
     parser.add_argument("--command", dest="train_command", help="the training command, for the provenance")
     parser.set_defaults(handler=cmd_export)
@@ -400,10 +419,11 @@ def add_export_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from pushgrasp.agents.pretrained import export_pretrained
+    from pushgrasp.training.loading import export_pretrained
 
     if not args.checkpoint.is_dir():
         raise SystemExit(f"pushgrasp export: checkpoint {str(args.checkpoint)!r} is not a directory")
+    check_outputs("export", (args.out, "--out", False))
     try:
         path = export_pretrained(args.checkpoint, args.out, dtype=args.dtype, command=args.train_command)
     except ValueError as error:
@@ -427,14 +447,14 @@ def add_diagnose_parser(subparsers) -> argparse.ArgumentParser:
         "--checkpoint", default="default", help="default, a pretrained .pt, a checkpoint or run directory"
     )
     source.add_argument("--run", type=Path, help="a run directory: print its probe/iter-*.json series")
-    parser.add_argument("--objects", type=_positive_int, nargs="+", help="objects per probe scene size")
-    parser.add_argument("--scenes-per-size", type=_positive_int, default=2, help="scenes of each size (2)")
+    parser.add_argument("--objects", type=positive_int_arg, nargs="+", help="objects per probe scene size")
+    parser.add_argument("--scenes-per-size", type=positive_int_arg, default=2, help="scenes of each size (2)")
     parser.add_argument("--object-set", help="object set (default: the model's training set)")
     parser.add_argument(
         "--seed", type=_seed, default=2_000_000, help="probe scene seed (the training probe's)"
     )
     parser.add_argument("--out", type=Path, help="write the result JSON here")
-    parser.add_argument("--torch-threads", type=_positive_int, help="torch CPU threads (default: torch's)")
+    parser.add_argument("--torch-threads", type=positive_int_arg, help="torch CPU threads (default: torch's)")
     parser.set_defaults(handler=cmd_diagnose)
     return parser
 
@@ -443,9 +463,9 @@ def cmd_diagnose(args: argparse.Namespace) -> int:
     import json
 
     from pushgrasp.agents.medqn import MEDQN_VARIANTS
-    from pushgrasp.evaluation.evaluate import load_policy
-    from pushgrasp.replay.storage import atomic_write_json
+    from pushgrasp.io import atomic_write_json
     from pushgrasp.training.config import EnvConfig, TrainConfig
+    from pushgrasp.training.loading import load_policy
     from pushgrasp.training.probe import PROBE_OBJECTS, format_probe, probe_values
 
     if args.run is not None:
@@ -460,6 +480,7 @@ def cmd_diagnose(args: argparse.Namespace) -> int:
             print(format_probe(result))
             print()
         return 0
+    check_outputs("diagnose", (args.out, "--out", False))
     if args.torch_threads:
         import torch
 

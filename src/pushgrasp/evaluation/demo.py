@@ -21,10 +21,18 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import torch
 from tqdm import tqdm
 
 from pushgrasp.agents.policy import Action
-from pushgrasp.evaluation.metrics import EpisodeStats
+from pushgrasp.agents.rollout import EpisodeStats
+from pushgrasp.evaluation.evaluate import make_env, run_trial
+from pushgrasp.evaluation.pictures import save_gif
+from pushgrasp.evaluation.protocols import EvalSettings, make_plan
+from pushgrasp.evaluation.report import build_result
+from pushgrasp.geometry.workspace import resolution_for_shape
+from pushgrasp.io import atomic_write_json
+from pushgrasp.training.loading import load_policy
 
 
 @dataclass(frozen=True)
@@ -71,14 +79,7 @@ class DemoResult:
 
 def run_demo(config: DemoConfig) -> DemoResult:
     """Clear ``config.tables`` random tables with the model; write pictures and the result to ``config.out``."""
-    from pushgrasp.evaluation.evaluate import load_policy, make_env, resolution_for_shape, run_trial
-    from pushgrasp.evaluation.pictures import save_gif
-    from pushgrasp.evaluation.protocols import EvalSettings, make_plan
-    from pushgrasp.evaluation.report import build_result, write_json_atomic
-
     if config.torch_threads is not None:
-        import torch
-
         torch.set_num_threads(config.torch_threads)
     policy = load_policy(config.checkpoint)
     defaults = policy.env_defaults
@@ -117,7 +118,7 @@ def run_demo(config: DemoConfig) -> DemoResult:
         leave=False,
     )
 
-    def on_step(action: Action, info: dict[str, Any]) -> None:
+    def on_step(action: Action, _obs: Any, _reward: float, info: dict[str, Any]) -> None:
         bar.update(1)
         outcome = "ok" if action.primitive == 0 or info["grasp_success"] else "missed"
         bar.set_postfix(
@@ -138,5 +139,5 @@ def run_demo(config: DemoConfig) -> DemoResult:
         bar.close()
         env.close()
     result = build_result("clutter", policy.name, config.checkpoint, config.seed, trials, plan.groups)
-    result_path = write_json_atomic(out / "result.json", result)
+    result_path = atomic_write_json(out / "result.json", result, allow_nan=False)
     return DemoResult(result, gifs, sorted(qmap_dir.glob("step-*.png")), result_path)

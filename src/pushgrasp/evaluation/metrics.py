@@ -1,11 +1,6 @@
-"""Episode statistics and the two sets of evaluation formulas: this project's and VPG's.
-
-**Ours** (the headline ``completion``, ``grasp_success``, ``action_efficiency``), means over *all* trials:
-
-* completion = trials that cleared the table / trials;
-* grasp success = mean over trials of (successful grasps / grasp attempts); a trial with no grasp attempt
-  counts 0 %;
-* action efficiency = mean over trials of min(objects, actions) / actions.
+"""VPG's evaluation rules, beside this project's (which live with the episode counts in
+:mod:`pushgrasp.agents.rollout`: ``completion``, ``grasp_success``, ``action_efficiency``, means over *all*
+trials).
 
 **VPG's rules** (:func:`vpg_trial`, :func:`summarize_vpg`), as VPG's ``evaluate.py`` computes them (Zeng et
 al. 2018, andyzeng/visual-pushing-grasping) on the trials that ``main.py`` delimits:
@@ -28,7 +23,7 @@ VPG also counts a trial's last action once more, against the next trial's first 
 just been reset, and that comparison nearly always sees a change); that quirk is not reproduced.
 
 To replay the no-change rule a trial carries :attr:`EpisodeStats.outcomes`, one letter per action
-(:data:`OUTCOME_CODES`). A trial without it (built by hand, or by the training loop) is taken to have never
+(:data:`~pushgrasp.agents.rollout.OUTCOME_CODES`). A trial without it (built by hand, or by the training loop) is taken to have never
 met the no-change rule.
 
 All figures are percentages 0–100.
@@ -37,82 +32,40 @@ All figures are percentages 0–100.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
-OUTCOME_CODES = {
-    "P": "push that changed the scene",
-    "p": "push that changed nothing",
-    "G": "successful grasp",
-    "F": "failed grasp that changed the scene",
-    "f": "failed grasp that changed nothing",
-}
-"""One letter per action in :attr:`EpisodeStats.outcomes`: upper case where VPG's change detector fires."""
+from pushgrasp.agents.rollout import (
+    OUTCOME_CODES,
+    EpisodeStats,
+    action_efficiency,
+    completion,
+    grasp_success,
+    outcome_code,
+    summarize,
+)
+
 VPG_NO_CHANGE_LIMIT = 10
 """VPG's ``main.py`` resets the scene once push + grasp no-change counters exceed this."""
 
-
-@dataclass
-class EpisodeStats:
-    """Counts for one episode (one trial)."""
-
-    scene: str = ""
-    objects: int = 0
-    actions: int = 0
-    grasp_attempts: int = 0
-    grasp_successes: int = 0
-    pushes: int = 0
-    cleared: bool = False
-    sim_faults: int = 0
-    sim_seconds: float = 0.0
-    wall_seconds: float = 0.0
-    outcomes: str = ""
-    """One :data:`OUTCOME_CODES` letter per action, in order; ``""`` when not recorded."""
-
-    def as_dict(self) -> dict:
-        return asdict(self)
-
-
-def outcome_code(primitive: int, grasp_success: bool, scene_changed: bool) -> str:
-    """The :data:`OUTCOME_CODES` letter of one action (``primitive`` 1 = grasp, else push)."""
-    if primitive == 1:
-        if grasp_success:
-            return "G"
-        return "F" if scene_changed else "f"
-    return "P" if scene_changed else "p"
-
-
-# ------------------------------------------------------------------------------------------ ours
-
-
-def completion(episodes: list[EpisodeStats]) -> float:
-    if not episodes:
-        return 0.0
-    return 100.0 * float(np.mean([e.cleared for e in episodes]))
-
-
-def grasp_success(episodes: list[EpisodeStats]) -> float:
-    if not episodes:
-        return 0.0
-    rates = [e.grasp_successes / e.grasp_attempts if e.grasp_attempts else 0.0 for e in episodes]
-    return 100.0 * float(np.mean(rates))
-
-
-def action_efficiency(episodes: list[EpisodeStats]) -> float:
-    if not episodes:
-        return 0.0
-    rates = [min(e.objects, e.actions) / e.actions if e.actions else 0.0 for e in episodes]
-    return 100.0 * float(np.mean(rates))
-
-
-def summarize(episodes: list[EpisodeStats]) -> dict[str, float]:
-    """The three headline figures (ours), in percent."""
-    return {
-        "completion": completion(episodes),
-        "grasp_success": grasp_success(episodes),
-        "action_efficiency": action_efficiency(episodes),
-    }
+__all__ = [
+    "OUTCOME_CODES",
+    "VPG_NO_CHANGE_LIMIT",
+    "EpisodeStats",
+    "VPGTrial",
+    "action_efficiency",
+    "completion",
+    "grasp_success",
+    "outcome_code",
+    "summarize",
+    "summarize_vpg",
+    "vpg_action_efficiency",
+    "vpg_completion",
+    "vpg_grasp_success",
+    "vpg_trial",
+    "vpg_trials",
+]
 
 
 # ------------------------------------------------------------------------------------------ VPG's rules

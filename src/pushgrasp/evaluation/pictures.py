@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 from PIL import Image, ImageDraw
+
+from pushgrasp.io import atomic_save
 
 PUSH_COLOR = (255, 60, 60)
 GRASP_COLOR = (60, 220, 60)
@@ -63,24 +63,17 @@ def draw_action(
 
 
 def save_gif(frames: list[Image.Image], path: str | Path, seconds_per_frame: float = 0.5) -> Path:
-    """Write ``frames`` as a looping GIF, atomically (a temporary file, then ``os.replace``)."""
+    """Write ``frames`` as a looping GIF, atomically (:func:`pushgrasp.io.atomic_save`)."""
     if not frames:
         raise ValueError("no frames to write")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".gif.tmp")
-    os.close(fd)
-    try:
-        frames[0].save(
+    return atomic_save(
+        path,
+        lambda tmp: frames[0].save(
             tmp,
             format="GIF",
             save_all=True,
             append_images=frames[1:],
             duration=int(seconds_per_frame * 1000),
             loop=0,
-        )
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+        ),
+    )

@@ -33,14 +33,14 @@ from __future__ import annotations
 import csv
 import io
 import math
-import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from pushgrasp.io import atomic_save, atomic_write_text
 
 LOG_NAMES = ("log.csv", "training.csv", "train.csv", "iterations.csv", "progress.csv")
 """CSV names tried, in order, inside a run directory."""
@@ -354,17 +354,7 @@ def _figure(width: float = 8.0, height: float = 5.0):
 
 def _save(figure, path: str | Path) -> Path:
     """``figure`` as a PNG at ``path``, written atomically."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".png.tmp")
-    os.close(fd)
-    try:
-        figure.savefig(tmp, format="png")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    return atomic_save(path, lambda tmp: figure.savefig(tmp, format="png"))
 
 
 def plot_grasp_success(logs: Sequence[TrainingLog], path: str | Path, window: int = 200) -> Path:
@@ -449,10 +439,10 @@ def plot_action_efficiency(results: Sequence[dict[str, Any]], path: str | Path) 
     axes = figure.add_subplot(1, 1, 1)
     values, lower, upper = [], [], []
     for r in results:
-        stat = r["action_efficiency"]
-        value = stat["value"] or 0.0
+        value = r["action_efficiency"] or 0.0
         values.append(value)
-        lo, hi = stat["ci95"] if stat.get("ci95") else (value, value)
+        ci = r["intervals"]["action_efficiency"]["ci95"]
+        lo, hi = ci if ci else (value, value)
         lower.append(max(0.0, value - lo))
         upper.append(max(0.0, hi - value))
     positions = np.arange(len(results))
@@ -472,14 +462,6 @@ def plot_action_efficiency(results: Sequence[dict[str, Any]], path: str | Path) 
     axes.grid(True, axis="y", color=(0.85, 0.85, 0.85))
     figure.tight_layout()
     return _save(figure, path)
-
-
-def _write_text(path: Path, text: str) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
-    return path
 
 
 def plot_all(
@@ -511,8 +493,8 @@ def plot_all(
         written.append(plot_grasp_success(logs, out / "grasp_success.png", window))
         if any(log.has_reward for log in logs):
             written.append(plot_reward(logs, out / "reward.png", window))
-        written.append(_write_text(out / "table5.md", table5_markdown(logs, window) + "\n"))
+        written.append(atomic_write_text(out / "table5.md", table5_markdown(logs, window) + "\n"))
     if documents:
         written.append(plot_action_efficiency(documents, out / "action_efficiency.png"))
-        written.append(_write_text(out / "tables.md", markdown_table(documents) + "\n"))
+        written.append(atomic_write_text(out / "tables.md", markdown_table(documents) + "\n"))
     return written

@@ -11,8 +11,6 @@ chosen action is drawn on its primitive's panel with :func:`pushgrasp.evaluation
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +18,7 @@ from PIL import Image, ImageDraw
 
 from pushgrasp.agents.policy import Action
 from pushgrasp.evaluation.pictures import draw_action, save_gif
+from pushgrasp.io import atomic_save
 
 PRIMITIVE_NAMES = ("push", "grasp")
 HEADER_PIXELS = 14
@@ -127,18 +126,8 @@ def qmap_picture(
 
 
 def save_picture(picture: Image.Image, path: str | Path) -> Path:
-    """Write ``picture`` as a PNG atomically (a temporary file, then ``os.replace``)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".png.tmp")
-    os.close(fd)
-    try:
-        picture.save(tmp, format="PNG")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    """Write ``picture`` as a PNG atomically (:func:`pushgrasp.io.atomic_save`)."""
+    return atomic_save(path, lambda tmp: picture.save(tmp, format="PNG"))
 
 
 def save_qmap_picture(

@@ -1,25 +1,33 @@
 """Evaluation results: the JSON document, its aggregates with 95 % confidence intervals, Markdown tables.
 
-**The JSON** (:func:`build_result`) has exactly the keys of :data:`RESULT_KEYS`: ``protocol``, ``agent``,
-``checkpoint`` (path or ``null``), ``seed``, ``trials`` and eight aggregates. Each trial has exactly the
-keys of :data:`TRIAL_KEYS` (``outcomes``: one letter per action, what VPG's rules need;
-:data:`pushgrasp.evaluation.metrics.OUTCOME_CODES`). Each aggregate is an object rather than a bare number,
-because the 95 % interval and the per-row breakdown of Tables 2 and 3 must live somewhere and no other
-top-level key is allowed::
+**The JSON** (:func:`build_result`, format :data:`RESULT_FORMAT` ``pushgrasp.result/2``) has exactly the keys
+of :data:`RESULT_KEYS`: ``format``, ``protocol``, ``agent``, ``checkpoint`` (path or ``null``), ``seed``,
+``trials``, the ten figures of :data:`FIGURE_KEYS` as plain numbers (percent, grasps per hour, seconds;
+``null`` when undefined), then ``intervals`` and ``by_group``. Each trial has exactly the keys of
+:data:`TRIAL_KEYS` (``outcomes``: one letter per action, what VPG's rules need;
+:data:`pushgrasp.evaluation.metrics.OUTCOME_CODES`)::
 
-    "grasp_success": {"value": 83.2, "ci95": [74.0, 92.4], "n": 20,
-                      "by_group": {"cube": {"value": ..., "ci95": ..., "n": 5}, ...}}
+    "grasp_success": 83.2, ...,
+    "intervals": {"grasp_success": {"ci95": [74.0, 92.4], "n": 20}, ...},
+    "by_group": {"cube": {"grasp_success": {"value": 90.0, "ci95": [...], "n": 5}, ...}, ...}
 
-``value`` is the figure a table prints (``null`` when undefined); ``ci95`` is ``[lo, hi]``, or ``null`` when
-the trial count does not allow one; ``n`` is the number of trials averaged (all trials, except for the two
-VPG means, which average the trials complete under VPG's rules); ``by_group`` has the same three keys per
-group (a trial's group is its ``scene`` label up to the first ``/``, see
-:mod:`pushgrasp.evaluation.protocols`). The two time-based aggregates measure simulated robot time (the sum
-of ``info["sim_seconds"]``) in ``value`` and carry the same figures in wall-clock time (decisions +
-primitives + heightmaps, resets excluded) under ``"wall"``, an object with ``value``, ``ci95``, ``n`` and
-``by_group``.
+so ``jq .grasp_success`` gives the figure a table prints and ``jq .by_group.cube.grasp_success.value`` one
+row's. ``intervals`` has every figure's ``ci95`` (``[lo, hi]``, or ``null`` when the trial count does not
+allow one) and ``n`` (the number of trials averaged: all trials, except for the two VPG means, which average
+the trials complete under VPG's rules). ``by_group`` has, per group, every figure as ``{"value", "ci95",
+"n"}`` (a trial's group is its ``scene`` label up to the first ``/``, see
+:mod:`pushgrasp.evaluation.protocols`; a group without trials is left out). ``grasps_per_hour`` and
+``seconds_per_object`` measure simulated robot time (the sum of ``info["sim_seconds"]``);
+``wall_grasps_per_hour`` and ``wall_seconds_per_object`` are the same figures in wall-clock time (decisions +
+primitives + heightmaps, resets excluded).
 
-**Formulas** (percentages 0–100; see :mod:`pushgrasp.evaluation.metrics`). Ours, over all trials:
+**Older files** (``pushgrasp.result/1``, no ``format`` key: each of the eight aggregates an object
+``{"value", "ci95", "n", "by_group"}``, the two time ones with their wall-clock figures under ``"wall"``)
+still load: :func:`validate_result` (and so :func:`load_result`) converts one in memory with
+:func:`upgrade_result` (the same figures, moved), so every reader sees the one shape above.
+
+**Formulas** (percentages 0–100; see :mod:`pushgrasp.evaluation.metrics`; the intervals'
+maths: :mod:`pushgrasp.evaluation.intervals`). Ours, over all trials:
 
 * ``completion``: trials that cleared the table / trials; interval: Wilson score (n ≥ 1);
 * ``grasp_success``: mean over trials of successful grasps / grasp attempts (a trial without a grasp
@@ -49,23 +57,18 @@ rate is known; read it with ``n``.
 from __future__ import annotations
 
 import json
-import math
-import os
-import tempfile
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-from scipy import stats as sstats
-
-from pushgrasp.evaluation.metrics import (
-    EpisodeStats,
-    action_efficiency,
-    completion,
-    grasp_success,
-    vpg_trials,
+from pushgrasp.evaluation.intervals import (
+    AGGREGATE_KEYS,
+    FIGURE_KEYS,
+    TIME_KEYS,
+    VPG_RATE_KEYS,
+    figure_stat,
 )
+from pushgrasp.evaluation.metrics import EpisodeStats
 
 TRIAL_KEYS = (
     "scene",
@@ -80,16 +83,26 @@ TRIAL_KEYS = (
     "outcomes",
 )
 """The keys of every trial record, exactly."""
-RATE_KEYS = ("completion", "grasp_success", "action_efficiency")
-"""Ours: means over all trials."""
-VPG_RATE_KEYS = ("vpg_completion", "vpg_grasp_success", "vpg_action_efficiency")
-"""VPG's rules: complete trials / trials, and means over the complete trials."""
-TIME_KEYS = ("grasps_per_hour", "seconds_per_object")
-AGGREGATE_KEYS = RATE_KEYS + VPG_RATE_KEYS + TIME_KEYS
-RESULT_KEYS = ("protocol", "agent", "checkpoint", "seed", "trials", *AGGREGATE_KEYS)
-"""The top-level keys of a result document, exactly."""
+RESULT_FORMAT = "pushgrasp.result/2"
+"""The ``format`` of a result document."""
+RESULT_KEYS = (
+    "format",
+    "protocol",
+    "agent",
+    "checkpoint",
+    "seed",
+    "trials",
+    *FIGURE_KEYS,
+    "intervals",
+    "by_group",
+)
+"""The top-level keys of a result document, exactly, in this order."""
+OLD_RESULT_KEYS = ("protocol", "agent", "checkpoint", "seed", "trials", *AGGREGATE_KEYS)
+"""The top-level keys of a ``pushgrasp.result/1`` document (:func:`upgrade_result`)."""
 STAT_KEYS = ("value", "ci95", "n")
-CONFIDENCE = 0.95
+"""The keys of one figure of one group in ``by_group``."""
+INTERVAL_KEYS = ("ci95", "n")
+"""The keys of one figure in ``intervals``."""
 
 
 def group_of(scene: str) -> str:
@@ -97,131 +110,7 @@ def group_of(scene: str) -> str:
     return scene.split("/", 1)[0]
 
 
-# ------------------------------------------------------------------------------------------ intervals
-
-
-def wilson_interval(successes: int, n: int, confidence: float = CONFIDENCE) -> tuple[float, float] | None:
-    """Wilson score interval of a proportion, in percent; ``None`` for ``n == 0``."""
-    if n < 0 or not 0 <= successes <= n:
-        raise ValueError(f"need 0 <= successes <= n, got successes={successes}, n={n}")
-    if n == 0:
-        return None
-    z = float(sstats.norm.ppf(0.5 + confidence / 2))
-    p = successes / n
-    denominator = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / denominator
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denominator
-    return (100.0 * max(0.0, centre - half), 100.0 * min(1.0, centre + half))
-
-
-def mean_interval(
-    values: Sequence[float],
-    confidence: float = CONFIDENCE,
-    low: float | None = None,
-    high: float | None = None,
-) -> tuple[float, float] | None:
-    """Student t interval of the mean of ``values`` (clipped to [low, high]); ``None`` below 2 values."""
-    x = np.asarray(values, dtype=np.float64)
-    if x.size < 2:
-        return None
-    half = float(sstats.t.ppf(0.5 + confidence / 2, x.size - 1)) * float(x.std(ddof=1)) / math.sqrt(x.size)
-    lo, hi = float(x.mean()) - half, float(x.mean()) + half
-    if low is not None:
-        lo = max(lo, low)
-    if high is not None:
-        hi = min(hi, high)
-    return (lo, hi)
-
-
-def ratio_interval(
-    numerators: Sequence[float],
-    denominators: Sequence[float],
-    scale: float = 1.0,
-    confidence: float = CONFIDENCE,
-) -> tuple[float, float] | None:
-    """Interval of ``scale · Σ num / Σ den`` by the delta method over trials; ``None`` if undefined.
-
-    Var(R) ≈ Σ (num_i − R·den_i)² / ((n − 1) · n · mean(den)²), the ratio estimator's linearisation.
-    """
-    y = np.asarray(numerators, dtype=np.float64)
-    x = np.asarray(denominators, dtype=np.float64)
-    if y.shape != x.shape:
-        raise ValueError(f"numerators and denominators differ in length: {y.shape} vs {x.shape}")
-    if y.size < 2 or x.sum() <= 0:
-        return None
-    ratio = y.sum() / x.sum()
-    residual = y - ratio * x
-    se = math.sqrt(float((residual**2).sum()) / ((y.size - 1) * y.size)) / float(x.mean())
-    half = float(sstats.t.ppf(0.5 + confidence / 2, y.size - 1)) * se
-    return (scale * max(0.0, ratio - half), scale * (ratio + half))
-
-
 # ------------------------------------------------------------------------------------------ aggregates
-
-
-def _stat(value: float | None, ci: tuple[float, float] | None, n: int) -> dict[str, Any]:
-    if value is not None and ci is not None:  # float rounding must not put the value outside its interval
-        ci = (min(ci[0], value), max(ci[1], value))
-    return {
-        "value": None if value is None else float(value),
-        "ci95": None if ci is None else [float(ci[0]), float(ci[1])],
-        "n": int(n),
-    }
-
-
-def _per_trial(trials: Sequence[EpisodeStats], key: str) -> list[float]:
-    if key == "grasp_success":
-        return [100.0 * t.grasp_successes / t.grasp_attempts if t.grasp_attempts else 0.0 for t in trials]
-    if key == "action_efficiency":
-        return [100.0 * min(t.objects, t.actions) / t.actions if t.actions else 0.0 for t in trials]
-    raise ValueError(f"no per-trial rate for {key!r}")
-
-
-def vpg_rate_stat(trials: Sequence[EpisodeStats], key: str) -> dict[str, Any]:
-    """``{"value", "ci95", "n"}`` of one of :data:`VPG_RATE_KEYS`; the two means' ``n``: complete trials."""
-    judged = vpg_trials(trials)
-    complete = [t for t in judged if t.complete]
-    if key == "vpg_completion":
-        value = 100.0 * len(complete) / len(judged) if judged else 0.0
-        return _stat(value, wilson_interval(len(complete), len(judged)), len(judged))
-    if key == "vpg_grasp_success":
-        rates = [100.0 * t.grasp_rate for t in complete]
-    elif key == "vpg_action_efficiency":
-        rates = [100.0 * t.efficiency for t in complete]
-    else:
-        raise ValueError(f"unknown VPG aggregate {key!r}; expected one of {VPG_RATE_KEYS}")
-    value = float(np.mean(rates)) if rates else None  # VPG prints nan when no trial is complete
-    return _stat(value, mean_interval(rates, low=0.0, high=100.0), len(rates))
-
-
-def rate_stat(trials: Sequence[EpisodeStats], key: str) -> dict[str, Any]:
-    """``{"value", "ci95", "n"}`` of one of :data:`RATE_KEYS` or :data:`VPG_RATE_KEYS`."""
-    if key in VPG_RATE_KEYS:
-        return vpg_rate_stat(trials, key)
-    trials = list(trials)
-    n = len(trials)
-    if key == "completion":
-        return _stat(completion(trials), wilson_interval(sum(bool(t.cleared) for t in trials), n), n)
-    value = grasp_success(trials) if key == "grasp_success" else action_efficiency(trials)
-    return _stat(value, mean_interval(_per_trial(trials, key), low=0.0, high=100.0), n)
-
-
-def time_stat(trials: Sequence[EpisodeStats], key: str, clock: str = "sim") -> dict[str, Any]:
-    """``{"value", "ci95", "n"}`` of one of :data:`TIME_KEYS` in ``sim`` or ``wall`` seconds."""
-    if clock not in ("sim", "wall"):
-        raise ValueError(f"clock must be 'sim' or 'wall', got {clock!r}")
-    trials = list(trials)
-    seconds = [t.sim_seconds if clock == "sim" else t.wall_seconds for t in trials]
-    grasps = [float(t.grasp_successes) for t in trials]
-    if key == "grasps_per_hour":
-        value = 3600.0 * sum(grasps) / sum(seconds) if sum(seconds) > 0 else None
-        ci = ratio_interval(grasps, seconds, scale=3600.0)
-    elif key == "seconds_per_object":
-        value = sum(seconds) / sum(grasps) if sum(grasps) > 0 else None
-        ci = ratio_interval(seconds, grasps)
-    else:
-        raise ValueError(f"unknown time aggregate {key!r}; expected one of {TIME_KEYS}")
-    return _stat(value, ci, len(trials))
 
 
 def _grouped(trials: Sequence[EpisodeStats], groups: Sequence[str] | None) -> dict[str, list[EpisodeStats]]:
@@ -232,26 +121,31 @@ def _grouped(trials: Sequence[EpisodeStats], groups: Sequence[str] | None) -> di
     return {g: [t for t in trials if group_of(t.scene) == g] for g in order}
 
 
-def aggregate(trials: Sequence[EpisodeStats], groups: Sequence[str] | None = None) -> dict[str, dict]:
-    """The eight aggregate objects (see the module docstring); ``groups`` orders ``by_group``."""
+def _shaped(overall: dict[str, dict[str, Any]], by_group: dict[str, dict[str, dict]]) -> dict[str, Any]:
+    """The figures of a result document from each figure's stat overall and per group."""
+    return {
+        **{key: overall[key]["value"] for key in FIGURE_KEYS},
+        "intervals": {key: {k: overall[key][k] for k in INTERVAL_KEYS} for key in FIGURE_KEYS},
+        "by_group": by_group,
+    }
+
+
+def aggregate(trials: Sequence[EpisodeStats], groups: Sequence[str] | None = None) -> dict[str, Any]:
+    """The figures, ``intervals`` and ``by_group`` of a result (the module docstring); ``groups`` orders
+    ``by_group``."""
     grouped = {g: ts for g, ts in _grouped(trials, groups).items() if ts}
-    result: dict[str, dict] = {}
-    for key in RATE_KEYS + VPG_RATE_KEYS:
-        result[key] = {
-            **rate_stat(trials, key),
-            "by_group": {g: rate_stat(ts, key) for g, ts in grouped.items()},
-        }
-    for key in TIME_KEYS:
-        wall = {
-            **time_stat(trials, key, "wall"),
-            "by_group": {g: time_stat(ts, key, "wall") for g, ts in grouped.items()},
-        }
-        result[key] = {
-            **time_stat(trials, key, "sim"),
-            "by_group": {g: time_stat(ts, key, "sim") for g, ts in grouped.items()},
-            "wall": wall,
-        }
-    return result
+    return _shaped(
+        {key: figure_stat(trials, key) for key in FIGURE_KEYS},
+        {g: {key: figure_stat(ts, key) for key in FIGURE_KEYS} for g, ts in grouped.items()},
+    )
+
+
+def result_stat(result: dict[str, Any], key: str, group: str | None = None) -> dict[str, Any] | None:
+    """``{"value", "ci95", "n"}`` of figure ``key`` of a result, overall or of ``group`` (``None`` if the
+    result has no such group)."""
+    if group is None:
+        return {"value": result[key], **result["intervals"][key]}
+    return result["by_group"].get(group, {}).get(key)
 
 
 # ------------------------------------------------------------------------------------------ documents
@@ -288,6 +182,7 @@ def build_result(
 ) -> dict[str, Any]:
     """The result document: exactly :data:`RESULT_KEYS`, in that order."""
     return {
+        "format": RESULT_FORMAT,
         "protocol": protocol,
         "agent": agent,
         "checkpoint": None if checkpoint is None else str(checkpoint),
@@ -297,40 +192,95 @@ def build_result(
     }
 
 
+def _old_entries(document: dict[str, Any], source: str) -> dict[str, dict[str, Any]]:
+    """The ten figures' objects of a ``pushgrasp.result/1`` document (``"value"``, ``"ci95"``, ``"n"``,
+    ``"by_group"``), the wall-clock ones taken from under ``"wall"``; every one with the same groups."""
+    entries = {key: document[key] for key in AGGREGATE_KEYS}
+    for key in TIME_KEYS:
+        entries[f"wall_{key}"] = entries[key].get("wall") if isinstance(entries[key], dict) else None
+    groups = None
+    for key, entry in entries.items():
+        rows = entry.get("by_group") if isinstance(entry, dict) else None
+        if not isinstance(rows, dict) or not set(STAT_KEYS) <= set(entry):
+            raise ValueError(
+                f"{source}: old-format aggregate {key!r} must be an object with {[*STAT_KEYS, 'by_group']}"
+            )
+        if groups is not None and list(rows) != groups:
+            raise ValueError(f"{source}: old-format aggregate {key!r} has groups {list(rows)}, not {groups}")
+        groups = list(rows)
+    return entries
+
+
+def upgrade_result(document: dict[str, Any], source: str = "result") -> dict[str, Any]:
+    """A ``pushgrasp.result/1`` document (each aggregate a ``"value"`` object) in the current form: the
+    same figures, moved, nothing recomputed; ``document`` itself is left as it was."""
+    if set(document) != set(OLD_RESULT_KEYS):
+        raise ValueError(
+            f"{source}: keys {sorted(document)} differ from the old format's {sorted(OLD_RESULT_KEYS)}"
+        )
+    entries = _old_entries(document, source)
+    by_group = {
+        g: {key: {k: entries[key]["by_group"][g][k] for k in STAT_KEYS} for key in FIGURE_KEYS}
+        for g in entries["completion"]["by_group"]
+    }
+    return {
+        "format": RESULT_FORMAT,
+        **{k: document[k] for k in ("protocol", "agent", "checkpoint", "seed")},
+        "trials": [dict(t) for t in document["trials"]],
+        **_shaped({key: {k: entries[key][k] for k in STAT_KEYS} for key in FIGURE_KEYS}, by_group),
+    }
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _check_stat(stat: Any, keys: Sequence[str], where: str) -> None:
+    if not isinstance(stat, dict) or set(stat) != set(keys):
+        raise ValueError(f"{where} must be an object with exactly {list(keys)}")
+    if stat.get("value") is not None and not _is_number(stat["value"]):
+        raise ValueError(f"{where}: 'value' must be a number or null, got {stat['value']!r}")
+    ci = stat["ci95"]
+    if ci is not None and not (isinstance(ci, list) and len(ci) == 2 and all(_is_number(v) for v in ci)):
+        raise ValueError(f"{where}: 'ci95' must be [lo, hi] or null, got {ci!r}")
+    if not isinstance(stat["n"], int) or isinstance(stat["n"], bool) or stat["n"] < 0:
+        raise ValueError(f"{where}: 'n' must be a count, got {stat['n']!r}")
+
+
 def validate_result(document: Any, source: str = "result") -> dict[str, Any]:
-    """``document`` if it has exactly the keys of a result and of its trials; ``ValueError`` otherwise."""
+    """``document`` if it is a result: exactly the keys of :data:`RESULT_KEYS`, of its trials and of its
+    figures; a ``pushgrasp.result/1`` document comes back converted (:func:`upgrade_result`);
+    ``ValueError`` otherwise."""
     if not isinstance(document, dict):
         raise ValueError(f"{source}: expected a JSON object, got {type(document).__name__}")
-    if set(document) != set(RESULT_KEYS):
+    old = "format" not in document and set(document) == set(OLD_RESULT_KEYS)
+    if not old and set(document) != set(RESULT_KEYS):
         raise ValueError(f"{source}: keys {sorted(document)} differ from the expected {sorted(RESULT_KEYS)}")
     if not isinstance(document["trials"], list):
         raise ValueError(f"{source}: 'trials' must be a list")
     for i, trial in enumerate(document["trials"]):
         if not isinstance(trial, dict) or set(trial) != set(TRIAL_KEYS):
             raise ValueError(f"{source}: trial {i} keys differ from the expected {sorted(TRIAL_KEYS)}")
-    for key in AGGREGATE_KEYS:
-        entry = document[key]
-        if not isinstance(entry, dict) or not set(STAT_KEYS) <= set(entry):
-            raise ValueError(f"{source}: aggregate {key!r} must be an object with {list(STAT_KEYS)}")
+    if old:
+        document = upgrade_result(document, source)
+    elif document["format"] != RESULT_FORMAT:
+        raise ValueError(f"{source}: format {document['format']!r} is not {RESULT_FORMAT!r}")
+    for key in FIGURE_KEYS:
+        if document[key] is not None and not _is_number(document[key]):
+            raise ValueError(f"{source}: {key!r} must be a number or null, got {document[key]!r}")
+    intervals = document["intervals"]
+    if not isinstance(intervals, dict) or set(intervals) != set(FIGURE_KEYS):
+        raise ValueError(f"{source}: 'intervals' must have exactly the keys {list(FIGURE_KEYS)}")
+    for key in FIGURE_KEYS:
+        _check_stat(intervals[key], INTERVAL_KEYS, f"{source}: intervals[{key!r}]")
+    if not isinstance(document["by_group"], dict):
+        raise ValueError(f"{source}: 'by_group' must be an object of groups")
+    for group, row in document["by_group"].items():
+        if not isinstance(row, dict) or set(row) != set(FIGURE_KEYS):
+            raise ValueError(f"{source}: by_group[{group!r}] must have exactly the keys {list(FIGURE_KEYS)}")
+        for key in FIGURE_KEYS:
+            _check_stat(row[key], STAT_KEYS, f"{source}: by_group[{group!r}][{key!r}]")
     return document
-
-
-def write_json_atomic(path: str | Path, document: dict[str, Any]) -> Path:
-    """Write ``document`` as indented JSON: a temporary file in the same directory, fsynced, renamed."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(document, indent=2, allow_nan=False) + "\n"
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            handle.write(text)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
 
 
 def load_result(path: str | Path) -> dict[str, Any]:
@@ -376,12 +326,11 @@ def _label(result: dict[str, Any]) -> str:
 
 
 def _groups(result: dict[str, Any]) -> list[str]:
-    return list(result["completion"]["by_group"])
+    return list(result["by_group"])
 
 
-def _g(result: dict[str, Any], key: str, group: str, wall: bool = False) -> dict[str, Any] | None:
-    entry = result[key]["wall"] if wall else result[key]
-    return entry["by_group"].get(group)
+def _g(result: dict[str, Any], key: str, group: str) -> dict[str, Any] | None:
+    return result_stat(result, key, group)
 
 
 def _trials_in(result: dict[str, Any], group: str | None = None) -> list[EpisodeStats]:
@@ -415,7 +364,7 @@ def _vpg_cells(
     """The cells of ``keys`` (of :data:`VPG_RATE_KEYS`) for the whole ``result`` or one ``group``."""
     cells = []
     for key in keys:
-        stat = result[key] if group is None else _g(result, key, group)
+        stat = result_stat(result, key, group)
         text = _fmt(stat)
         if key != "vpg_completion" and stat is not None and stat.get("value") is not None:
             text += f" (n {stat['n']})"  # a mean over the complete trials only: say how many
@@ -453,8 +402,8 @@ def table_single(results: Sequence[dict[str, Any]]) -> str:
                         c,
                         str(_g(r, "completion", c)["n"]),
                         _fmt(_g(r, "completion", c)),
-                        _fmt(_g(r, "grasps_per_hour", c, wall=True), 0),
-                        _fmt(_g(r, "seconds_per_object", c, wall=True), 2),
+                        _fmt(_g(r, "wall_grasps_per_hour", c), 0),
+                        _fmt(_g(r, "wall_seconds_per_object", c), 2),
                         *_vpg_cells(r, c, VPG_RATE_KEYS[:2]),
                     ]
                 )
@@ -492,8 +441,8 @@ def table_structure(results: Sequence[dict[str, Any]]) -> str:
                         _fmt(_g(r, "grasp_success", g)),
                         _fmt(_g(r, "grasps_per_hour", g), 0),
                         _fmt(_g(r, "seconds_per_object", g), 2),
-                        _fmt(_g(r, "grasps_per_hour", g, wall=True), 0),
-                        _fmt(_g(r, "seconds_per_object", g, wall=True), 2),
+                        _fmt(_g(r, "wall_grasps_per_hour", g), 0),
+                        _fmt(_g(r, "wall_seconds_per_object", g), 2),
                         _fmt(_g(r, "completion", g)),
                         *_vpg_cells(r, g, VPG_RATE_KEYS[:2]),
                     ]
@@ -507,7 +456,7 @@ def _outcome_row(label: str, group: str, result: dict[str, Any], key_group: str 
     """One row of the outcome tables: ``key_group`` ``None`` for the whole result (the mean row)."""
 
     def stat(key: str) -> dict[str, Any] | None:
-        return result[key] if key_group is None else _g(result, key, key_group)
+        return result_stat(result, key, key_group)
 
     return _row(
         [

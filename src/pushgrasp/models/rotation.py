@@ -4,7 +4,7 @@ Convention (shared with the simulator):
 
 - Action rotation ``k`` of ``R`` has angle ``θ = k·2π/R``. A push moves along world direction
   ``(cos θ, sin θ)``; the gripper fingers close along ``(cos θ, sin θ)``.
-- Heightmap pixel ``[row, col]``: ``col`` runs along +x, ``row`` along +y (see ``sim.workspace``), so that
+- Heightmap pixel ``[row, col]``: ``col`` runs along +x, ``row`` along +y (see ``geometry.workspace``), so that
   world direction is the image direction ``(Δcol, Δrow) = (cos θ, sin θ)``.
 - Rotation ``k`` resamples the heightmap so that this direction becomes **+col** of the rotated frame: the
   rotated canvas at pixel ``p'`` shows the heightmap at ``p = c + Rot(θ)·(p' − c)``, with ``c`` the canvas

@@ -11,12 +11,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-if TYPE_CHECKING:  # annotations only: perception must not import the simulator package
-    from pushgrasp.sim.workspace import Workspace
+from pushgrasp.geometry.workspace import Workspace
 
 Vec3 = tuple[float, float, float]
 

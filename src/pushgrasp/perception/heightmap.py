@@ -11,14 +11,11 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from pushgrasp.geometry.workspace import Workspace
 from pushgrasp.perception.camera import CameraConfig
-
-if TYPE_CHECKING:  # annotations only: perception must not import the simulator package
-    from pushgrasp.sim.workspace import Workspace
 
 
 def _check_depth(depth: np.ndarray) -> np.ndarray:

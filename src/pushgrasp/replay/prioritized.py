@@ -26,21 +26,21 @@ from typing import Any
 
 import numpy as np
 
+from pushgrasp.io import atomic_write_json, atomic_write_npy
 from pushgrasp.replay.storage import (
     EncodedObs,
     ReplayStorage,
     StepRecord,
     StorageCounters,
     StorageSpec,
-    atomic_write_json,
-    atomic_write_npy,
     check_disk_space,
 )
 from pushgrasp.replay.sum_tree import SumTree, check_indices, last_wins, positive_int, stratified_values
 
 __all__ = ["PrioritizedReplay", "PriorityConfig", "ReplaySample"]
 
-_MODES = ("proportional", "rank")
+PRIORITY_MODES = ("proportional", "rank")
+"""How priorities become sampling probabilities (``PriorityConfig.mode``)."""
 _META_FILE = "replay.json"
 _CONSUMED_META_FILE = "replay.consumed.json"
 _PRIORITY_PREFIX = "priority_"
@@ -65,8 +65,8 @@ class PriorityConfig:
     """Priority (|δ| + ε, or |δ| for rank) given to new transitions before any update raises the max."""
 
     def __post_init__(self) -> None:
-        if self.mode not in _MODES:
-            raise ValueError(f"mode must be one of {_MODES}, got {self.mode!r}")
+        if self.mode not in PRIORITY_MODES:
+            raise ValueError(f"mode must be one of {PRIORITY_MODES}, got {self.mode!r}")
         if not (np.isfinite(self.alpha) and self.alpha >= 0):
             raise ValueError(f"alpha must be finite and ≥ 0, got {self.alpha!r}")
         if not 0 <= self.beta0 <= 1:

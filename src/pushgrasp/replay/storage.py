@@ -15,7 +15,6 @@ per-slot data are memory-mapped, and the files are sparse until written.
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 from dataclasses import asdict, dataclass
@@ -24,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from pushgrasp.io import atomic_write_json
 from pushgrasp.replay.sum_tree import positive_int
 
 __all__ = [
@@ -34,15 +34,14 @@ __all__ = [
     "StepRecord",
     "StorageCounters",
     "StorageSpec",
-    "atomic_write_json",
-    "atomic_write_npy",
     "check_disk_space",
 ]
 
 DEPTH_UNIT_M = 1e-4
 """Metres per step of the uint16 depth encoding (0.1 mm)."""
 _DEPTH_MAX_UINT16_M = np.iinfo(np.uint16).max * DEPTH_UNIT_M
-_DEPTH_DTYPES = ("uint16", "float16")
+DEPTH_DTYPES = ("uint16", "float16")
+"""How stored depth maps are encoded (``StorageSpec.depth_dtype``)."""
 _EXTRA_DTYPES = ("bool", "int8", "int16", "int32", "int64", "uint8", "float32", "float64")
 _RESERVED = frozenset(
     {"obs_color", "obs_depth", "obs_user", "obs_seq", "action", "reward", "terminated", "truncated"}
@@ -85,8 +84,8 @@ class StorageSpec:
         if self.obs_capacity is not None and positive_int("obs_capacity", self.obs_capacity) < 2:
             # Writing a step's next observation must not overwrite that step's own observation.
             raise ValueError(f"obs_capacity must be ≥ 2, got {self.obs_capacity}")
-        if self.depth_dtype not in _DEPTH_DTYPES:
-            raise ValueError(f"depth_dtype must be one of {_DEPTH_DTYPES}, got {self.depth_dtype!r}")
+        if self.depth_dtype not in DEPTH_DTYPES:
+            raise ValueError(f"depth_dtype must be one of {DEPTH_DTYPES}, got {self.depth_dtype!r}")
         extras = [name for name, _ in self.extra_fields]
         if len(set(extras)) != len(extras):
             raise ValueError(f"extra_fields names must be unique, got {extras}")
@@ -166,37 +165,6 @@ class StepRecord:
     terminated: bool
     truncated: bool
     extras: dict[str, Any]
-
-
-def atomic_write_json(path: Path, payload: dict[str, Any]) -> None:
-    """Write JSON to ``path`` through a temporary file and ``os.replace`` (never half-written)."""
-    atomic_write(path, lambda handle: handle.write(json.dumps(payload, indent=2).encode()))
-
-
-def atomic_write_npy(path: Path, array: np.ndarray) -> None:
-    """``np.save`` to ``path`` atomically."""
-    atomic_write(path, lambda handle: np.save(handle, array, allow_pickle=False))
-
-
-def atomic_write(path: Path, write: Any) -> None:
-    """Call ``write(handle)`` on a temporary binary file beside ``path``, fsync it, rename it to ``path``
-    (never half-written) and fsync the directory."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        with open(tmp, "wb") as handle:
-            write(handle)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-        # The rename itself must reach the disk for the new file to survive a power cut.
-        fd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def _existing_ancestor(directory: Path) -> Path:

@@ -29,10 +29,10 @@ import numpy as np
 from pybullet_utils.bullet_client import BulletClient
 from scipy.spatial.transform import Rotation
 
+from pushgrasp.geometry.workspace import Workspace
 from pushgrasp.sim.objects import ObjectSet, ObjectSpec, local_points
 from pushgrasp.sim.scenes import MAX_OBJECTS, REST_GAP, VPG_COLORS, SceneObject, arrange
 from pushgrasp.sim.testcases import TestCaseObject, quaternion_to_euler_xyz
-from pushgrasp.sim.workspace import Workspace
 
 TOUCH_GAP = (0.0005, 0.002)
 """Metres between touching neighbours, drawn per joint: no fingertip enters it, and it keeps the hulls'

@@ -22,9 +22,9 @@ from __future__ import annotations
 import numpy as np
 from pybullet_utils.bullet_client import BulletClient
 
+from pushgrasp.geometry.workspace import Workspace
 from pushgrasp.perception.camera import CameraConfig, add_depth_noise
 from pushgrasp.perception.heightmap import rgbd_to_heightmap
-from pushgrasp.sim.workspace import Workspace
 
 _CV_TO_GL = np.diag([1.0, -1.0, -1.0, 1.0])
 """Flips OpenCV camera axes (+y down, +z forward) to OpenGL ones (+y up, +z backward)."""

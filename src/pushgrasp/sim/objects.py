@@ -27,6 +27,8 @@ import numpy as np
 import pybullet
 from pybullet_utils.bullet_client import BulletClient
 
+from pushgrasp.sim.meshes import matrix_to_quaternion, read_obj_vertices, rotation_matrix
+
 logger = logging.getLogger(__name__)
 
 SHAPE_CLASSES = ("cube", "cylinder", "other")
@@ -84,42 +86,17 @@ _VPG_BLOCK_FRAMES: dict[str, tuple[tuple[float, float, float], ...]] = {
 
 # Fixed, hand-picked dimensions: the unknown set must be identical on every run and machine.
 _UNKNOWN_CUBOIDS: tuple[tuple[float, float, float], ...] = (
-    (0.030, 0.030, 0.030),
-    (0.040, 0.040, 0.040),
-    (0.050, 0.050, 0.050),
-    (0.045, 0.045, 0.030),
-    (0.060, 0.040, 0.030),
-    (0.070, 0.035, 0.025),
-    (0.080, 0.040, 0.020),
-    (0.050, 0.030, 0.030),
-    (0.060, 0.030, 0.050),
-    (0.040, 0.025, 0.060),
-    (0.090, 0.045, 0.030),
-    (0.055, 0.055, 0.025),
-    (0.065, 0.045, 0.045),
-    (0.035, 0.035, 0.070),
-    (0.075, 0.050, 0.025),
-    (0.045, 0.030, 0.020),
-)
+    (0.030, 0.030, 0.030), (0.040, 0.040, 0.040), (0.050, 0.050, 0.050), (0.045, 0.045, 0.030),
+    (0.060, 0.040, 0.030), (0.070, 0.035, 0.025), (0.080, 0.040, 0.020), (0.050, 0.030, 0.030),
+    (0.060, 0.030, 0.050), (0.040, 0.025, 0.060), (0.090, 0.045, 0.030), (0.055, 0.055, 0.025),
+    (0.065, 0.045, 0.045), (0.035, 0.035, 0.070), (0.075, 0.050, 0.025), (0.045, 0.030, 0.020),
+)  # fmt: skip
 """Full edge lengths (x, y, z) in metres."""
 _UNKNOWN_CYLINDERS: tuple[tuple[float, float], ...] = (
-    (0.015, 0.030),
-    (0.015, 0.060),
-    (0.020, 0.020),
-    (0.020, 0.040),
-    (0.020, 0.070),
-    (0.025, 0.025),
-    (0.025, 0.050),
-    (0.025, 0.080),
-    (0.0175, 0.045),
-    (0.0225, 0.030),
-    (0.0275, 0.040),
-    (0.0275, 0.020),
-    (0.018, 0.080),
-    (0.022, 0.060),
-    (0.030, 0.030),
-    (0.012, 0.050),
-)
+    (0.015, 0.030), (0.015, 0.060), (0.020, 0.020), (0.020, 0.040), (0.020, 0.070), (0.025, 0.025),
+    (0.025, 0.050), (0.025, 0.080), (0.0175, 0.045), (0.0225, 0.030), (0.0275, 0.040), (0.0275, 0.020),
+    (0.018, 0.080), (0.022, 0.060), (0.030, 0.030), (0.012, 0.050),
+)  # fmt: skip
 """(radius, height) in metres."""
 _NUM_RANDOM_URDFS = 32
 """How many random_urdfs composites join the unknown set (the first that qualify, by index)."""
@@ -243,41 +220,12 @@ class UnknownNameError(KeyError, ValueError):
 # --------------------------------------------------------------------------- mesh helpers
 
 
-def read_obj_vertices(path: str | Path) -> np.ndarray:
-    """All ``v x y z`` vertices of a Wavefront .obj file, shape (N, 3), in file units."""
-    vertices: list[list[float]] = []
-    with open(path, encoding="utf-8", errors="replace") as f:
-        for line in f:
-            if line.startswith("v "):
-                parts = line.split()
-                vertices.append([float(parts[1]), float(parts[2]), float(parts[3])])
-    return np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
-
-
-def _rotation_matrix(q: Sequence[float]) -> np.ndarray:
-    x, y, z, w = q
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
-def _matrix_to_quaternion(m: Sequence[Sequence[float]]) -> tuple[float, float, float, float]:
-    from scipy.spatial.transform import Rotation
-
-    x, y, z, w = Rotation.from_matrix(np.asarray(m, dtype=np.float64)).as_quat()
-    return (float(x), float(y), float(z), float(w))
-
-
 @lru_cache(maxsize=4096)
 def _local_points_cached(spec: ObjectSpec) -> np.ndarray | None:
     if spec.kind == "mesh":
         assert spec.path is not None
         points = (read_obj_vertices(spec.path) - np.asarray(spec.center)) * spec.scale
-        points = points @ _rotation_matrix(spec.frame_orientation).T
+        points = points @ rotation_matrix(spec.frame_orientation).T
     elif spec.kind == "box":
         half = np.asarray(spec.size) / 2
         corners = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1], indexing="ij")).reshape(3, -1).T
@@ -327,7 +275,7 @@ def _blocks() -> ObjectSet:
                 kind="mesh",
                 path=str(path),
                 collision_path=str(collision) if collision.is_file() else None,
-                frame_orientation=(0.0, 0.0, 0.0, 1.0) if frame is None else _matrix_to_quaternion(frame),
+                frame_orientation=(0.0, 0.0, 0.0, 1.0) if frame is None else matrix_to_quaternion(frame),
             )
         )
     return ObjectSet("blocks", tuple(specs))
@@ -457,7 +405,10 @@ def object_set_from_mesh_dir(
         block = known.get(_digest(p)) if is_mesh else None
         own_collision = directory / "collision" / p.name
         collision: str | None = None
+        if is_mesh:  # an unusable mesh is refused here, not built into an invisible or unclearable object
+            read_obj_vertices(p, check=True)
         if is_mesh and own_collision.is_file():
+            read_obj_vertices(own_collision, check=True)
             collision = str(own_collision.resolve())
         elif block is not None:
             collision = block.collision_path
@@ -502,7 +453,7 @@ def _create_shapes(client: BulletClient, spec: ObjectSpec) -> tuple[int, int]:
     if spec.kind == "mesh":
         scale = [spec.scale] * 3
         rotation = list(spec.frame_orientation)
-        offset = (-_rotation_matrix(rotation) @ (np.asarray(spec.center) * spec.scale)).tolist()
+        offset = (-rotation_matrix(rotation) @ (np.asarray(spec.center) * spec.scale)).tolist()
         col = client.createCollisionShape(
             client.GEOM_MESH,
             fileName=spec.collision_path or spec.path,

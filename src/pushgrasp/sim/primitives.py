@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from pybullet_utils.bullet_client import BulletClient
 
+from pushgrasp.geometry.workspace import Workspace
 from pushgrasp.sim.robots.base import DEFAULT_ACCELERATION, Robot
-from pushgrasp.sim.workspace import Workspace
 
 
 @dataclass(frozen=True)

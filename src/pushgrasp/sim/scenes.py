@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from pybullet_utils.bullet_client import BulletClient
 
+from pushgrasp.geometry.workspace import Workspace
 from pushgrasp.sim.objects import ObjectSet, ObjectSpec, local_points, spawn_object
 from pushgrasp.sim.testcases import (
     TestCaseObject,
@@ -24,7 +25,6 @@ from pushgrasp.sim.testcases import (
     quaternion_to_euler_xyz,
     quaternion_to_matrix,
 )
-from pushgrasp.sim.workspace import Workspace
 
 logger = logging.getLogger(__name__)
 

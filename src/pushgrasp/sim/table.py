@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pybullet_utils.bullet_client import BulletClient
 
-from pushgrasp.sim.workspace import Workspace
+from pushgrasp.geometry.workspace import Workspace
 
 TABLE_THICKNESS = 0.05
 TABLE_MARGIN = 0.15

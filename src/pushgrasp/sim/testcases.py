@@ -8,22 +8,22 @@ One object per line, ten whitespace-separated fields::
 object's position in metres (robot base frame, table top z = 0) and ``rx ry rz`` its orientation in
 radians with V-REP's convention R = Rx(rx)·Ry(ry)·Rz(rz) (intrinsic x, then y, then z). Blank lines
 and ``#`` comments are allowed. VPG parks unused objects far below the table (z ≈ -686 or -1000)
-and some beside it (x ≈ -0.9); objects outside the workspace are dropped on loading.
+and some beside it (x ≈ -0.9); objects outside the workspace are dropped on loading, and one above it
+(z > ``Workspace.z_max``), which VPG never writes and no episode could clear, is refused.
 """
 
 from __future__ import annotations
 
 import logging
 import math
-import os
-import tempfile
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from pushgrasp.sim.workspace import VPG_WORKSPACE, Workspace
+from pushgrasp.geometry.workspace import VPG_WORKSPACE, Workspace
+from pushgrasp.io import atomic_write_text
 
 logger = logging.getLogger(__name__)
 
@@ -157,6 +157,9 @@ def load_test_case(
 
     ``mesh_names``, if given, are the allowed mesh names (an unknown one is an error). Objects
     whose (x, y) lies outside ``workspace`` or whose z < -0.1 are VPG's parked spares: skipped.
+    An object above the workspace volume (z > ``workspace.z_max``) is refused with a
+    :class:`TestCaseError` naming its file and line (at z = 1e9 it would stay counted and the table
+    could never be cleared).
     """
     path = Path(path)
     try:
@@ -169,7 +172,13 @@ def load_test_case(
     for lineno, raw in enumerate(text.splitlines(), start=1):
         line = raw.split("#", 1)[0].strip()
         if line:
-            parsed.append(_parse_line(path, lineno, line, mesh_names))
+            obj = _parse_line(path, lineno, line, mesh_names)
+            if obj.position[2] > workspace.z_max:
+                raise TestCaseError(
+                    f"{path}:{lineno}: object {obj.mesh!r} at z = {obj.position[2]:g} m lies above the "
+                    f"workspace (z_max {workspace.z_max:g} m); a case's objects must start inside it"
+                )
+            parsed.append(obj)
     if not parsed:
         raise TestCaseError(f"{path}: no objects in test case file")
     kept = [
@@ -202,13 +211,4 @@ def save_test_case(path: str | Path, objects: Iterable[TestCaseObject]) -> None:
         lines.append(" ".join([o.mesh, *(f"{v:.18e}" for v in numbers)]))
     if not lines:
         raise ValueError("a test case needs at least one object")
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write("\n".join(lines) + "\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write_text(path, "\n".join(lines) + "\n")

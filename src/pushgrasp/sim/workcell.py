@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pushgrasp.geometry.workspace import Workspace
 from pushgrasp.perception.camera import CameraConfig, dual_view_rig, realsense_d435i
 from pushgrasp.perception.heightmap import fuse_heightmaps
 from pushgrasp.sim import primitives, scenes
@@ -35,7 +36,6 @@ from pushgrasp.sim.robots import make_robot
 from pushgrasp.sim.scenes import SceneObject, arrange, drop_random, drop_specs, remove_objects, settle
 from pushgrasp.sim.table import create_table
 from pushgrasp.sim.testcases import load_test_case
-from pushgrasp.sim.workspace import Workspace
 
 DROP_SCENES = ("random", "same", "different")
 """Scenes dropped at random: ``random``/``different`` mixed shapes, ``same`` one shape."""

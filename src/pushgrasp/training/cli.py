@@ -3,12 +3,13 @@
     pushgrasp train --preset fast --agent medqn --iterations 1000 --run-dir runs/fast --seed 1 \\
         --set agent.lr=3e-4 env.num_objects=5        # or the same overrides as positionals
     pushgrasp train --run-dir runs/fast --resume --iterations 2000   # continue (config from the run)
+    pushgrasp train --run-dir runs/fast --resume --from-scratch      # no usable checkpoint: start it over
     pushgrasp train --preset cpu --list-keys         # every key, its type, value and meaning
     pushgrasp train --agent heuristic --iterations 1000 --run-dir runs/heuristic   # a rule agent's run
 
 ``--agent`` takes any name of ``pushgrasp.agents.registry.AGENTS``: a learned variant trains with
 ``pushgrasp.training.loop.train``; a rule agent (heuristic, random) runs the same episodes and writes the
-same log columns and checkpoints without learning (``pushgrasp.training.rule_loop``).
+same log columns and checkpoints without learning (``pushgrasp.training.loop.train_rule_agent``).
 """
 
 from __future__ import annotations
@@ -18,17 +19,10 @@ import json
 import sys
 from pathlib import Path
 
+from pushgrasp.checks import positive_int_arg
+from pushgrasp.io import check_writable
+
 __all__ = ["add_train_parser", "cmd_train"]
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
 
 
 def _seed(text: str) -> int:
@@ -61,13 +55,22 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
         "runs without learning: heuristic, random",
     )
     train.add_argument(
-        "--iterations", type=_positive_int, help="total iterations (environment steps) to reach"
+        "--iterations", type=positive_int_arg, help="total iterations (environment steps) to reach"
     )
     train.add_argument(
         "--run-dir", type=Path, help="directory for config.json, log.csv, tensorboard/, checkpoints/"
     )
     train.add_argument(
-        "--resume", action="store_true", help="continue the run in --run-dir from its newest checkpoint"
+        "--resume",
+        action="store_true",
+        help="continue the run in --run-dir from its newest usable checkpoint; refused (nothing changed) when "
+        "it has none, or already has --iterations; an empty or missing --run-dir starts a new run",
+    )
+    train.add_argument(
+        "--from-scratch",
+        action="store_true",
+        help="with --resume: when the run has no usable checkpoint, start it over from iteration 0 (its "
+        "log.csv and config.json are rewritten) instead of refusing",
     )
     train.add_argument("--seed", type=_seed, help="training.seed")
     train.add_argument(
@@ -96,9 +99,17 @@ def _fail(message: str) -> int:
 
 def cmd_train(args: argparse.Namespace) -> int:
     """Build the config, then train (or list keys / print the config)."""
-    from pushgrasp.training.config import ConfigError, config_to_dict, describe_keys, load_config, make_config
+    from pushgrasp.training.config import ConfigError, config_to_dict, load_config
+    from pushgrasp.training.presets import describe_keys, make_config
 
     overrides = list(args.overrides) + list(args.positional_overrides)
+    if args.from_scratch and not args.resume:
+        return _fail("--from-scratch needs --resume (a run without --resume always starts from scratch)")
+    if args.run_dir is not None:
+        try:
+            check_writable(args.run_dir, "--run-dir", directory=True)
+        except ValueError as error:
+            return _fail(str(error))
     rule = _rule_agent(args)
     if isinstance(rule, int):
         return rule
@@ -144,10 +155,17 @@ def cmd_train(args: argparse.Namespace) -> int:
         return _fail("--run-dir is required to train")
 
     from pushgrasp.replay import InsufficientDiskSpaceError
-    from pushgrasp.training.loop import ResumeError, RunLockedError, train
+    from pushgrasp.training.loop import train
+    from pushgrasp.training.run import ResumeError, RunLockedError
 
     try:
-        result = train(config, args.run_dir, resume=args.resume, progress=not args.no_progress)
+        result = train(
+            config,
+            args.run_dir,
+            resume=args.resume,
+            progress=not args.no_progress,
+            from_scratch=args.from_scratch,
+        )
     except (FileExistsError, RunLockedError, ResumeError, InsufficientDiskSpaceError, ValueError) as error:
         return _fail(str(error))
     print(
@@ -164,7 +182,7 @@ def _rule_agent(args: argparse.Namespace) -> str | int | None:
     agent, or an exit status after an error."""
     from pushgrasp.agents.registry import RULE, get_agent
     from pushgrasp.training.config import ConfigError
-    from pushgrasp.training.rule_loop import read_rule_run
+    from pushgrasp.training.run import read_rule_run
 
     if args.agent is not None:
         try:
@@ -186,8 +204,8 @@ def _rule_agent(args: argparse.Namespace) -> str | int | None:
 
 def _cmd_train_rule(args: argparse.Namespace, overrides: list[str], agent: str) -> int:
     """``pushgrasp train --agent heuristic|random``: the same config handling, the rule loop."""
-    from pushgrasp.training.config import apply_overrides, describe_keys, make_config
-    from pushgrasp.training.rule_loop import read_rule_run, rule_run_to_dict
+    from pushgrasp.training.presets import apply_overrides, describe_keys, make_config
+    from pushgrasp.training.run import read_rule_run, rule_run_to_dict
 
     saved = read_rule_run(args.run_dir) if args.resume and args.run_dir is not None else None
     try:
@@ -214,12 +232,17 @@ def _cmd_train_rule(args: argparse.Namespace, overrides: list[str], agent: str) 
     if args.run_dir is None:
         return _fail("--run-dir is required to train")
 
-    from pushgrasp.training.loop import ResumeError, RunLockedError
-    from pushgrasp.training.rule_loop import train_rule_agent
+    from pushgrasp.training.loop import train_rule_agent
+    from pushgrasp.training.run import ResumeError, RunLockedError
 
     try:
         result = train_rule_agent(
-            agent, config, args.run_dir, resume=args.resume, progress=not args.no_progress
+            agent,
+            config,
+            args.run_dir,
+            resume=args.resume,
+            progress=not args.no_progress,
+            from_scratch=args.from_scratch,
         )
     except (FileExistsError, RunLockedError, ResumeError) as error:
         return _fail(str(error))

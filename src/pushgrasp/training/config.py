@@ -1,14 +1,15 @@
-"""The training configuration: nested, typed, frozen dataclasses; presets; ``section.key=value`` overrides.
+"""The training configuration: nested, typed, frozen dataclasses; ``section.key=value`` parsing; JSON.
 
 ``TrainConfig`` has five sections — ``env`` (:class:`EnvConfig`), ``network``
 (:class:`~pushgrasp.models.QNetworkConfig`), ``agent`` (:class:`~pushgrasp.agents.medqn.MEDQNConfig`,
 whose own ``network`` field is kept equal to the ``network`` section and not listed as a key), ``replay``
 (:class:`ReplayConfig`) and ``training`` (:class:`TrainingConfig`) — plus the agent variant's name.
-Every field has a docstring; :func:`describe_keys` lists them (``pushgrasp train --list-keys``).
+Every field has a docstring; :func:`key_table` lists them (``pushgrasp train --list-keys``).
 
-A config is built as: preset (:data:`PRESETS`) → agent variant (:func:`with_agent_variant`, which sets
-what the ablation fixes: attention, dueling, η, double) → overrides (:func:`apply_overrides`), and is saved
-as ``config.json`` in the run directory (:func:`config_to_dict` / :func:`config_from_dict` round-trip).
+A config is built (:mod:`pushgrasp.training.presets`) as: preset (``PRESETS``) → agent variant
+(``with_agent_variant``, which sets what the ablation fixes: attention, dueling, η, double) → overrides
+(``apply_overrides``: :func:`parse_overrides`, then :func:`with_updates`), and is saved as ``config.json``
+in the run directory (:func:`config_to_dict` / :func:`config_from_dict` round-trip).
 """
 
 from __future__ import annotations
@@ -24,31 +25,30 @@ from dataclasses import dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from pushgrasp.agents.medqn import MEDQN_VARIANTS, MEDQNConfig, medqn_config, variant_fixed_fields
+from pushgrasp.agents.medqn import MEDQN_VARIANTS, MEDQNConfig
+from pushgrasp.checks import int_at_least
+from pushgrasp.geometry.workspace import Workspace
+from pushgrasp.io import atomic_write_json
 from pushgrasp.models.qnetwork import QNetworkConfig
-from pushgrasp.sim.workspace import Workspace
+from pushgrasp.replay import DEPTH_DTYPES, PRIORITY_MODES
 
 __all__ = [
     "CONFIG_FORMAT",
-    "PRESETS",
     "SECTIONS",
     "ConfigError",
     "EnvConfig",
     "ReplayConfig",
     "TrainConfig",
     "TrainingConfig",
-    "apply_overrides",
     "config_from_dict",
     "config_to_dict",
-    "describe_keys",
-    "export_presets",
+    "key_table",
     "load_config",
-    "make_config",
     "parse_override",
-    "preset",
+    "parse_overrides",
     "save_config",
     "valid_keys",
-    "with_agent_variant",
+    "with_updates",
 ]
 
 CONFIG_FORMAT = "pushgrasp.train-config/1"
@@ -57,11 +57,6 @@ DEVICES = ("cpu", "cuda", "auto")
 
 class ConfigError(ValueError):
     """A bad preset name, override key or value; the message lists what would be valid."""
-
-
-def _check_int(name: str, value: Any, low: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < low:
-        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -104,9 +99,9 @@ class EnvConfig:
     the env's seeded RNG (so a scene stays a function of its episode seed). 0 keeps VPG's drops only."""
 
     def __post_init__(self) -> None:
-        _check_int("env.num_objects", self.num_objects, 1)
+        int_at_least("env.num_objects", self.num_objects, 1)
         if self.min_objects is not None:
-            _check_int("env.min_objects", self.min_objects, 1)
+            int_at_least("env.min_objects", self.min_objects, 1)
             if self.min_objects > self.num_objects:
                 raise ValueError(
                     f"env.min_objects ({self.min_objects}) must not exceed env.num_objects ({self.num_objects})"
@@ -119,7 +114,7 @@ class EnvConfig:
             raise ValueError(f"env.arranged_fraction must be in [0, 1], got {self.arranged_fraction!r}")
         if self.num_objects > 30:
             raise ValueError(f"env.num_objects must be in 1..30, got {self.num_objects}")
-        _check_int("env.max_actions", self.max_actions, 1)
+        int_at_least("env.max_actions", self.max_actions, 1)
         if not (isinstance(self.resolution, int | float) and 0 < self.resolution <= 0.05):
             raise ValueError(f"env.resolution must be in (0, 0.05] metres, got {self.resolution!r}")
 
@@ -152,12 +147,12 @@ class ReplayConfig:
     """Where the live replay files go; ``None``: ``RUN_DIR/replay``. Checkpoints copy them."""
 
     def __post_init__(self) -> None:
-        _check_int("replay.capacity", self.capacity, 1)
-        _check_int("replay.beta_steps", self.beta_steps, 0)
-        if self.mode not in ("proportional", "rank"):
-            raise ValueError(f"replay.mode must be 'proportional' or 'rank', got {self.mode!r}")
-        if self.depth_dtype not in ("uint16", "float16"):
-            raise ValueError(f"replay.depth_dtype must be 'uint16' or 'float16', got {self.depth_dtype!r}")
+        int_at_least("replay.capacity", self.capacity, 1)
+        int_at_least("replay.beta_steps", self.beta_steps, 0)
+        if self.mode not in PRIORITY_MODES:
+            raise ValueError(f"replay.mode must be one of {PRIORITY_MODES}, got {self.mode!r}")
+        if self.depth_dtype not in DEPTH_DTYPES:
+            raise ValueError(f"replay.depth_dtype must be one of {DEPTH_DTYPES}, got {self.depth_dtype!r}")
 
 
 @dataclass(frozen=True)
@@ -209,16 +204,16 @@ class TrainingConfig:
     counters and schedules start fresh. ``None``: random initialisation."""
 
     def __post_init__(self) -> None:
-        _check_int("training.iterations", self.iterations, 1)
-        _check_int("training.seed", self.seed, 0)
+        int_at_least("training.iterations", self.iterations, 1)
+        int_at_least("training.seed", self.seed, 0)
         for name in ("learning_starts", "checkpoint_every", "eval_every", "eval_seed", "probe_every"):
-            _check_int(f"training.{name}", getattr(self, name), 0)
+            int_at_least(f"training.{name}", getattr(self, name), 0)
         for name in ("gradient_steps", "keep_checkpoints", "eval_episodes", "eval_max_actions"):
-            _check_int(f"training.{name}", getattr(self, name), 1)
+            int_at_least(f"training.{name}", getattr(self, name), 1)
         if self.device not in DEVICES:
             raise ValueError(f"training.device must be one of {DEVICES}, got {self.device!r}")
         if self.torch_threads is not None:
-            _check_int("training.torch_threads", self.torch_threads, 1)
+            int_at_least("training.torch_threads", self.torch_threads, 1)
 
 
 @dataclass(frozen=True)
@@ -280,121 +275,6 @@ SECTIONS: dict[str, type] = {
 _TOP_LEVEL = ("preset", "agent_name")
 _HIDDEN = {("agent", "network")}
 
-# ------------------------------------------------------------------------------------------------ presets
-
-
-_CPU_EXPLORATION: dict[str, typing.Any] = {
-    "epsilon_action": "occupied",
-    "epsilon_start": 0.5,
-    "epsilon_end": 0.1,
-    "epsilon_decay_fraction": 0.25,
-}
-"""ε of the CPU presets: a random primitive and rotation on a random occupied cell, from 0.5 to VPG's floor
-0.1 over the first quarter of the run. VPG's ε, which only picks the primitive at its argmax, never explores
-space; the paper's 0.99 spends most of a short CPU run acting at random."""
-
-
-def _paper() -> TrainConfig:
-    network = QNetworkConfig(trunk="densenet121", rotations=16, zoom=2, precision="fp32")
-    return TrainConfig(
-        preset="paper",
-        env=EnvConfig(resolution=0.002),
-        network=network,
-        # The paper's ε (0.99 → 0.01), over 80 % of the run, on occupied cells.
-        agent=MEDQNConfig(network=network, epsilon_action="occupied", epsilon_decay_fraction=0.8),
-        replay=ReplayConfig(capacity=580_000, beta_steps=5_000),
-        training=TrainingConfig(
-            iterations=10_000, learning_starts=5000, checkpoint_every=500, device="auto", eval_every=0
-        ),
-    )
-
-
-def _cpu() -> TrainConfig:
-    network = QNetworkConfig(trunk="densenet121", precision="bf16", channels_last=True)
-    return TrainConfig(
-        preset="cpu",
-        env=EnvConfig(resolution=0.004),
-        network=network,
-        agent=MEDQNConfig(network=network, **_CPU_EXPLORATION),
-        replay=ReplayConfig(capacity=20_000, beta_steps=4000),
-        training=TrainingConfig(iterations=4000, learning_starts=200, checkpoint_every=100),
-    )
-
-
-def _fast() -> TrainConfig:
-    # Measured on 10-block clutter, 1,000 iterations, seed 1 (BENCHMARKS.md "ME-DQN learning curve"):
-    # the default stride-16 fast trunk at lr 1e-4 with uniform ε-actions plateaued near 30 % grasp success;
-    # a stride-8 trunk (3.2 cm feature cells at 4 mm, as VPG's 3.2 cm at 1 mm × stride 32), lr 1e-3 and
-    # ε that only picks the primitive (VPG's) reached ~75 % in the same budget.
-    network = QNetworkConfig(
-        trunk="fast",
-        precision="bf16",
-        channels_last=True,
-        trunk_kwargs={"widths": (32, 64, 128), "blocks": (1, 2)},
-    )
-    return TrainConfig(
-        preset="fast",
-        # 30 % generated arrangements (packs, rows at the edge, blocks side by side): scenes where a push
-        # can pay, which random drops of 10 blocks almost never are.
-        env=EnvConfig(resolution=0.004, arranged_fraction=0.3, min_objects=1),
-        network=network,
-        agent=MEDQNConfig(network=network, lr=1e-3, **_CPU_EXPLORATION),
-        replay=ReplayConfig(capacity=20_000, beta_steps=1000),
-        training=TrainingConfig(
-            iterations=1000, learning_starts=100, checkpoint_every=100, eval_every=250, eval_episodes=2
-        ),
-    )
-
-
-PRESETS: dict[str, typing.Callable[[], TrainConfig]] = {"paper": _paper, "cpu": _cpu, "fast": _fast}
-"""Named starting points. ``paper``: DenseNet-121 at 224² (2 mm) zoomed ×2 onto a 640 canvas as VPG,
-fp32, 16 rotations, capacity 580,000, learning starts 5,000 — for a GPU. ``cpu``: DenseNet-121 at 112²
-(4 mm), bf16 + channels_last. ``fast``: the small residual trunk (widths 32/64/128, blocks 1/2: stride 8)
-at 112², bf16 + channels_last, trained on 30 % generated arrangements. All use GroupNorm
-(``network.norm``). The CPU presets keep 20,000 transitions and start learning after 200 / 100; their ε
-(``_CPU_EXPLORATION``) falls from 0.5 to 0.1 over the first 25 % of the run, on occupied cells. The paper
-preset's ε falls from 0.99 to 0.01 over the first 80 % (the paper: "gradually"). Exported copies:
-``configs/*.json`` (:func:`export_presets`)."""
-
-
-def preset(name: str) -> TrainConfig:
-    """The preset called ``name``, or the config in the JSON file ``name`` (a path ending in ``.json``)."""
-    if name.endswith(".json"):
-        return load_config(name)
-    if name not in PRESETS:
-        raise ConfigError(f"unknown preset {name!r}; expected one of {sorted(PRESETS)} or a .json file")
-    return PRESETS[name]()
-
-
-def with_agent_variant(config: TrainConfig, name: str) -> TrainConfig:
-    """``config`` with agent variant ``name``: every field the variant fixes (``MEDQNVariant``: network
-    attention, dueling, …; agent η, γ, optimizer, …; and for the loop ``env.reward``, ``replay.mode`` and
-    ``training.train_on_current``) comes from ``MEDQN_VARIANTS[name]``; everything else (trunk,
-    rotations, precision, ε decay steps, capacity, …) is kept."""
-    if name not in MEDQN_VARIANTS:
-        raise ConfigError(f"unknown agent {name!r}; expected one of {sorted(MEDQN_VARIANTS)}")
-    variant = MEDQN_VARIANTS[name]
-    fixed = set(variant_fixed_fields(variant)) | {"network"}
-    kept = {f.name: getattr(config.agent, f.name) for f in fields(MEDQNConfig) if f.name not in fixed}
-    previous = MEDQN_VARIANTS.get(config.agent_name)
-    if previous is not None:
-        # What the previous variant fixed and this one leaves to the preset goes back to the preset's value.
-        base = None
-        for key in set(variant_fixed_fields(previous)) - fixed:
-            if key in kept:
-                base = base or preset(config.preset).agent
-                kept[key] = getattr(base, key)
-    agent = medqn_config(name, network=config.network, **kept)
-    return replace(
-        config,
-        agent_name=name,
-        network=agent.network,
-        agent=agent,
-        env=replace(config.env, reward=variant.reward),
-        replay=replace(config.replay, mode=variant.replay_mode),
-        training=replace(config.training, train_on_current=variant.train_on_current),
-    )
-
 
 # ------------------------------------------------------------------------------------- keys and their docs
 
@@ -440,9 +320,9 @@ def _type_name(annotation: Any) -> str:
     return str(annotation).replace("typing.", "")
 
 
-def describe_keys(config: TrainConfig | None = None) -> str:
-    """A table of every key: type, current value (of ``config``, default the ``fast`` preset), docstring."""
-    config = config or preset("fast")
+def key_table(config: TrainConfig) -> str:
+    """A table of every key: type, current value (of ``config``), docstring (``describe_keys`` in
+    :mod:`pushgrasp.training.presets` defaults ``config`` to the ``fast`` preset)."""
     lines = []
     top_docs = _field_docs(TrainConfig)
     for key in _TOP_LEVEL:
@@ -574,21 +454,26 @@ def _resolve(key: str) -> tuple[str | None, str, Any]:
     return section, name, _hints(cls)[name]
 
 
-def apply_overrides(config: TrainConfig, overrides: list[str] | dict[str, Any]) -> TrainConfig:
-    """``config`` with each ``key=value`` (or mapping entry) applied; validates every key and value first.
-
-    Raises :class:`ConfigError` for an unknown key or a value of the wrong type, and ``ValueError`` (from
-    the sections' checks) for a value out of range; nothing is applied then."""
+def parse_overrides(overrides: list[str] | dict[str, Any]) -> dict[str | None, dict[str, Any]]:
+    """Each ``key=value`` (or mapping entry) checked and converted to its field's type, grouped by section
+    (``None``: the top-level keys); :class:`ConfigError` for an unknown key or a value of the wrong type."""
     pairs = list(overrides.items()) if isinstance(overrides, dict) else [parse_override(o) for o in overrides]
     updates: dict[str | None, dict[str, Any]] = {}
     for key, raw in pairs:
         section, name, annotation = _resolve(key)
         updates.setdefault(section, {})[name] = _convert(key, raw, annotation)
-    top = updates.pop(None, {})
-    if "agent_name" in top and top["agent_name"] != config.agent_name:
-        config = with_agent_variant(config, top.pop("agent_name"))
+    return updates
+
+
+def with_updates(config: TrainConfig, updates: dict[str | None, dict[str, Any]]) -> TrainConfig:
+    """``config`` with converted values (:func:`parse_overrides`) set as they are; an ``agent_name`` under
+    ``None`` only renames (``presets.apply_overrides`` switches the variant first). ``ConfigError`` (from
+    the sections' checks) for a value out of range."""
+    top = updates.get(None, {})
     new_sections = {}
     for section, values in updates.items():
+        if section is None:
+            continue
         try:
             new_sections[section] = replace(getattr(config, section), **values)
         except ValueError as error:
@@ -601,26 +486,6 @@ def apply_overrides(config: TrainConfig, overrides: list[str] | dict[str, Any]) 
         return replace(config, **top, **new_sections)
     except ValueError as error:
         raise ConfigError(str(error)) from error
-
-
-def make_config(
-    preset_name: str = "fast",
-    agent: str | None = None,
-    overrides: list[str] | dict[str, Any] | None = None,
-    iterations: int | None = None,
-    seed: int | None = None,
-) -> TrainConfig:
-    """Preset → agent variant → overrides → ``--iterations`` / ``--seed``: what ``pushgrasp train`` builds."""
-    config = preset(preset_name)
-    if agent is not None:
-        config = with_agent_variant(config, agent)
-    config = apply_overrides(config, overrides or [])
-    extra = {}
-    if iterations is not None:
-        extra["training.iterations"] = iterations
-    if seed is not None:
-        extra["training.seed"] = seed
-    return apply_overrides(config, extra) if extra else config
 
 
 # ---------------------------------------------------------------------------------------- serialisation
@@ -683,18 +548,7 @@ def config_from_dict(data: dict[str, Any]) -> TrainConfig:
 
 def save_config(config: TrainConfig, path: str | Path) -> Path:
     """Write ``config`` as JSON (atomically)."""
-    from pushgrasp.replay.storage import atomic_write_json
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(path, config_to_dict(config))
-    return path
-
-
-def export_presets(directory: str | Path) -> list[Path]:
-    """Write every preset as ``DIRECTORY/<name>.json`` (the repository's ``configs/`` holds these copies;
-    a test checks that they match the code)."""
-    return [save_config(make(), Path(directory) / f"{name}.json") for name, make in PRESETS.items()]
+    return atomic_write_json(path, config_to_dict(config))
 
 
 def load_config(path: str | Path) -> TrainConfig:

@@ -15,6 +15,8 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
+from pushgrasp.io import atomic_write_text
+
 __all__ = ["CSV_COLUMNS", "TIMING_COLUMNS", "CsvLog", "TensorBoardLog", "read_csv_rows", "truncate_csv"]
 
 CSV_COLUMNS: tuple[str, ...] = (
@@ -98,14 +100,11 @@ def truncate_csv(path: str | os.PathLike[str], rows: int, columns: Iterable[str]
             file=sys.stderr,
         )
     kept = kept[:rows]
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=columns, lineterminator="\n")
-        writer.writeheader()
-        writer.writerows(kept)
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
+    text = io.StringIO(newline="")
+    writer = csv.DictWriter(text, fieldnames=columns, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(kept)
+    atomic_write_text(path, text.getvalue())
     return len(kept)
 
 

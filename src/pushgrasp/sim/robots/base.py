@@ -14,8 +14,8 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from pybullet_utils.bullet_client import BulletClient
 
+from pushgrasp.geometry.workspace import Workspace
 from pushgrasp.sim.robots.gripper import GripperSpec, ParallelGripper
-from pushgrasp.sim.workspace import Workspace
 
 
 @runtime_checkable

@@ -16,6 +16,7 @@ from functools import cache
 import numpy as np
 from pybullet_utils.bullet_client import BulletClient
 
+from pushgrasp.geometry.workspace import Workspace
 from pushgrasp.sim.robots.base import (
     GripperRobot,
     check_motion,
@@ -33,7 +34,6 @@ from pushgrasp.sim.robots.gripper import (
     massless_link,
     write_cached_urdf,
 )
-from pushgrasp.sim.workspace import Workspace
 
 AXES = ("x", "y", "z", "yaw")
 REACH = 2.0

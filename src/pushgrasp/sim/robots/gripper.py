@@ -16,13 +16,14 @@ object instead of driving through it.
 from __future__ import annotations
 
 import hashlib
-import os
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from pybullet_utils.bullet_client import BulletClient
+
+from pushgrasp.io import atomic_write_text
 
 
 @dataclass(frozen=True)
@@ -154,16 +155,7 @@ def write_cached_urdf(text: str, stem: str) -> Path:
     path = folder / f"{stem}.urdf"
     if path.is_file():
         return path
-    folder.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{stem}-", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write_text(path, text)
 
 
 def joint_and_link_indices(client: BulletClient, body: int) -> tuple[dict[str, int], dict[str, int]]:

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 from pybullet_utils.bullet_client import BulletClient
 
+from pushgrasp.geometry.workspace import Workspace
 from pushgrasp.sim.robots.base import (
     GripperRobot,
     check_motion,
@@ -40,7 +41,6 @@ from pushgrasp.sim.robots.gripper import (
     joint_and_link_indices,
     write_cached_urdf,
 )
-from pushgrasp.sim.workspace import Workspace
 
 PACKAGE = "example-robot-data"
 UR5_URDF = "cmeel.prefix/share/example-robot-data/robots/ur_description/urdf/ur5_robot.urdf"

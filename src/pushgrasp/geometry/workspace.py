@@ -92,3 +92,11 @@ class Workspace:
 
 VPG_WORKSPACE = Workspace()
 """VPG's workspace at 2 mm: 224×224 heightmaps."""
+
+
+def resolution_for_shape(shape: tuple[int, int], workspace: Workspace = VPG_WORKSPACE) -> float:
+    """The heightmap cell that gives ``shape`` over ``workspace`` (VPG's: 224×224 → 0.002)."""
+    resolution = (workspace.x_max - workspace.x_min) / shape[1]
+    if replace(workspace, resolution=resolution).shape != tuple(shape):
+        raise ValueError(f"no heightmap resolution gives shape {tuple(shape)} over the workspace")
+    return resolution

@@ -1,0 +1,56 @@
+"""Argument checks shared by every floor: each raises ``ValueError`` naming the argument, the value given
+and what was expected, before any work starts (and :func:`positive_int_arg` the argparse form of it)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from typing import Any
+
+import numpy as np
+
+
+def is_int(value: Any) -> bool:
+    """A Python or numpy integer, not a bool."""
+    return not isinstance(value, bool) and isinstance(value, int | np.integer)
+
+
+def finite(name: str, value: Any, low: float | None = None, high: float | None = None) -> None:
+    """``value`` is a finite real number within ``[low, high]`` (either end open when ``None``)."""
+    ok = isinstance(value, int | float | np.floating | np.integer) and not isinstance(value, bool)
+    ok = ok and math.isfinite(value)
+    if ok and low is not None:
+        ok = value >= low
+    if ok and high is not None:
+        ok = value <= high
+    if not ok:
+        lo = "-inf" if low is None else low
+        hi = "inf" if high is None else high
+        raise ValueError(f"{name} must be a finite number in [{lo}, {hi}], got {value!r}")
+
+
+def positive(name: str, value: Any) -> None:
+    """``value`` is a finite number > 0."""
+    finite(name, value, 0.0)
+    if value <= 0:
+        raise ValueError(f"{name} must be > 0, got {value!r}")
+
+
+def int_at_least(name: str, value: Any, low: int, high: int | None = None) -> int:
+    """``value`` is an integer in ``[low, high]``; returned as a Python ``int``."""
+    if not is_int(value) or value < low:
+        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+    if high is not None and value > high:
+        raise ValueError(f"{name} must be at most {high}, got {value}")
+    return int(value)
+
+
+def positive_int_arg(text: str) -> int:
+    """argparse ``type=`` for a count of 1 or more."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value

@@ -1,0 +1,102 @@
+"""pushgrasp.io: atomic writes keep the umask's permissions, leave nothing half-written, locks exclude."""
+
+from __future__ import annotations
+
+import json
+import os
+import stat
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from pushgrasp.evaluation.pictures import save_gif
+from pushgrasp.evaluation.qmaps import save_picture
+from pushgrasp.io import (
+    atomic_write,
+    atomic_write_json,
+    atomic_write_npy,
+    atomic_write_text,
+    check_writable,
+    exclusive_lock,
+)
+
+
+@pytest.fixture
+def umask_022():
+    old = os.umask(0o022)
+    try:
+        yield 0o644
+    finally:
+        os.umask(old)
+
+
+def _mode(path) -> int:
+    return stat.S_IMODE(os.stat(path).st_mode)
+
+
+def test_every_writer_gives_the_umask_permissions(tmp_path, umask_022) -> None:
+    frame = Image.new("RGB", (4, 4), (200, 10, 10))
+    written = [
+        atomic_write_json(tmp_path / "a" / "r.json", {"x": 1}),
+        atomic_write_text(tmp_path / "t.md", "hi\n"),
+        atomic_write_npy(tmp_path / "a.npy", np.arange(3)),
+        atomic_write(tmp_path / "b.bin", lambda handle: handle.write(b"\x00")),
+        save_gif([frame, Image.new("RGB", (4, 4), (10, 200, 10))], tmp_path / "g.gif"),
+        save_picture(frame, tmp_path / "p.png"),
+    ]
+    assert {p.name: _mode(p) for p in written} == {p.name: umask_022 for p in written}
+    assert json.loads((tmp_path / "a" / "r.json").read_text()) == {"x": 1}
+    assert np.load(tmp_path / "a.npy").tolist() == [0, 1, 2]
+    assert Image.open(tmp_path / "g.gif").n_frames == 2
+    names = {p.name for p in tmp_path.rglob("*")}
+    assert not [n for n in names if ".tmp" in n]  # no temporary left behind
+
+
+def test_a_failed_write_keeps_the_old_file(tmp_path) -> None:
+    path = atomic_write_text(tmp_path / "r.json", "old")
+
+    def boom(handle):
+        handle.write(b"half")
+        raise RuntimeError("disk on fire")
+
+    with pytest.raises(RuntimeError, match="disk on fire"):
+        atomic_write(path, boom)
+    assert path.read_text() == "old" and [p.name for p in tmp_path.iterdir()] == ["r.json"]
+    with pytest.raises(ValueError, match="Out of range float"):
+        atomic_write_json(path, {"x": float("nan")}, allow_nan=False)
+    assert path.read_text() == "old"
+
+
+def test_exclusive_lock_refuses_a_second_holder(tmp_path) -> None:
+    lock = tmp_path / "run" / ".lock"
+    with exclusive_lock(lock, lambda: RuntimeError("busy")):
+        with pytest.raises(RuntimeError, match="busy"):  # flock is per open file: a second open conflicts
+            with exclusive_lock(lock, lambda: RuntimeError("busy")):
+                pass
+    with exclusive_lock(lock, lambda: RuntimeError("busy")):  # released afterwards
+        pass
+
+
+def test_check_writable_names_the_problem(tmp_path) -> None:
+    assert (
+        check_writable(tmp_path / "new" / "deeper" / "r.json", "--out")
+        == tmp_path / "new" / "deeper" / "r.json"
+    )
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(ValueError, match=r"--out .*is a file, so the path cannot be created"):
+        check_writable(tmp_path / "file" / "r.json", "--out")
+    with pytest.raises(ValueError, match=r"--run-dir .*exists and is not a directory"):
+        check_writable(tmp_path / "file", "--run-dir", directory=True)
+    with pytest.raises(ValueError, match=r"--out .*is a directory"):
+        check_writable(tmp_path, "--out")
+    locked = tmp_path / "ro"
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        if os.access(locked, os.W_OK):  # root ignores permissions
+            pytest.skip("running as a user whom directory permissions do not stop")
+        with pytest.raises(ValueError, match="is not writable"):
+            check_writable(locked / "r.json", "--out")
+    finally:
+        locked.chmod(0o700)

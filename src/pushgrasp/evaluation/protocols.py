@@ -38,6 +38,7 @@ from typing import Any
 
 import numpy as np
 
+from pushgrasp.checks import int_at_least
 from pushgrasp.evaluation.report import group_of
 from pushgrasp.sim.arranged import ARRANGED, ARRANGEMENTS
 from pushgrasp.sim.objects import SHAPE_CLASSES, get_object_set, object_set_from_mesh_dir
@@ -130,13 +131,9 @@ class Protocol:
     build: Callable[[EvalSettings], Plan] = field(repr=False)
 
 
-def _positive(name: str, value: int | None, default: int, low: int = 1, high: int | None = None) -> int:
-    value = default if value is None else value
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
-        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
-    if high is not None and value > high:
-        raise ValueError(f"{name} must be at most {high}, got {value}")
-    return int(value)
+def _count(name: str, value: int | None, default: int, high: int | None = None) -> int:
+    """``value`` (``default`` when ``None``) checked as a count of 1 or more (at most ``high``)."""
+    return int_at_least(name, default if value is None else value, 1, high)
 
 
 def _trial(settings: EvalSettings, index: int, scene: str, options: dict[str, Any]) -> TrialSpec:
@@ -156,8 +153,8 @@ def _build_single(settings: EvalSettings) -> Plan:
         raise ValueError(
             f"protocol 'single' drops exactly 1 object per trial, got objects={settings.objects}"
         )
-    trials = _positive("trials", settings.trials, PROTOCOLS["single"].default_trials)
-    max_actions = _positive("max_actions", settings.max_actions, SINGLE_MAX_ACTIONS)
+    trials = _count("trials", settings.trials, PROTOCOLS["single"].default_trials)
+    max_actions = _count("max_actions", settings.max_actions, SINGLE_MAX_ACTIONS)
     set_name = settings.object_set or "unknown-test"
     objects = get_object_set(set_name)
     by_class = {c: objects.of_class(c) for c in SHAPE_CLASSES}
@@ -177,9 +174,9 @@ def _build_single(settings: EvalSettings) -> Plan:
 
 def _build_clutter(settings: EvalSettings) -> Plan:
     _reject(settings, "cases_dir", "mesh_dir")
-    trials = _positive("trials", settings.trials, PROTOCOLS["clutter"].default_trials)
-    objects = _positive("objects", settings.objects, 10, high=30)
-    max_actions = _positive("max_actions", settings.max_actions, CLUTTER_MAX_ACTIONS)
+    trials = _count("trials", settings.trials, PROTOCOLS["clutter"].default_trials)
+    objects = _count("objects", settings.objects, 10, high=30)
+    max_actions = _count("max_actions", settings.max_actions, CLUTTER_MAX_ACTIONS)
     set_name = settings.object_set or "unknown-test"
     get_object_set(set_name)  # an unknown name fails before any simulator starts
     label = f"clutter-{objects}"
@@ -192,9 +189,9 @@ def _build_clutter(settings: EvalSettings) -> Plan:
 def _kinds_in_turn(settings: EvalSettings, default_set: str, kinds: tuple[str, ...]) -> Plan:
     """Trial ``i`` lays out scene kind ``kinds[i mod n]`` with K objects (10) of ``default_set``."""
     _reject(settings, "cases_dir", "mesh_dir")
-    trials = _positive("trials", settings.trials, PROTOCOLS[settings.protocol].default_trials)
-    objects = _positive("objects", settings.objects, 10, high=30)
-    max_actions = _positive("max_actions", settings.max_actions, CLUTTER_MAX_ACTIONS)
+    trials = _count("trials", settings.trials, PROTOCOLS[settings.protocol].default_trials)
+    objects = _count("objects", settings.objects, 10, high=30)
+    max_actions = _count("max_actions", settings.max_actions, CLUTTER_MAX_ACTIONS)
     set_name = settings.object_set or default_set
     get_object_set(set_name)
     plan_trials = [
@@ -227,8 +224,8 @@ def case_files(cases_dir: str | Path | None) -> list[Path]:
 
 def _build_cases(settings: EvalSettings) -> Plan:
     _reject(settings, "objects", "object_set")
-    runs = _positive("trials", settings.trials, PROTOCOLS["cases"].default_trials)
-    max_actions = _positive("max_actions", settings.max_actions, CLUTTER_MAX_ACTIONS)
+    runs = _count("trials", settings.trials, PROTOCOLS["cases"].default_trials)
+    max_actions = _count("max_actions", settings.max_actions, CLUTTER_MAX_ACTIONS)
     if settings.mesh_dir is not None and not Path(settings.mesh_dir).is_dir():
         raise ValueError(f"mesh directory {settings.mesh_dir!r} does not exist")
     files = case_files(settings.cases_dir)

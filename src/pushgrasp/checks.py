@@ -45,12 +45,21 @@ def int_at_least(name: str, value: Any, low: int, high: int | None = None) -> in
     return int(value)
 
 
-def positive_int_arg(text: str) -> int:
-    """argparse ``type=`` for a count of 1 or more."""
+def _int_arg(text: str, low: int, expected: str) -> int:
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}") from None
+    if value < low:
+        raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}")
     return value
+
+
+def positive_int_arg(text: str) -> int:
+    """argparse ``type=`` for a count of 1 or more."""
+    return _int_arg(text, 1, "a positive integer")
+
+
+def seed_arg(text: str) -> int:
+    """argparse ``type=`` for a random seed (an integer >= 0)."""
+    return _int_arg(text, 0, "an integer seed >= 0")

@@ -7,7 +7,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from pushgrasp.checks import positive_int_arg
+from pushgrasp.checks import positive_int_arg, seed_arg
 from pushgrasp.evaluation.protocols import PROTOCOLS
 from pushgrasp.io import check_writable
 from pushgrasp.sim.workcell import HEIGHTMAP_SOURCES
@@ -24,13 +24,6 @@ def check_outputs(command: str, *outputs: tuple[Path | None, str, bool]) -> None
                 check_writable(path, flag, directory=directory)
             except ValueError as error:
                 raise SystemExit(f"pushgrasp {command}: {error}") from error
-
-
-def _seed(text: str) -> int:
-    value = int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a seed >= 0, got {text!r}")
-    return value
 
 
 def add_evaluate_parser(subparsers) -> argparse.ArgumentParser:
@@ -61,7 +54,7 @@ def add_evaluate_parser(subparsers) -> argparse.ArgumentParser:
         "--objects", type=positive_int_arg, help="objects per scene for clutter/structure (default 10)"
     )
     parser.add_argument(
-        "--seed", type=_seed, default=0, help="scenes depend on this and the trial index only"
+        "--seed", type=seed_arg, default=0, help="scenes depend on this and the trial index only"
     )
     parser.add_argument("--out", type=Path, help="write the result JSON here (atomically)")
     parser.add_argument(
@@ -272,7 +265,9 @@ def add_compare_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument(
         "--max-actions", type=positive_int_arg, help="actions per evaluation trial (default 30)"
     )
-    parser.add_argument("--eval-seed", type=_seed, default=0, help="evaluation seed: the same scenes for all")
+    parser.add_argument(
+        "--eval-seed", type=seed_arg, default=0, help="evaluation seed: the same scenes for all"
+    )
     parser.add_argument("--cases", type=Path, metavar="DIR", help="cases: directory of VPG test-case files")
     parser.add_argument("--mesh-dir", type=Path, help="cases: directory with the meshes the case files name")
     parser.add_argument("--device", default="cpu", help="torch device of the learned agents' evaluation")
@@ -358,7 +353,7 @@ def add_demo_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--objects", type=positive_int_arg, default=10, help="objects per table (1-30)")
     parser.add_argument("--object-set", help="object set (default: the model's training set, blocks)")
     parser.add_argument("--max-actions", type=positive_int_arg, default=30, help="actions per table")
-    parser.add_argument("--seed", type=_seed, default=0, help="scene seed (clutter protocol's scenes)")
+    parser.add_argument("--seed", type=seed_arg, default=0, help="scene seed (clutter protocol's scenes)")
     parser.add_argument("--torch-threads", type=positive_int_arg, help="torch CPU threads (default: torch's)")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.set_defaults(handler=cmd_demo)
@@ -451,7 +446,7 @@ def add_diagnose_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--scenes-per-size", type=positive_int_arg, default=2, help="scenes of each size (2)")
     parser.add_argument("--object-set", help="object set (default: the model's training set)")
     parser.add_argument(
-        "--seed", type=_seed, default=2_000_000, help="probe scene seed (the training probe's)"
+        "--seed", type=seed_arg, default=2_000_000, help="probe scene seed (the training probe's)"
     )
     parser.add_argument("--out", type=Path, help="write the result JSON here")
     parser.add_argument("--torch-threads", type=positive_int_arg, help="torch CPU threads (default: torch's)")

@@ -19,20 +19,10 @@ import json
 import sys
 from pathlib import Path
 
-from pushgrasp.checks import positive_int_arg
+from pushgrasp.checks import positive_int_arg, seed_arg
 from pushgrasp.io import check_writable
 
 __all__ = ["add_train_parser", "cmd_train"]
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer seed >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer seed >= 0, got {text!r}")
-    return value
 
 
 def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -72,7 +62,7 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
         help="with --resume: when the run has no usable checkpoint, start it over from iteration 0 (its "
         "log.csv and config.json are rewritten) instead of refusing",
     )
-    train.add_argument("--seed", type=_seed, help="training.seed")
+    train.add_argument("--seed", type=seed_arg, help="training.seed")
     train.add_argument(
         "--set",
         dest="overrides",

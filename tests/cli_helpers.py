@@ -51,8 +51,10 @@ past learning's start (the 2nd transition), so the resumed run continues a learn
 
 RESUME_TRAINING = tiny_training(
     f"training.checkpoint_every={RESUME_CHECKPOINT_EVERY}",
-    # ε relative to the run length would stretch when a run of K is resumed to 2K: a fixed ramp here.
+    # ε and the learning rate relative to the run length would stretch when a run of K is resumed to 2K:
+    # a fixed ε ramp and a constant rate here.
     "agent.epsilon_decay_fraction=none",
+    "agent.lr_end=none",
 )
 """For runs of K iterations resumed to 2K that must equal a straight 2K run (K =
 :data:`RESUME_CHECKPOINT_EVERY`)."""

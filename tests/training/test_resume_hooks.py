@@ -24,8 +24,10 @@ from pushgrasp.training.presets import make_config
 
 ITERATIONS = 8
 HOOKS = [
-    # ε relative to the run length would stretch when a run stopped at K is resumed to 8: a fixed ramp
+    # ε and the learning rate relative to the run length would stretch when a run stopped at K is resumed
+    # to 8: a fixed ε ramp and a constant rate here
     "agent.epsilon_decay_fraction=none",
+    "agent.lr_end=none",
     "training.tensorboard=false",
     "training.eval_episodes=1",
     "training.eval_max_actions=3",

@@ -95,7 +95,10 @@ def _fast() -> TrainConfig:
         # can pay, which random drops of 10 blocks almost never are.
         env=EnvConfig(resolution=0.004, arranged_fraction=0.3, min_objects=1),
         network=network,
-        agent=MEDQNConfig(network=network, lr=1e-3, **_CPU_EXPLORATION),
+        # lr 1e-3 falling to the paper's 1e-4 over the run: at a constant 1e-3 one seed of four ended at 72 %
+        # (argmax) and a 4,000-iteration run's validation fell from 80 % to 62 %; with the decay every seed
+        # measured ended at ≥ 91.8 % and that run's validation rose (BENCHMARKS.md, Issue 9 "lr decay").
+        agent=MEDQNConfig(network=network, lr=1e-3, lr_end=1e-4, **_CPU_EXPLORATION),
         replay=ReplayConfig(capacity=20_000, beta_steps=1000),
         training=TrainingConfig(
             iterations=1000, learning_starts=100, checkpoint_every=100, eval_every=250, eval_episodes=2
@@ -107,7 +110,7 @@ PRESETS: dict[str, typing.Callable[[], TrainConfig]] = {"paper": _paper, "cpu": 
 """Named starting points. ``paper``: DenseNet-121 at 224² (2 mm) zoomed ×2 onto a 640 canvas as VPG,
 fp32, 16 rotations, capacity 580,000, learning starts 5,000 — for a GPU. ``cpu``: DenseNet-121 at 112²
 (4 mm), bf16 + channels_last. ``fast``: the small residual trunk (widths 32/64/128, blocks 1/2: stride 8)
-at 112², bf16 + channels_last, trained on 30 % generated arrangements. All use GroupNorm
+at 112², bf16 + channels_last, trained on 30 % generated arrangements, lr 1e-3 → 1e-4 over the run. All use GroupNorm
 (``network.norm``). The CPU presets keep 20,000 transitions and start learning after 200 / 100; their ε
 (``_CPU_EXPLORATION``) falls from 0.5 to 0.1 over the first 25 % of the run, on occupied cells. The paper
 preset's ε falls from 0.99 to 0.01 over the first 80 % (the paper: "gradually"). Exported copies:

@@ -79,7 +79,8 @@ class MEDQNConfig:
     """If set, the learning rate falls linearly from ``lr`` to ``lr_end`` over the run's gradient steps (the
     trainer passes the run's iterations as ``run_steps``) and stays there; ``None`` (or an agent built without
     ``run_steps``): constant ``lr``. A high rate learns fast early but keeps the late weights moving, so a
-    run's final checkpoint is a draw from a wide spread."""
+    run's final checkpoint is a draw from a wide spread. Like ``epsilon_decay_fraction`` the schedule follows
+    the run's length, so resuming with more iterations stretches it from there on."""
     adam_betas: tuple[float, float] = (0.95, 0.999)
     """Adam β; β1 = 0.95 reads the paper's "momentum coefficient 0.95"."""
     weight_decay: float = 0.0

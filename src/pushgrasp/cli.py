@@ -84,7 +84,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     from pushgrasp.evaluation.evaluate import run_trial
     from pushgrasp.evaluation.pictures import save_gif
     from pushgrasp.evaluation.protocols import TrialSpec
-    from pushgrasp.sim.env import PushGraspEnv
 
     scene = "case" if args.case else args.scene
     if scene == "case":
@@ -105,7 +104,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         _check_case_file(args.case, args.mesh_dir)
 
     try:
-        env = _make_env(PushGraspEnv, args, scene)
+        env = _make_env(args, scene)
     except (ValueError, KeyError, FileNotFoundError) as error:
         raise SystemExit(f"pushgrasp run: {error}") from error
     policy = make_policy(args.policy, resolution=args.resolution, num_rotations=env.num_rotations)
@@ -144,17 +143,26 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _make_env(env_class, args: argparse.Namespace, scene: str):
-    return env_class(
+def _make_env(args: argparse.Namespace, scene: str):
+    """The work cell ``pushgrasp run`` asks for, built where every simulator is (``training.envs``; imported
+    here, not at the top, so that ``pushgrasp --help`` does not load torch)."""
+    from pushgrasp.training.config import EnvConfig
+    from pushgrasp.training.envs import env_from
+
+    settings = EnvConfig(
         robot=args.robot,
         object_set=args.object_set,
         scene=scene,
         num_objects=args.objects,
-        case_file=str(args.case) if args.case else None,
-        mesh_dir=str(args.mesh_dir) if args.mesh_dir else None,
         resolution=args.resolution,
         max_actions=args.max_actions,
         heightmap_source=args.heightmap,
+    )
+    return env_from(
+        settings,
+        16,  # VPG's rotations: pushgrasp run has no flag for them
+        case_file=str(args.case) if args.case else None,
+        mesh_dir=str(args.mesh_dir) if args.mesh_dir else None,
         gui=args.gui,
     )
 

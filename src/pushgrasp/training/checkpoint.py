@@ -42,6 +42,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from pushgrasp.io import fsync_path
+
 __all__ = [
     "CHECKPOINT_FORMAT",
     "MANIFEST_NAME",
@@ -156,14 +158,6 @@ def sha256_file(path: Path, length: int | None = None) -> str:
     return digest.hexdigest()
 
 
-def _fsync_path(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 def _pause_if_asked(stage: str) -> None:
     """The test hook: announce ``stage`` through a flag file and wait to be killed."""
     wanted = os.environ.get(PAUSE_ENV)
@@ -238,7 +232,7 @@ def write_checkpoint(
             raise ValueError(f"a part wrote {MANIFEST_NAME!r}, which is reserved for the manifest")
         files = {}
         for path in _files_under(tmp):
-            _fsync_path(path)  # the data must be on disk before the manifest vouches for it
+            fsync_path(path)  # the data must be on disk before the manifest vouches for it
             hashed = data_end(path)
             files[path.relative_to(tmp).as_posix()] = {
                 "sha256": sha256_file(path, hashed),
@@ -246,7 +240,7 @@ def write_checkpoint(
                 "hashed_bytes": hashed,
             }
         for directory in sorted({p.parent for p in _files_under(tmp)} | {tmp}, reverse=True):
-            _fsync_path(directory)
+            fsync_path(directory)
         _pause_if_asked("before-manifest")
         manifest = {
             "format": CHECKPOINT_FORMAT,
@@ -261,10 +255,10 @@ def write_checkpoint(
             json.dump(manifest, handle, indent=1, sort_keys=True)
             handle.flush()
             os.fsync(handle.fileno())
-        _fsync_path(tmp)
+        fsync_path(tmp)
         _pause_if_asked("before-rename")
         os.replace(tmp, final)
-        _fsync_path(root)
+        fsync_path(root)
         _pause_if_asked("after-rename")
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)

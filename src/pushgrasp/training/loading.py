@@ -35,11 +35,12 @@ from pushgrasp.agents.pretrained import (
 )
 from pushgrasp.io import atomic_write
 from pushgrasp.training.checkpoint import MANIFEST_NAME, CheckpointError, latest_checkpoint, verify_checkpoint
-from pushgrasp.training.config import TrainConfig, config_from_dict
+from pushgrasp.training.config import EnvConfig, TrainConfig, config_from_dict
 
 __all__ = [
     "check_init_from",
     "checkpoint_directory",
+    "env_defaults",
     "export_pretrained",
     "initialise_from",
     "load_agent",
@@ -48,6 +49,17 @@ __all__ = [
 ]
 
 _MEDQN_FORMAT_PREFIX = "pushgrasp.medqn/"
+
+
+def env_defaults(env: EnvConfig) -> dict[str, Any]:
+    """What a trained policy carries of its training simulator (a pretrained file's ``env``; a policy's
+    ``env_defaults``): robot, resolution, heightmap source, object set."""
+    return {
+        "robot": env.robot,
+        "resolution": env.resolution,
+        "heightmap": env.heightmap_source,
+        "object_set": env.object_set,
+    }
 
 
 def checkpoint_directory(path: Path) -> Path:
@@ -160,18 +172,11 @@ def load_policy(
         raise ValueError(str(error)) from error
     except (KeyError, FileNotFoundError) as error:
         raise ValueError(f"checkpoint {str(directory)!r} lacks {error}") from error
-    env = train_config.env
-    defaults = {
-        "robot": env.robot,
-        "resolution": env.resolution,
-        "heightmap": env.heightmap_source,
-        "object_set": env.object_set,
-    }
     return GreedyAgentPolicy(
         agent,
         name=train_config.agent_name,
         source=str(directory),
-        env_defaults=defaults,
+        env_defaults=env_defaults(train_config.env),
         repeat_radius=repeat_radius,
     )
 
@@ -252,12 +257,7 @@ def export_pretrained(
         "heightmap_shape": list(agent.heightmap_shape),
         "network": weights,
         "dtype": dtype,
-        "env": {
-            "robot": config.env.robot,
-            "resolution": config.env.resolution,
-            "heightmap": config.env.heightmap_source,
-            "object_set": config.env.object_set,
-        },
+        "env": env_defaults(config.env),
         "train_config": train_dict,
         "provenance": {
             "run": run_dir.name,

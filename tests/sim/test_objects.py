@@ -103,6 +103,13 @@ def test_unknown_sets_split_is_fixed_disjoint_and_covers_classes():
     assert rebuilt[1].specs == train.specs and rebuilt[2].specs == test.specs
 
 
+def test_mixed_train_is_the_blocks_and_the_training_split_only():
+    mixed = get_object_set("mixed-train")
+    blocks, train, test = (get_object_set(n) for n in ("blocks", "unknown-train", "unknown-test"))
+    assert mixed.names == blocks.names + train.names
+    assert set(mixed.names).isdisjoint(test.names)  # evaluation's held-out objects never enter training
+
+
 def test_unknown_objects_fit_the_gripper(client):
     """Measured in PyBullet at the identity pose: smallest horizontal width ≤ 6 cm, longest ≤ 10 cm."""
     _remove_all_but_table(client)

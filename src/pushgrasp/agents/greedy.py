@@ -70,6 +70,9 @@ class GreedyAgentPolicy:
         q = self.agent.online.q_maps(obs["color"], depth)
         if not np.isfinite(q).all():
             raise FloatingPointError("the network's Q-maps are not finite; cannot choose an action")
+        masked = getattr(self.agent, "masked", None)  # the agent's action set (MEDQNConfig.action_mask)
+        if masked is not None:
+            q = masked(q, depth)
         choice = np.full_like(q, -np.inf)
         allowed = list(self.agent.primitives)
         choice[allowed] = q[allowed]

@@ -7,6 +7,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from pushgrasp.agents.medqn.masks import ACTION_MASKS
 from pushgrasp.checks import positive_int_arg, seed_arg
 from pushgrasp.evaluation.protocols import PROTOCOLS
 from pushgrasp.io import check_writable
@@ -91,6 +92,12 @@ def add_evaluate_parser(subparsers) -> argparse.ArgumentParser:
         help="a checkpoint skips actions within this many metres of those already tried on an unchanged "
         "scene (default 0.02; 0: plain argmax)",
     )
+    parser.add_argument(
+        "--action-mask",
+        choices=ACTION_MASKS,
+        help="a checkpoint's action set: none (every pixel) or occupied (grasps on objects, pushes near "
+        "them); default: the one it was trained with",
+    )
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.set_defaults(handler=cmd_evaluate)
     return parser
@@ -120,6 +127,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         device=args.device,
         torch_threads=args.torch_threads,
         repeat_radius=args.repeat_radius,
+        action_mask=args.action_mask,
         save_pictures=None if args.save_pictures is None else str(args.save_pictures),
         progress=not args.no_progress,
     )
@@ -450,6 +458,11 @@ def add_diagnose_parser(subparsers) -> argparse.ArgumentParser:
     )
     parser.add_argument("--out", type=Path, help="write the result JSON here")
     parser.add_argument("--torch-threads", type=positive_int_arg, help="torch CPU threads (default: torch's)")
+    parser.add_argument(
+        "--action-mask",
+        choices=ACTION_MASKS,
+        help="the action set greedy max Q ranges over (default: the one the model was trained with)",
+    )
     parser.set_defaults(handler=cmd_diagnose)
     return parser
 
@@ -481,7 +494,7 @@ def cmd_diagnose(args: argparse.Namespace) -> int:
 
         torch.set_num_threads(args.torch_threads)
     try:
-        policy = load_policy(args.checkpoint)
+        policy = load_policy(args.checkpoint, action_mask=args.action_mask)
         defaults = policy.env_defaults
         variant = MEDQN_VARIANTS.get(policy.name)
         env = EnvConfig(

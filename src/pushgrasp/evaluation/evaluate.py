@@ -30,6 +30,7 @@ from PIL import Image
 from tqdm import tqdm
 
 from pushgrasp.agents import POLICIES, make_policy
+from pushgrasp.agents.medqn.masks import ACTION_MASKS
 from pushgrasp.agents.policy import Action, Policy
 from pushgrasp.agents.rollout import EpisodeStats, completion, grasp_success, run_episode
 from pushgrasp.evaluation.pictures import draw_action
@@ -74,6 +75,8 @@ class EvaluationConfig:
     repeat_radius: float = 0.02
     """A checkpoint's policy skips actions within this many metres of those it already tried on an unchanged
     scene (:class:`GreedyAgentPolicy`); 0: the plain argmax."""
+    action_mask: str | None = None
+    """A checkpoint's action set (``MEDQNConfig.action_mask``); ``None``: the one it was trained with."""
     save_pictures: str | None = None
     progress: bool = True
 
@@ -182,7 +185,12 @@ def _setup(config: EvaluationConfig, policy: Policy | None) -> _Setup:
     if policy is None and config.checkpoint is not None:
         if config.torch_threads is not None:
             torch.set_num_threads(config.torch_threads)
-        policy = load_policy(config.checkpoint, device=config.device, repeat_radius=config.repeat_radius)
+        policy = load_policy(
+            config.checkpoint,
+            device=config.device,
+            repeat_radius=config.repeat_radius,
+            action_mask=config.action_mask,
+        )
     defaults = dict(getattr(policy, "env_defaults", None) or {})
     robot = config.robot or defaults.get("robot") or "floating"
     heightmap = config.heightmap or defaults.get("heightmap") or "ortho"
@@ -217,6 +225,8 @@ def check_config(config: EvaluationConfig, policy_given: bool = False) -> None:
         raise ValueError(f"torch_threads must be an integer >= 1, got {config.torch_threads!r}")
     if isinstance(config.repeat_radius, bool) or not config.repeat_radius >= 0:
         raise ValueError(f"repeat_radius must be >= 0 metres, got {config.repeat_radius!r}")
+    if config.action_mask is not None and config.action_mask not in ACTION_MASKS:
+        raise ValueError(f"action_mask must be one of {ACTION_MASKS}, got {config.action_mask!r}")
     if config.resolution is not None and not config.resolution > 0:
         raise ValueError(f"resolution must be > 0 metres, got {config.resolution}")
     if config.heightmap is not None and config.heightmap not in HEIGHTMAP_SOURCES:

@@ -4,7 +4,8 @@ An :class:`ObjectSpec` says how to build one rigid object (a mesh file, a URDF f
 cylinder primitive), its shape class and its contact parameters. Specs are grouped into named
 :class:`ObjectSet` s (``get_object_set("blocks")``): VPG's 8 toy blocks, shipped as package data,
 and an "unknown" set of 64 procedurally sized cuboids and cylinders plus blocky composites from
-``pybullet_data/random_urdfs``, with a fixed train/test split. :func:`spawn_object` adds one to a
+``pybullet_data/random_urdfs``, with a fixed train/test split; ``mixed-train`` is the blocks and the
+unknown set's training split together. :func:`spawn_object` adds one to a
 PyBullet client and caches its collision and visual shapes so scene resets do not rebuild hulls.
 
 The body frame of every object sits at the centre of its bounding box (VPG's meshes already are
@@ -351,12 +352,18 @@ def _unknown_split() -> tuple[ObjectSet, ObjectSet, ObjectSet]:
     )
 
 
+def _mixed_train() -> ObjectSet:
+    # Every object a run may train on and none that evaluation tests on (unknown-test stays held out).
+    return ObjectSet("mixed-train", _blocks().specs + _unknown_split()[1].specs)
+
+
 OBJECT_SETS: Mapping[str, Callable[[], ObjectSet]] = MappingProxyType(
     {
         "blocks": _blocks,
         "unknown": lambda: _unknown_split()[0],
         "unknown-train": lambda: _unknown_split()[1],
         "unknown-test": lambda: _unknown_split()[2],
+        "mixed-train": _mixed_train,
     }
 )
 """Registered object sets: name -> builder. Use :func:`get_object_set`."""

@@ -16,6 +16,7 @@ pretrained file's format itself stays with the agents (:mod:`pushgrasp.agents.pr
 from __future__ import annotations
 
 import csv
+import dataclasses
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -25,6 +26,7 @@ import torch
 
 from pushgrasp.agents.greedy import GreedyAgentPolicy
 from pushgrasp.agents.medqn import MEDQNAgent, MEDQNConfig
+from pushgrasp.agents.medqn.masks import ACTION_MASKS
 from pushgrasp.agents.pretrained import (
     PRETRAINED,
     PRETRAINED_FORMAT,
@@ -150,12 +152,28 @@ def _policy_from_state_file(path: Path, device: str, repeat_radius: float) -> Gr
 
 
 def load_policy(
-    checkpoint_path: str | os.PathLike[str], device: str = "cpu", repeat_radius: float = 0.02
+    checkpoint_path: str | os.PathLike[str],
+    device: str = "cpu",
+    repeat_radius: float = 0.02,
+    action_mask: str | None = None,
 ) -> GreedyAgentPolicy:
     """The trained agent of ``checkpoint_path`` (any source of the module docstring), acting greedily with
-    the no-retry rule of ``repeat_radius`` metres (0: the plain argmax). A checkpoint's or pretrained
+    the no-retry rule of ``repeat_radius`` metres (0: the plain argmax) over the action set ``action_mask``
+    (``MEDQNConfig.action_mask``; ``None``: the one it was trained with). A checkpoint's or pretrained
     file's training config names the policy (the agent variant) and supplies the training robot,
     resolution, heightmap source and object set as ``env_defaults``."""
+    if action_mask is not None and action_mask not in ACTION_MASKS:
+        raise ValueError(f"action_mask must be one of {ACTION_MASKS}, got {action_mask!r}")
+    policy = _load_policy(checkpoint_path, device, repeat_radius)
+    if action_mask is not None:
+        agent = policy.agent
+        agent.config = dataclasses.replace(agent.config, action_mask=action_mask)
+    return policy
+
+
+def _load_policy(
+    checkpoint_path: str | os.PathLike[str], device: str, repeat_radius: float
+) -> GreedyAgentPolicy:
     path = Path(checkpoint_path)
     if not path.exists() and str(checkpoint_path) in PRETRAINED:
         path = pretrained_path(str(checkpoint_path))

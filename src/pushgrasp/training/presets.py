@@ -96,8 +96,10 @@ def _fast() -> TrainConfig:
         env=EnvConfig(resolution=0.004, arranged_fraction=0.3, min_objects=1),
         network=network,
         # lr 1e-3 falling to the paper's 1e-4 over the run: at a constant 1e-3 one seed of four ended at 72 %
-        # (argmax) and a 4,000-iteration run's validation fell from 80 % to 62 %; with the decay every seed
-        # measured ended at ≥ 91.8 % and that run's validation rose (BENCHMARKS.md, Issue 9 "lr decay").
+        # (argmax) and a 4,000-iteration run's validation fell from 80 % to 62 %; with the decay the five
+        # seeds ended at 84.7-94.4 % (argmax) and that run's validation rose (BENCHMARKS.md, Issue 9 "lr decay").
+        # agent.action_mask=occupied with env.object_set=mixed-train measured no clear gain over five seeds
+        # and less honest values (BENCHMARKS.md, Issue 9 "The action set"), so neither is the default.
         agent=MEDQNConfig(network=network, lr=1e-3, lr_end=1e-4, **_CPU_EXPLORATION),
         replay=ReplayConfig(capacity=20_000, beta_steps=1000),
         training=TrainingConfig(

@@ -15,6 +15,7 @@ from torch import Tensor, nn
 
 from pushgrasp.agents.medqn.batch import color_uint8, depth_metres
 from pushgrasp.agents.medqn.config import MEDQNConfig
+from pushgrasp.agents.medqn.masks import MASKED_Q, mask_q, valid_actions
 from pushgrasp.agents.medqn.targets import (
     boltzmann_entropy,
     clamp_values,
@@ -24,6 +25,7 @@ from pushgrasp.agents.medqn.targets import (
 )
 from pushgrasp.agents.policy import GRASP, PUSH, Action
 from pushgrasp.checks import finite, positive
+from pushgrasp.geometry.workspace import resolution_for_shape
 from pushgrasp.models.qnetwork import QNetwork, select_q
 from pushgrasp.replay.prioritized import ReplaySample
 
@@ -212,7 +214,9 @@ class MEDQNAgent:
         self.last_q_maps = q
         if not np.isfinite(q).all():
             raise FloatingPointError("the online network's Q-maps are not finite; cannot choose an action")
-        # Every choice below is made on the allowed primitives' maps only (all of q by default).
+        q = self.masked(q, depth)
+        # Every choice below is made on the allowed primitives' maps only (all of q by default), and on the
+        # pixels ``action_mask`` allows.
         qa = q if len(self.primitives) == q.shape[0] else q[list(self.primitives)]
         eta = self.eta
         argmax = int(np.argmax(qa))
@@ -244,11 +248,26 @@ class MEDQNAgent:
             "max_q": float(qa.flat[argmax]),
             "push_max_q": float(q[PUSH].max()),
             "grasp_max_q": float(q[GRASP].max()),
-            "action_q": float(q[p, k, r, c]),
+            "action_q": float(self.last_q_maps[p, k, r, c]),  # the network's value, even off the mask
             "explored": float(explored),
             "is_argmax": float(index == argmax),
         }
         return Action(p, k, r, c), info
+
+    def valid_actions(self, depth: np.ndarray) -> np.ndarray | None:
+        """``[2, H, W]`` (or ``[B, 2, H, W]``) bool: the pixels that are actions under ``action_mask`` for
+        heightmap(s) ``depth`` in metres; ``None`` when every pixel is (``"none"``)."""
+        cfg = self.config
+        if cfg.action_mask == "none":
+            return None
+        radius = round(cfg.push_mask_radius / resolution_for_shape(self.heightmap_shape))
+        return valid_actions(depth, cfg.occupied_height, radius)
+
+    def masked(self, q: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        """Q-maps ``q [2, R, H, W]`` of heightmap ``depth`` with the pixels outside the action set at
+        :data:`~pushgrasp.agents.medqn.masks.MASKED_Q` (``q`` itself with ``action_mask="none"``)."""
+        valid = self.valid_actions(depth)
+        return q if valid is None else mask_q(q, valid)
 
     def _occupied_index(self, depth: np.ndarray, shape: tuple[int, ...], rng: np.random.Generator) -> int:
         """Flat index into ``shape`` (``[P, R, H, W]``) of a random primitive, rotation and occupied cell."""
@@ -344,6 +363,13 @@ class MEDQNAgent:
                     double = cfg.double
                     if double:
                         q_on = self._online_eval(color, depth)
+                valid = self.valid_actions(depth)
+                if valid is not None:  # π(s′) and the max cover the action set only
+                    keep = torch.as_tensor(valid, device=self.device)[:, :, None]  # [b, 2, 1, H, W]
+                    if q_on is not None:  # double: π comes from the online maps, the values from the target's
+                        q_on = torch.where(keep, q_on, MASKED_Q)
+                    else:
+                        q_tg = torch.where(keep, q_tg, MASKED_Q)
                 if prims is not None:  # the max / soft max over s′ covers allowed primitives only
                     q_tg = q_tg[:, prims]
                     q_on = q_on[:, prims] if q_on is not None else None

@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 from pushgrasp.agents.exploration import ExponentialSchedule, LinearSchedule, make_schedule
+from pushgrasp.agents.medqn.masks import ACTION_MASKS
 from pushgrasp.agents.medqn.targets import LOSSES
 from pushgrasp.agents.policy import GRASP, PUSH
 from pushgrasp.checks import finite, int_at_least, is_int, positive
@@ -121,7 +122,15 @@ class MEDQNConfig:
     a ``"boltzmann"`` sample, or ``"primitive"`` (VPG): a uniformly random allowed primitive, then that
     primitive's best rotation and pixel (its map's argmax) — exploration of primitives, never of space."""
     occupied_height: float = 0.01
-    """Height above the table (m) from which a heightmap cell counts as occupied (``"occupied"`` ε)."""
+    """Height above the table (m) from which a heightmap cell counts as occupied (``"occupied"`` ε and
+    ``action_mask``)."""
+    action_mask: str = "none"
+    """Which pixels are actions (:mod:`pushgrasp.agents.medqn.masks`): ``"none"`` (VPG) every pixel;
+    ``"occupied"`` grasps centred on occupied cells and pushes starting within ``push_mask_radius`` of one —
+    in the greedy choice, the Boltzmann policy and ``V(s′)`` alike."""
+    push_mask_radius: float = 0.05
+    """With ``action_mask="occupied"``: how far (m) from the nearest occupied cell a push may start (half a
+    VPG push's 10 cm stroke)."""
     grasp_opposite_rotation: bool = True
     """Also train a grasp at rotation ``(k + R/2) mod R`` with the same target (needs even R)."""
     batchnorm: str = "batch"
@@ -189,6 +198,9 @@ class MEDQNConfig:
         if self.epsilon_decay_fraction is not None:
             finite("epsilon_decay_fraction", self.epsilon_decay_fraction, 0.0, 1.0)
         finite("occupied_height", self.occupied_height, 0.0)
+        if self.action_mask not in ACTION_MASKS:
+            raise ValueError(f"action_mask must be one of {ACTION_MASKS}, got {self.action_mask!r}")
+        finite("push_mask_radius", self.push_mask_radius, 0.0)
         int_at_least("batch_size", self.batch_size, 1)
         if self.epsilon_schedule not in _EPSILON_SCHEDULES:
             raise ValueError(

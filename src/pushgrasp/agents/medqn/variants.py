@@ -47,8 +47,8 @@ class MEDQNVariant:
     """A method: what it fixes on the network and the agent, and what it asks of the training loop.
 
     Every field except ``description`` is *fixed by the variant* (:func:`variant_fixed_fields`; the
-    ``None`` of ``lr``, ``epsilon_start``, ``epsilon_end`` and ``epsilon_action`` leaves that field to the
-    preset): :func:`medqn_config` sets it (overrides given to ``medqn_config`` still win), and a config
+    ``None`` of ``lr``, ``epsilon_start``, ``epsilon_end``, ``epsilon_action`` and ``action_mask`` leaves that
+    field to the preset): :func:`medqn_config` sets it (overrides given to ``medqn_config`` still win), and a config
     switching variants drops the old variant's values for these names
     (``training.presets.with_agent_variant`` pops every agent field the variant fixes from the kept agent
     fields). Each field belongs to one group, declared with it: ``network`` fields go to the network
@@ -85,6 +85,8 @@ class MEDQNVariant:
     """``None``: not fixed by the variant — the preset's value (``MEDQNConfig``'s default otherwise)."""
     epsilon_decay_factor: float | None = field(default=None, metadata=_AGENT)
     epsilon_action: str | None = field(default=None, metadata=_AGENT_OR_PRESET)
+    """``None``: not fixed by the variant — the preset's value (``MEDQNConfig``'s default otherwise)."""
+    action_mask: str | None = field(default=None, metadata=_AGENT_OR_PRESET)
     """``None``: not fixed by the variant — the preset's value (``MEDQNConfig``'s default otherwise)."""
     primitives: tuple[int, ...] = field(default=(PUSH, GRASP), metadata=_AGENT)
     importance_weights: bool = field(default=True, metadata=_AGENT)
@@ -151,6 +153,7 @@ _VPG = {
     "epsilon_end": 0.1,
     "epsilon_decay_factor": 0.9998,
     "epsilon_action": "primitive",
+    "action_mask": "none",  # VPG's argmax covers every pixel
     "importance_weights": False,
     "bootstrap_on_change": True,
     "reward": "vpg",

@@ -12,9 +12,9 @@ from torch import nn
 
 from pushgrasp.agents.greedy import GreedyAgentPolicy
 from pushgrasp.agents.medqn import MEDQNAgent, MEDQNConfig
-from pushgrasp.agents.medqn.masks import MASKED_Q, mask_q, valid_actions
 from pushgrasp.agents.policy import GRASP, PUSH
 from pushgrasp.models import QNetworkConfig
+from pushgrasp.perception.action_masks import MASKED_Q, mask_q, valid_actions
 from pushgrasp.replay.prioritized import ReplaySample
 from pushgrasp.training.loading import load_policy
 from pushgrasp.training.presets import make_config, with_agent_variant

@@ -7,10 +7,10 @@ import argparse
 import sys
 from pathlib import Path
 
-from pushgrasp.agents.medqn.masks import ACTION_MASKS
 from pushgrasp.checks import positive_int_arg, seed_arg
 from pushgrasp.evaluation.protocols import PROTOCOLS
 from pushgrasp.io import check_writable
+from pushgrasp.perception.action_masks import ACTION_MASKS
 from pushgrasp.sim.workcell import HEIGHTMAP_SOURCES
 
 PROTOCOL_CHOICES = tuple(PROTOCOLS)

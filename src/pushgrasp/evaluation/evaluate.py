@@ -30,7 +30,6 @@ from PIL import Image
 from tqdm import tqdm
 
 from pushgrasp.agents import POLICIES, make_policy
-from pushgrasp.agents.medqn.masks import ACTION_MASKS
 from pushgrasp.agents.policy import Action, Policy
 from pushgrasp.agents.rollout import EpisodeStats, completion, grasp_success, run_episode
 from pushgrasp.evaluation.pictures import draw_action
@@ -38,6 +37,7 @@ from pushgrasp.evaluation.protocols import EvalSettings, Plan, TrialSpec, make_p
 from pushgrasp.evaluation.qmaps import episode_gif, save_qmap_picture
 from pushgrasp.evaluation.report import build_result
 from pushgrasp.geometry.workspace import Workspace, resolution_for_shape
+from pushgrasp.perception.action_masks import ACTION_MASKS
 from pushgrasp.sim.env import PushGraspEnv
 from pushgrasp.sim.robots import ROBOTS
 from pushgrasp.sim.workcell import HEIGHTMAP_SOURCES

@@ -1,1 +1,2 @@
-"""Perception: the camera as data and RGB-D → orthographic heightmap maths, in pure numpy."""
+"""Perception: the camera as data, RGB-D → orthographic heightmap maths and the action masks heightmaps give, in
+pure numpy."""

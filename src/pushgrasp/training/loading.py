@@ -26,7 +26,6 @@ import torch
 
 from pushgrasp.agents.greedy import GreedyAgentPolicy
 from pushgrasp.agents.medqn import MEDQNAgent, MEDQNConfig
-from pushgrasp.agents.medqn.masks import ACTION_MASKS
 from pushgrasp.agents.pretrained import (
     PRETRAINED,
     PRETRAINED_FORMAT,
@@ -36,6 +35,7 @@ from pushgrasp.agents.pretrained import (
     pretrained_path,
 )
 from pushgrasp.io import atomic_write
+from pushgrasp.perception.action_masks import ACTION_MASKS
 from pushgrasp.training.checkpoint import MANIFEST_NAME, CheckpointError, latest_checkpoint, verify_checkpoint
 from pushgrasp.training.config import EnvConfig, TrainConfig, config_from_dict
 

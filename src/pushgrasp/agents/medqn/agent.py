@@ -15,7 +15,6 @@ from torch import Tensor, nn
 
 from pushgrasp.agents.medqn.batch import color_uint8, depth_metres
 from pushgrasp.agents.medqn.config import MEDQNConfig
-from pushgrasp.agents.medqn.masks import MASKED_Q, mask_q, valid_actions
 from pushgrasp.agents.medqn.targets import (
     boltzmann_entropy,
     clamp_values,
@@ -27,6 +26,7 @@ from pushgrasp.agents.policy import GRASP, PUSH, Action
 from pushgrasp.checks import finite, positive
 from pushgrasp.geometry.workspace import resolution_for_shape
 from pushgrasp.models.qnetwork import QNetwork, select_q
+from pushgrasp.perception.action_masks import MASKED_Q, mask_q, valid_actions
 from pushgrasp.replay.prioritized import ReplaySample
 
 __all__ = ["MEDQNAgent", "TemperatureTuner"]
@@ -265,7 +265,7 @@ class MEDQNAgent:
 
     def masked(self, q: np.ndarray, depth: np.ndarray) -> np.ndarray:
         """Q-maps ``q [2, R, H, W]`` of heightmap ``depth`` with the pixels outside the action set at
-        :data:`~pushgrasp.agents.medqn.masks.MASKED_Q` (``q`` itself with ``action_mask="none"``)."""
+        :data:`~pushgrasp.perception.action_masks.MASKED_Q` (``q`` itself with ``action_mask="none"``)."""
         valid = self.valid_actions(depth)
         return q if valid is None else mask_q(q, valid)
 

@@ -7,11 +7,11 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 from pushgrasp.agents.exploration import ExponentialSchedule, LinearSchedule, make_schedule
-from pushgrasp.agents.medqn.masks import ACTION_MASKS
 from pushgrasp.agents.medqn.targets import LOSSES
 from pushgrasp.agents.policy import GRASP, PUSH
 from pushgrasp.checks import finite, int_at_least, is_int, positive
 from pushgrasp.models.qnetwork import QNetworkConfig
+from pushgrasp.perception.action_masks import ACTION_MASKS
 
 __all__ = ["MEDQNConfig", "check_primitives"]
 
@@ -125,7 +125,7 @@ class MEDQNConfig:
     """Height above the table (m) from which a heightmap cell counts as occupied (``"occupied"`` ε and
     ``action_mask``)."""
     action_mask: str = "none"
-    """Which pixels are actions (:mod:`pushgrasp.agents.medqn.masks`): ``"none"`` (VPG) every pixel;
+    """Which pixels are actions (:mod:`pushgrasp.perception.action_masks`): ``"none"`` (VPG) every pixel;
     ``"occupied"`` grasps centred on occupied cells and pushes starting within ``push_mask_radius`` of one —
     in the greedy choice, the Boltzmann policy and ``V(s′)`` alike."""
     push_mask_radius: float = 0.05

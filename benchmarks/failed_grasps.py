@@ -24,13 +24,9 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import machine, write_json
 from pushgrasp.agents.policy import GRASP
-from pushgrasp.agents.rollout import run_episode
-from pushgrasp.evaluation.evaluate import make_env
+from pushgrasp.evaluation.evaluate import make_policy_env, run_trial
 from pushgrasp.evaluation.protocols import EvalSettings, make_plan
-from pushgrasp.geometry.workspace import resolution_for_shape
 from pushgrasp.training.loading import load_policy
-
-OCCUPIED = 0.01
 
 
 def main() -> int:
@@ -47,8 +43,6 @@ def main() -> int:
     args = parser.parse_args()
     torch.set_num_threads(1)
     policy = load_policy(args.checkpoint, repeat_radius=args.repeat_radius, action_mask=args.action_mask)
-    defaults = policy.env_defaults
-    resolution = defaults.get("resolution") or resolution_for_shape(policy.heightmap_shape)
     plan = make_plan(
         EvalSettings(
             protocol="clutter",
@@ -58,13 +52,8 @@ def main() -> int:
             object_set=args.object_set,
         )
     )
-    env = make_env(
-        plan,
-        defaults.get("robot") or "floating",
-        resolution,
-        policy.num_rotations,
-        defaults.get("heightmap") or "ortho",
-    )
+    env = make_policy_env(plan, policy)
+    occupied = policy.agent.config.occupied_height  # the agent's own threshold (1 cm by default)
     workspace = env.workspace
     only = {int(i) for i in args.only.split(",")} if args.only else None
     failures: list[dict] = []
@@ -75,7 +64,7 @@ def main() -> int:
         seen: dict[str, object] = {"previous": None}
 
         def decided(step: int, obs: dict[str, np.ndarray], action, seen=seen) -> None:
-            seen["occupied"] = bool(obs["depth"][action.row, action.col] > OCCUPIED)
+            seen["occupied"] = bool(obs["depth"][action.row, action.col] > occupied)
 
         def stepped(action, obs, reward, info, trial=trial, seen=seen) -> None:
             key = (action.primitive, action.rotation, action.row, action.col)
@@ -104,16 +93,7 @@ def main() -> int:
                 )
             seen["previous"] = key
 
-        stats, _ = run_episode(
-            env,
-            policy,
-            seed=trial.seed,
-            options=trial.reset_options,
-            policy_seed=trial.policy_seed,
-            scene=trial.scene,
-            on_decision=decided,
-            on_step=stepped,
-        )
+        stats = run_trial(env, policy, trial, on_step=stepped, on_decision=decided)
         mine = [f for f in failures if f["trial"] == trial.index]
         per_trial.append(
             {

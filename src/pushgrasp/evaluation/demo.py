@@ -26,11 +26,10 @@ from tqdm import tqdm
 
 from pushgrasp.agents.policy import Action
 from pushgrasp.agents.rollout import EpisodeStats
-from pushgrasp.evaluation.evaluate import make_env, run_trial
+from pushgrasp.evaluation.evaluate import make_policy_env, run_trial
 from pushgrasp.evaluation.pictures import save_gif
 from pushgrasp.evaluation.protocols import EvalSettings, make_plan
 from pushgrasp.evaluation.report import build_result
-from pushgrasp.geometry.workspace import resolution_for_shape
 from pushgrasp.io import atomic_write_json
 from pushgrasp.training.loading import load_policy
 
@@ -94,14 +93,7 @@ def run_demo(config: DemoConfig) -> DemoResult:
             max_actions=config.max_actions,
         )
     )
-    resolution = defaults.get("resolution") or resolution_for_shape(policy.heightmap_shape)
-    env = make_env(
-        plan,
-        defaults.get("robot") or "floating",
-        resolution,
-        policy.num_rotations,
-        defaults.get("heightmap") or "ortho",
-    )
+    env = make_policy_env(plan, policy)
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
     qmap_dir = out / "qmaps"

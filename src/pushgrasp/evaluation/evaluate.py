@@ -37,7 +37,7 @@ from pushgrasp.evaluation.protocols import EvalSettings, Plan, TrialSpec, make_p
 from pushgrasp.evaluation.qmaps import episode_gif, save_qmap_picture
 from pushgrasp.evaluation.report import build_result
 from pushgrasp.geometry.workspace import Workspace, resolution_for_shape
-from pushgrasp.perception.action_masks import ACTION_MASKS
+from pushgrasp.perception.action_masks import check_action_mask
 from pushgrasp.sim.env import PushGraspEnv
 from pushgrasp.sim.robots import ROBOTS
 from pushgrasp.sim.workcell import HEIGHTMAP_SOURCES
@@ -112,6 +112,20 @@ def make_env(plan: Plan, robot: str, resolution: float, num_rotations: int, heig
     return env_from(settings, num_rotations, mesh_dir=spec.mesh_dir)
 
 
+def make_policy_env(plan: Plan, policy: Any) -> PushGraspEnv:
+    """:func:`make_env` with the settings a loaded policy brings (``env_defaults``: robot, resolution,
+    heightmap source; the resolution its heightmap shape implies when it says none)."""
+    defaults = policy.env_defaults
+    resolution = defaults.get("resolution") or resolution_for_shape(policy.heightmap_shape)
+    return make_env(
+        plan,
+        defaults.get("robot") or "floating",
+        resolution,
+        policy.num_rotations,
+        defaults.get("heightmap") or "ortho",
+    )
+
+
 def run_trial(
     env: Any,
     policy: Policy,
@@ -119,13 +133,14 @@ def run_trial(
     frames: list[Image.Image] | None = None,
     qmap_dir: Path | None = None,
     on_step: Callable[[Action, dict[str, np.ndarray], float, dict[str, Any]], None] | None = None,
+    on_decision: Callable[[int, dict[str, np.ndarray], Action], None] | None = None,
 ) -> EpisodeStats:
     """Run one trial of a plan (:func:`pushgrasp.agents.rollout.run_episode` from the trial's seeds and
     reset options).
 
     ``frames`` collects a picture per action (and the final heightmap); ``qmap_dir`` gets one Q-map PNG
     per decision when the policy has ``q_maps``; ``on_step(action, obs, reward, info)`` is called after
-    each step (progress bars).
+    each step (progress bars); ``on_decision(step, obs, action)`` after each decision, before it executes.
     """
     resolution = env.workspace.resolution
     q_maps_of = getattr(policy, "q_maps", None) if qmap_dir is not None else None
@@ -149,6 +164,13 @@ def run_trial(
             )
 
     pictures = frames is not None or q_maps_of is not None
+
+    def decided(step: int, obs: dict[str, np.ndarray], action: Action) -> None:
+        if pictures:
+            picture(step, obs, action)
+        if on_decision is not None:
+            on_decision(step, obs, action)
+
     stats, obs = run_episode(
         env,
         policy,
@@ -156,7 +178,7 @@ def run_trial(
         options=trial.reset_options,
         policy_seed=trial.policy_seed,
         scene=trial.scene,
-        on_decision=picture if pictures else None,
+        on_decision=decided if pictures or on_decision is not None else None,
         on_step=on_step,
     )
     if frames is not None:
@@ -225,8 +247,8 @@ def check_config(config: EvaluationConfig, policy_given: bool = False) -> None:
         raise ValueError(f"torch_threads must be an integer >= 1, got {config.torch_threads!r}")
     if isinstance(config.repeat_radius, bool) or not config.repeat_radius >= 0:
         raise ValueError(f"repeat_radius must be >= 0 metres, got {config.repeat_radius!r}")
-    if config.action_mask is not None and config.action_mask not in ACTION_MASKS:
-        raise ValueError(f"action_mask must be one of {ACTION_MASKS}, got {config.action_mask!r}")
+    if config.action_mask is not None:
+        check_action_mask(config.action_mask)
     if config.resolution is not None and not config.resolution > 0:
         raise ValueError(f"resolution must be > 0 metres, got {config.resolution}")
     if config.heightmap is not None and config.heightmap not in HEIGHTMAP_SOURCES:

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-__all__ = ["ACTION_MASKS", "MASKED_Q", "mask_q", "valid_actions"]
+__all__ = ["ACTION_MASKS", "MASKED_Q", "check_action_mask", "mask_q", "valid_actions"]
 
 ACTION_MASKS = ("none", "occupied")
 """The action sets :func:`valid_actions` knows (``MEDQNConfig.action_mask``)."""
@@ -22,6 +22,13 @@ ACTION_MASKS = ("none", "occupied")
 MASKED_Q = -1.0e6
 """Q given to pixels outside the action set: finite (the Boltzmann maths stays free of ``inf − inf``) and far
 below any return (``exp((MASKED_Q − max)/η)`` is exactly 0 in float64 for any η ≤ 10)."""
+
+
+def check_action_mask(value: object) -> str:
+    """``value`` if it names an action set (:data:`ACTION_MASKS`), else ``ValueError`` naming it."""
+    if value not in ACTION_MASKS:
+        raise ValueError(f"action_mask must be one of {ACTION_MASKS}, got {value!r}")
+    return value  # type: ignore[return-value]
 
 
 def valid_actions(depth: np.ndarray, occupied_height: float, push_radius_cells: int) -> np.ndarray:

@@ -35,7 +35,7 @@ from pushgrasp.agents.pretrained import (
     pretrained_path,
 )
 from pushgrasp.io import atomic_write
-from pushgrasp.perception.action_masks import ACTION_MASKS
+from pushgrasp.perception.action_masks import check_action_mask
 from pushgrasp.training.checkpoint import MANIFEST_NAME, CheckpointError, latest_checkpoint, verify_checkpoint
 from pushgrasp.training.config import EnvConfig, TrainConfig, config_from_dict
 
@@ -162,8 +162,8 @@ def load_policy(
     (``MEDQNConfig.action_mask``; ``None``: the one it was trained with). A checkpoint's or pretrained
     file's training config names the policy (the agent variant) and supplies the training robot,
     resolution, heightmap source and object set as ``env_defaults``."""
-    if action_mask is not None and action_mask not in ACTION_MASKS:
-        raise ValueError(f"action_mask must be one of {ACTION_MASKS}, got {action_mask!r}")
+    if action_mask is not None:
+        check_action_mask(action_mask)
     policy = _load_policy(checkpoint_path, device, repeat_radius)
     if action_mask is not None:
         agent = policy.agent

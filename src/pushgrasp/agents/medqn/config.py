@@ -11,7 +11,7 @@ from pushgrasp.agents.medqn.targets import LOSSES
 from pushgrasp.agents.policy import GRASP, PUSH
 from pushgrasp.checks import finite, int_at_least, is_int, positive
 from pushgrasp.models.qnetwork import QNetworkConfig
-from pushgrasp.perception.action_masks import ACTION_MASKS
+from pushgrasp.perception.action_masks import check_action_mask
 
 __all__ = ["MEDQNConfig", "check_primitives"]
 
@@ -198,8 +198,7 @@ class MEDQNConfig:
         if self.epsilon_decay_fraction is not None:
             finite("epsilon_decay_fraction", self.epsilon_decay_fraction, 0.0, 1.0)
         finite("occupied_height", self.occupied_height, 0.0)
-        if self.action_mask not in ACTION_MASKS:
-            raise ValueError(f"action_mask must be one of {ACTION_MASKS}, got {self.action_mask!r}")
+        check_action_mask(self.action_mask)
         finite("push_mask_radius", self.push_mask_radius, 0.0)
         int_at_least("batch_size", self.batch_size, 1)
         if self.epsilon_schedule not in _EPSILON_SCHEDULES:

@@ -4,12 +4,13 @@ and the replay figures (from bench_replay.py).
     python benchmarks/bench_learning.py [--quick] [--presets fast,cpu,paper] [--keep-others] [--out FILE]
 
 1. For each preset's network as configured (paper: DenseNet-121 on a 640 canvas for 224² zoomed ×2; cpu:
-   DenseNet-121 at 112²; fast: the small trunk at 112²) in fp32, bf16 and bf16 + channels_last: one decision
+   DenseNet-121 at 112²; fast: the small trunk at 112²) in fp32 and bf16, each without and with
+   channels_last: one decision
    (``MEDQNAgent.act``: Q-maps for all rotations + sampling) and one training step (``train_step`` on a
    batch of ``agent.batch_size``: next-state maps of the online and target networks, forward and backward
    of the executed rotations, Adam). The paper network is slow on a CPU: 1–2 repeats.
 2. Seconds per full iteration (10-object scene, simulator + decision + learning, logging included) for the
-   ``fast`` and ``cpu`` presets, measured by running :func:`pushgrasp.training.train` past ``learning_starts``;
+   ``fast`` and ``cpu`` presets as configured (precision ``auto``: bf16 only where the CPU computes it natively), measured by running :func:`pushgrasp.training.train` past ``learning_starts``;
    the targets are ≤ 0.5 s (fast) and ≤ 1.5 s (cpu).
 3. The replay's SumTree batch-of-32 sample + update at capacity 580,000, write/read rates and RSS vs
    capacity (``bench_replay.bench_sum_tree``, ``bench_storage``, ``bench_rss``).
@@ -36,6 +37,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_replay
 from _common import machine, write_json
+from pushgrasp.models import resolve_precision
 from pushgrasp.replay import ReplaySample
 from pushgrasp.training.envs import make_env
 from pushgrasp.training.learners import build_agent
@@ -43,7 +45,7 @@ from pushgrasp.training.logging import read_csv_rows
 from pushgrasp.training.loop import train
 from pushgrasp.training.presets import apply_overrides, preset
 
-PRECISIONS = (("fp32", False), ("bf16", False), ("bf16", True))
+PRECISIONS = (("fp32", False), ("fp32", True), ("bf16", False), ("bf16", True))
 MAX_LOAD = 1.5
 
 
@@ -175,6 +177,9 @@ def run(presets: list[str], quick: bool = False) -> dict:
         "torch": torch.__version__,
         "torch_threads": torch.get_num_threads(),
         "ld_preload": os.environ.get("LD_PRELOAD", ""),
+        "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        # What the CPU presets' precision "auto" runs here (the full-iteration rows use it).
+        "auto_precision": resolve_precision("auto", "cpu"),
         "load_average_at_start": os.getloadavg()[0],
         "networks": [],
         "iterations": [],
@@ -191,6 +196,7 @@ def run(presets: list[str], quick: bool = False) -> dict:
                 f"decision {row['decision']['median_s']:.3f} s, train step {row['train_step']['median_s']:.3f} s",
                 flush=True,
             )
+    print(f"CPU {results['cpu_capability']}: precision auto runs {results['auto_precision']}", flush=True)
     for name, iterations, starts in (("fast", 40, 10), ("cpu", 24, 8)):
         if name not in presets:
             continue

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from pushgrasp.models.qnetwork import QNetwork, QNetworkConfig, select_q
+from pushgrasp.models import qnetwork
+from pushgrasp.models.qnetwork import QNetwork, QNetworkConfig, native_bf16, resolve_precision, select_q
 from pushgrasp.models.trunks import DenseNetTrunk
 
 H = W = 32
@@ -161,6 +162,28 @@ def test_bf16_close_to_fp32(channels_last: bool) -> None:
     assert corr > 0.98
     assert np.abs(q16 - q32).max() < 0.1 * (q32.max() - q32.min())
     assert not np.array_equal(q16, q32)  # bf16 really ran
+
+
+@pytest.mark.parametrize("native", [False, True])
+def test_auto_precision_is_bf16_only_where_the_device_computes_it(monkeypatch, native: bool) -> None:
+    monkeypatch.setattr(qnetwork, "_native_bf16", lambda device_type: native)
+    assert resolve_precision("auto", "cpu") == ("bf16" if native else "fp32")
+    assert resolve_precision("fp32", "cpu") == "fp32" and resolve_precision("bf16", "cpu") == "bf16"
+    torch.manual_seed(4)
+    ref = QNetwork(rotations=2, precision="bf16" if native else "fp32").eval()
+    auto = QNetwork(rotations=2, precision="auto").eval()
+    auto.load_state_dict(ref.state_dict())
+    color, depth = _state(np.random.default_rng(9))
+    np.testing.assert_array_equal(auto.q_maps(color, depth), ref.q_maps(color, depth))
+
+
+def test_native_bf16_probe() -> None:
+    assert native_bf16("meta") is False
+    assert isinstance(native_bf16("cpu"), bool)
+    with pytest.raises(ValueError, match="'fp16'"):
+        resolve_precision("fp16", "cpu")
+    with pytest.raises(ValueError, match="'fp16'"):
+        QNetworkConfig(precision="fp16")
 
 
 def test_densenet121_small_forward() -> None:

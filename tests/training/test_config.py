@@ -35,7 +35,7 @@ def test_presets_hold_what_the_issue_asks_for():
     assert cpu.network.trunk == "densenet121" and cpu.heightmap_shape == (112, 112)
     assert fast.network.trunk == "fast" and fast.heightmap_shape == (112, 112)
     for cfg in (cpu, fast):
-        assert cfg.network.precision == "bf16" and cfg.network.channels_last
+        assert cfg.network.precision == "auto" and cfg.network.channels_last
         assert cfg.replay.capacity == 20_000 and 50 <= cfg.training.learning_starts <= 200
     for cfg in (paper, cpu, fast):
         assert cfg.env.num_objects == 10 and cfg.env.scene == "random" and cfg.env.object_set == "blocks"
@@ -128,7 +128,7 @@ def test_agent_variant_fixes_only_what_the_ablation_fixes():
     assert not dqn.network.attention and not dqn.network.dueling
     # kept: what the variant does not fix (the preset's, including the ME-DQN family's lr); reset: what it fixes
     assert dqn.agent.epsilon_decay_steps == 123 and dqn.network.trunk == "densenet121"
-    assert dqn.network.precision == "bf16" and dqn.replay.capacity == 20_000
+    assert dqn.network.precision == "auto" and dqn.replay.capacity == 20_000
     assert dqn.agent.lr == 3e-4
     vpg = with_agent_variant(base, "vpg")
     assert vpg.agent.lr == 1e-4 and vpg.agent.epsilon_action == "primitive"  # VPG fixes its own

@@ -1,7 +1,15 @@
 """The fully convolutional Q-network: trunks, CBAM attention, rotations, dueling heads."""
 
 from pushgrasp.models.attention import CBAM, ChannelAttention, SpatialAttention
-from pushgrasp.models.qnetwork import QNetwork, QNetworkConfig, QOutput, select_q
+from pushgrasp.models.qnetwork import (
+    PRECISIONS,
+    QNetwork,
+    QNetworkConfig,
+    QOutput,
+    native_bf16,
+    resolve_precision,
+    select_q,
+)
 from pushgrasp.models.rotation import (
     CanvasGeometry,
     action_direction,
@@ -14,6 +22,7 @@ from pushgrasp.models.trunks import TRUNKS, Trunk, WeightLoadReport, load_imagen
 
 __all__ = [
     "CBAM",
+    "PRECISIONS",
     "TRUNKS",
     "CanvasGeometry",
     "ChannelAttention",
@@ -27,6 +36,8 @@ __all__ = [
     "load_imagenet_weights",
     "make_trunk",
     "minimal_canvas",
+    "native_bf16",
+    "resolve_precision",
     "rotate_in",
     "rotate_out",
     "rotation_angle",

@@ -28,6 +28,7 @@ forwards all ``R`` (averaging over all 16 would make every step a 16-rotation fo
 
 from __future__ import annotations
 
+import functools
 from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
@@ -53,7 +54,9 @@ DEPTH_MEAN = 0.01
 """VPG's depth normalisation, metres: depth replicated to three channels, ``(d − 0.01) / 0.03``."""
 DEPTH_STD = 0.03
 
-PRECISIONS = ("fp32", "bf16")
+PRECISIONS = ("fp32", "bf16", "auto")
+"""``auto``: bfloat16 where the device computes it natively (:func:`native_bf16`), fp32 elsewhere — on a CPU
+without AVX-512 BF16 or AMX, bf16 autocast is emulated and measured 7× slower than fp32 (BENCHMARKS.md)."""
 INPUTS = ("rgbd", "depth")
 INTERPOLATIONS = ("bilinear", "nearest")
 
@@ -78,7 +81,8 @@ class QNetworkConfig:
     dropout: float = 0.2
     value_hidden: int = 128
     precision: str = "fp32"
-    """``"fp32"`` or ``"bf16"`` (autocast; outputs stay fp32)."""
+    """``"fp32"``, ``"bf16"`` (autocast; outputs stay fp32) or ``"auto"`` (bf16 where the device computes it
+    natively, else fp32: :func:`resolve_precision`)."""
     channels_last: bool = False
     interpolation: str = "bilinear"
     """``grid_sample`` mode for rotating the inputs (VPG used ``"nearest"``)."""
@@ -114,6 +118,33 @@ class QNetworkConfig:
             raise ValueError(f"dropout must lie in [0, 1), got {self.dropout}")
         if self.head_hidden < 1 or self.value_hidden < 1:
             raise ValueError(f"hidden sizes must be >= 1, got {self.head_hidden}, {self.value_hidden}")
+
+
+@functools.cache
+def _native_bf16(device_type: str) -> bool:
+    if device_type == "cuda":
+        return bool(torch.cuda.is_available() and torch.cuda.is_bf16_supported())
+    if device_type == "cpu":
+        # Private but stable probes of the CPU's instruction set (torch.cpu); absent ones count as "no".
+        probes = ("_is_avx512_bf16_supported", "_is_amx_tile_supported")
+        return any(bool(getattr(torch.cpu, name, lambda: False)()) for name in probes)
+    return False
+
+
+def native_bf16(device: str | torch.device) -> bool:
+    """Whether ``device`` computes bfloat16 in hardware: a CUDA GPU that supports it, or a CPU with
+    AVX-512 BF16 or AMX."""
+    return _native_bf16(torch.device(device).type)
+
+
+def resolve_precision(precision: str, device: str | torch.device) -> str:
+    """``precision`` as run on ``device``: ``"auto"`` becomes ``"bf16"`` where :func:`native_bf16`, else
+    ``"fp32"``; ``"fp32"`` and ``"bf16"`` are kept."""
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+    if precision == "auto":
+        return "bf16" if native_bf16(device) else "fp32"
+    return precision
 
 
 @dataclass(frozen=True)
@@ -338,7 +369,8 @@ class QNetwork(nn.Module):
                 return depth_trunk(depth_in)
             return torch.cat([color_trunk(color_in), depth_trunk(depth_in)], dim=1)
 
-        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=cfg.precision == "bf16"):
+        bf16 = resolve_precision(cfg.precision, self.device) == "bf16"
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=bf16):
             feat = features(self.color_trunk, self.depth_trunk)
             grasp_feat = feat
             if self.grasp_depth_trunk is not None:

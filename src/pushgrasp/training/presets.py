@@ -67,7 +67,7 @@ def _paper() -> TrainConfig:
 
 
 def _cpu() -> TrainConfig:
-    network = QNetworkConfig(trunk="densenet121", precision="bf16", channels_last=True)
+    network = QNetworkConfig(trunk="densenet121", precision="auto", channels_last=True)
     return TrainConfig(
         preset="cpu",
         env=EnvConfig(resolution=0.004),
@@ -83,9 +83,11 @@ def _fast() -> TrainConfig:
     # the default stride-16 fast trunk at lr 1e-4 with uniform ε-actions plateaued near 30 % grasp success;
     # a stride-8 trunk (3.2 cm feature cells at 4 mm, as VPG's 3.2 cm at 1 mm × stride 32), lr 1e-3 and
     # ε that only picks the primitive (VPG's) reached ~75 % in the same budget.
+    # precision "auto": bf16 where the CPU computes it natively (AVX-512 BF16 / AMX: 2.3× faster than fp32
+    # here), fp32 elsewhere (on an AVX2-only CPU bf16 is emulated: 7-10× slower; BENCHMARKS.md "Learning").
     network = QNetworkConfig(
         trunk="fast",
-        precision="bf16",
+        precision="auto",
         channels_last=True,
         trunk_kwargs={"widths": (32, 64, 128), "blocks": (1, 2)},
     )
@@ -111,8 +113,8 @@ def _fast() -> TrainConfig:
 PRESETS: dict[str, typing.Callable[[], TrainConfig]] = {"paper": _paper, "cpu": _cpu, "fast": _fast}
 """Named starting points. ``paper``: DenseNet-121 at 224² (2 mm) zoomed ×2 onto a 640 canvas as VPG,
 fp32, 16 rotations, capacity 580,000, learning starts 5,000 — for a GPU. ``cpu``: DenseNet-121 at 112²
-(4 mm), bf16 + channels_last. ``fast``: the small residual trunk (widths 32/64/128, blocks 1/2: stride 8)
-at 112², bf16 + channels_last, trained on 30 % generated arrangements, lr 1e-3 → 1e-4 over the run. All use GroupNorm
+(4 mm), channels_last, bf16 where the CPU computes it natively (``precision="auto"``). ``fast``: the small
+residual trunk (widths 32/64/128, blocks 1/2: stride 8) at 112², the same numerics, trained on 30 % generated arrangements, lr 1e-3 → 1e-4 over the run. All use GroupNorm
 (``network.norm``). The CPU presets keep 20,000 transitions and start learning after 200 / 100; their ε
 (``_CPU_EXPLORATION``) falls from 0.5 to 0.1 over the first 25 % of the run, on occupied cells. The paper
 preset's ε falls from 0.99 to 0.01 over the first 80 % (the paper: "gradually"). Exported copies:

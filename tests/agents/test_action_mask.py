@@ -206,9 +206,12 @@ def test_config_checks_the_action_set() -> None:
 
 
 def test_vpg_variants_keep_every_pixel_and_medqn_variants_keep_the_presets() -> None:
-    assert make_config("fast", "medqn").agent.action_mask == "none"  # opt-in (BENCHMARKS.md, issue 9)
-    masked = make_config("fast", "medqn", overrides=["agent.action_mask=occupied"])
+    masked = make_config(
+        "fast", "medqn"
+    )  # the fast preset's (BENCHMARKS.md, issue 9); the others': every pixel
     assert masked.agent.action_mask == "occupied"
+    assert make_config("cpu", "medqn").agent.action_mask == "none"
+    assert make_config("fast", "medqn", overrides=["agent.action_mask=none"]).agent.action_mask == "none"
     assert with_agent_variant(masked, "medqn-noattention").agent.action_mask == "occupied"
     assert with_agent_variant(masked, "vpg").agent.action_mask == "none"
     assert with_agent_variant(masked, "grasp-only").agent.action_mask == "none"

@@ -100,9 +100,11 @@ def _fast() -> TrainConfig:
         # lr 1e-3 falling to the paper's 1e-4 over the run: at a constant 1e-3 one seed of four ended at 72 %
         # (argmax) and a 4,000-iteration run's validation fell from 80 % to 62 %; with the decay the five
         # seeds ended at 84.7-94.4 % (argmax) and that run's validation rose (BENCHMARKS.md, Issue 9 "lr decay").
-        # agent.action_mask=occupied with env.object_set=mixed-train measured no clear gain over five seeds
-        # and less honest values (BENCHMARKS.md, Issue 9 "The action set"), so neither is the default.
-        agent=MEDQNConfig(network=network, lr=1e-3, lr_end=1e-4, **_CPU_EXPLORATION),
+        # action_mask "occupied" (grasps on objects, pushes near them): on seeds 2-5 every final checkpoint
+        # reached 91.4-95.4 % argmax grasp success and >= 96.7 % completion, where the decay alone gave
+        # 84.7-94.4 % and 90 % (BENCHMARKS.md, Issue 9 "The action set"); with env.object_set=mixed-train too it
+        # gained nothing, so the objects stay VPG's blocks.
+        agent=MEDQNConfig(network=network, lr=1e-3, lr_end=1e-4, action_mask="occupied", **_CPU_EXPLORATION),
         replay=ReplayConfig(capacity=20_000, beta_steps=1000),
         training=TrainingConfig(
             iterations=1000, learning_starts=100, checkpoint_every=100, eval_every=250, eval_episodes=2
@@ -114,7 +116,8 @@ PRESETS: dict[str, typing.Callable[[], TrainConfig]] = {"paper": _paper, "cpu": 
 """Named starting points. ``paper``: DenseNet-121 at 224² (2 mm) zoomed ×2 onto a 640 canvas as VPG,
 fp32, 16 rotations, capacity 580,000, learning starts 5,000 — for a GPU. ``cpu``: DenseNet-121 at 112²
 (4 mm), channels_last, bf16 where the CPU computes it natively (``precision="auto"``). ``fast``: the small
-residual trunk (widths 32/64/128, blocks 1/2: stride 8) at 112², the same numerics, trained on 30 % generated arrangements, lr 1e-3 → 1e-4 over the run. All use GroupNorm
+residual trunk (widths 32/64/128, blocks 1/2: stride 8) at 112², the same numerics, trained on 30 % generated arrangements, lr 1e-3 → 1e-4 over the run, actions on and near objects
+(``agent.action_mask="occupied"``). All use GroupNorm
 (``network.norm``). The CPU presets keep 20,000 transitions and start learning after 200 / 100; their ε
 (``_CPU_EXPLORATION``) falls from 0.5 to 0.1 over the first 25 % of the run, on occupied cells. The paper
 preset's ε falls from 0.99 to 0.01 over the first 80 % (the paper: "gradually"). Exported copies:

@@ -140,6 +140,8 @@ def test_no_retry_policy_keeps_the_action_set(monkeypatch) -> None:
         policy = GreedyAgentPolicy(agent, repeat_radius=radius)
         first = policy.act(obs, rng)
         assert (first.primitive, first.rotation, first.row, first.col) == (GRASP, 2, 5, 6)
+        # The maps it shows (Q-map pictures) are the network's, not the masked ones' −10⁶.
+        np.testing.assert_array_equal(policy.q_maps(obs), _planted_q())
     second = policy.act(obs, rng)  # the block's best grasp was tried on an unchanged scene: another one
     assert agent.valid_actions(obs["depth"])[second.primitive, second.row, second.col]
 

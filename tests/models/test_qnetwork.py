@@ -178,6 +178,8 @@ def test_auto_precision_is_bf16_only_where_the_device_computes_it(monkeypatch, n
 
 
 def test_native_bf16_probe() -> None:
+    # The private probes auto relies on: renamed ones would silently turn AMX machines to fp32.
+    assert hasattr(torch.cpu, "_is_avx512_bf16_supported") and hasattr(torch.cpu, "_is_amx_tile_supported")
     assert native_bf16("meta") is False
     assert isinstance(native_bf16("cpu"), bool)
     with pytest.raises(ValueError, match="'fp16'"):

@@ -70,6 +70,7 @@ class GreedyAgentPolicy:
         q = self.agent.online.q_maps(obs["color"], depth)
         if not np.isfinite(q).all():
             raise FloatingPointError("the network's Q-maps are not finite; cannot choose an action")
+        raw = q  # what q_maps (and the Q-map pictures) show: MASKED_Q would flatten their colour scale
         masked = getattr(self.agent, "masked", None)  # the agent's action set (MEDQNConfig.action_mask)
         if masked is not None:
             q = masked(q, depth)
@@ -86,7 +87,7 @@ class GreedyAgentPolicy:
             choice[allowed] = q[allowed]
         action = Action(*(int(v) for v in np.unravel_index(int(np.argmax(choice)), choice.shape)))
         self._tried.append(action)
-        self._last_obs, self._last_q, self._last_depth = obs, q, depth
+        self._last_obs, self._last_q, self._last_depth = obs, raw, depth
         return action
 
     def q_maps(self, obs: dict[str, np.ndarray]) -> np.ndarray:

@@ -123,7 +123,7 @@ class QNetworkConfig:
 @functools.cache
 def _native_bf16(device_type: str) -> bool:
     if device_type == "cuda":
-        return bool(torch.cuda.is_available() and torch.cuda.is_bf16_supported())
+        return bool(torch.cuda.is_available() and torch.cuda.is_bf16_supported(including_emulation=False))
     if device_type == "cpu":
         # Private but stable probes of the CPU's instruction set (torch.cpu); absent ones count as "no".
         probes = ("_is_avx512_bf16_supported", "_is_amx_tile_supported")

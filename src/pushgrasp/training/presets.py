@@ -83,8 +83,8 @@ def _fast() -> TrainConfig:
     # the default stride-16 fast trunk at lr 1e-4 with uniform ε-actions plateaued near 30 % grasp success;
     # a stride-8 trunk (3.2 cm feature cells at 4 mm, as VPG's 3.2 cm at 1 mm × stride 32), lr 1e-3 and
     # ε that only picks the primitive (VPG's) reached ~75 % in the same budget.
-    # precision "auto": bf16 where the CPU computes it natively (AVX-512 BF16 / AMX: 2.3× faster than fp32
-    # here), fp32 elsewhere (on an AVX2-only CPU bf16 is emulated: 7-10× slower; BENCHMARKS.md "Learning").
+    # precision "auto": bf16 where the CPU computes it natively (AVX-512 BF16 / AMX: 2.4-2.5× faster than fp32),
+    # fp32 elsewhere (on an AVX2-only CPU bf16 is emulated: 7.1-7.8× slower; BENCHMARKS.md "Learning").
     network = QNetworkConfig(
         trunk="fast",
         precision="auto",

@@ -25,11 +25,12 @@ pytestmark = pytest.mark.slow  # every test here shares the `runs` fixture: thre
 
 
 def _args(run_dir: Path, iterations: int, resume: bool = False) -> list[str]:
-    """``pushgrasp train`` arguments: a fresh run (fast preset, seed 3, RESUME_TRAINING) or a resume."""
+    """``pushgrasp train`` arguments: a fresh run (fast preset, seed 4 — its K-th iteration falls inside an
+    episode, which the test checks — RESUME_TRAINING) or a resume."""
     args = ["train", "--run-dir", run_dir, "--iterations", iterations, "--no-progress"]
     if resume:
         return [*args, "--resume"]
-    return [*args, "--preset", "fast", "--seed", "3", "--set", *RESUME_TRAINING]
+    return [*args, "--preset", "fast", "--seed", "4", "--set", *RESUME_TRAINING]
 
 
 def _env() -> dict[str, str]:

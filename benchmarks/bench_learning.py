@@ -5,13 +5,14 @@ and the replay figures (from bench_replay.py).
 
 1. For each preset's network as configured (paper: DenseNet-121 on a 640 canvas for 224² zoomed ×2; cpu:
    DenseNet-121 at 112²; fast: the small trunk at 112²) in fp32 and bf16, each without and with
-   channels_last: one decision
-   (``MEDQNAgent.act``: Q-maps for all rotations + sampling) and one training step (``train_step`` on a
-   batch of ``agent.batch_size``: next-state maps of the online and target networks, forward and backward
-   of the executed rotations, Adam). The paper network is slow on a CPU: 1–2 repeats.
+   channels_last: one decision (``MEDQNAgent.act``: Q-maps for all rotations + sampling) and one training
+   step (``train_step`` on a batch of ``agent.batch_size``: next-state maps of the online and target
+   networks, forward and backward of the executed rotations, Adam). The paper network is slow on a CPU:
+   1–2 repeats.
 2. Seconds per full iteration (10-object scene, simulator + decision + learning, logging included) for the
-   ``fast`` and ``cpu`` presets as configured (precision ``auto``: bf16 only where the CPU computes it natively), measured by running :func:`pushgrasp.training.train` past ``learning_starts``;
-   the targets are ≤ 0.5 s (fast) and ≤ 1.5 s (cpu).
+   ``fast`` and ``cpu`` presets as configured (precision ``auto``: bf16 only where the CPU computes it
+   natively), measured by running :func:`pushgrasp.training.train` past ``learning_starts``; the targets
+   are ≤ 0.5 s (fast) and ≤ 1.5 s (cpu).
 3. The replay's SumTree batch-of-32 sample + update at capacity 580,000, write/read rates and RSS vs
    capacity (``bench_replay.bench_sum_tree``, ``bench_storage``, ``bench_rss``).
 

@@ -208,9 +208,8 @@ def test_config_checks_the_action_set() -> None:
 
 
 def test_vpg_variants_keep_every_pixel_and_medqn_variants_keep_the_presets() -> None:
-    masked = make_config(
-        "fast", "medqn"
-    )  # the fast preset's (BENCHMARKS.md, issue 9); the others': every pixel
+    # The fast preset's action set (BENCHMARKS.md, issue 9); the other presets': every pixel.
+    masked = make_config("fast", "medqn")
     assert masked.agent.action_mask == "occupied"
     assert make_config("cpu", "medqn").agent.action_mask == "none"
     assert make_config("fast", "medqn", overrides=["agent.action_mask=none"]).agent.action_mask == "none"

@@ -116,9 +116,9 @@ PRESETS: dict[str, typing.Callable[[], TrainConfig]] = {"paper": _paper, "cpu": 
 """Named starting points. ``paper``: DenseNet-121 at 224² (2 mm) zoomed ×2 onto a 640 canvas as VPG,
 fp32, 16 rotations, capacity 580,000, learning starts 5,000 — for a GPU. ``cpu``: DenseNet-121 at 112²
 (4 mm), channels_last, bf16 where the CPU computes it natively (``precision="auto"``). ``fast``: the small
-residual trunk (widths 32/64/128, blocks 1/2: stride 8) at 112², the same numerics, trained on 30 % generated arrangements, lr 1e-3 → 1e-4 over the run, actions on and near objects
-(``agent.action_mask="occupied"``). All use GroupNorm
-(``network.norm``). The CPU presets keep 20,000 transitions and start learning after 200 / 100; their ε
+residual trunk (widths 32/64/128, blocks 1/2: stride 8) at 112², the same numerics, trained on 30 % generated
+arrangements, lr 1e-3 → 1e-4 over the run, actions on and near objects (``agent.action_mask="occupied"``).
+All use GroupNorm (``network.norm``). The CPU presets keep 20,000 transitions and start learning after 200 / 100; their ε
 (``_CPU_EXPLORATION``) falls from 0.5 to 0.1 over the first 25 % of the run, on occupied cells. The paper
 preset's ε falls from 0.99 to 0.01 over the first 80 % (the paper: "gradually"). Exported copies:
 ``configs/*.json`` (:func:`export_presets`)."""

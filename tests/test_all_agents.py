@@ -230,7 +230,7 @@ def test_rule_and_learned_runs_refuse_each_other(tmp_path, capsys):
         )
         == 2
     )
-    assert "only the iteration count may change" in capsys.readouterr().err
+    assert "only the iteration count and training.torch_threads may change" in capsys.readouterr().err
     with pytest.raises(SystemExit, match="rule agent 'heuristic'"):
         main(["evaluate", "--checkpoint", str(tmp_path / "h"), "--protocol", "clutter"])
     with pytest.raises(SystemExit, match="agent 'vpg' learns"):

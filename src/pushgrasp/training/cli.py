@@ -3,6 +3,7 @@
     pushgrasp train --preset fast --agent medqn --iterations 1000 --run-dir runs/fast --seed 1 \\
         --set agent.lr=3e-4 env.num_objects=5        # or the same overrides as positionals
     pushgrasp train --run-dir runs/fast --resume --iterations 2000   # continue (config from the run)
+    pushgrasp train --run-dir runs/fast --resume --set training.torch_threads=2   # ... on 2 threads now
     pushgrasp train --run-dir runs/fast --resume --from-scratch      # no usable checkpoint: start it over
     pushgrasp train --preset cpu --list-keys         # every key, its type, value and meaning
     pushgrasp train --agent heuristic --iterations 1000 --run-dir runs/heuristic   # a rule agent's run
@@ -116,7 +117,8 @@ def cmd_train(args: argparse.Namespace) -> int:
                 return _fail(str(error))
     try:
         if saved is not None and args.preset is None:
-            # The run's own config; the command line may only say where to stop (checked again in train()).
+            # The run's own config; the command line may only say where to stop and on how many threads
+            # (checked again in train()).
             config = make_config(
                 str(args.run_dir / "config.json"),
                 agent=args.agent,

@@ -34,6 +34,7 @@ from pushgrasp.training.episodes import LoopState
 from pushgrasp.training.logging import CSV_COLUMNS, CsvLog, TensorBoardLog, truncate_csv
 
 __all__ = [
+    "RESUMABLE_TRAINING_FIELDS",
     "RULE_RUN_FORMAT",
     "ResumeError",
     "RuleRun",
@@ -132,12 +133,18 @@ def refuse_existing_run(paths: RunPaths) -> None:
         )
 
 
+RESUMABLE_TRAINING_FIELDS = ("iterations", "torch_threads")
+"""``training`` settings a resumed (or reused) run may change: how long it runs and on how many threads —
+neither changes what is learned, and a run continued on another machine needs the second."""
+
+
 def config_diff(have: Mapping[str, Any], want: Mapping[str, Any]) -> list[str]:
     """``section.key: have → want`` for every entry two config dicts (:func:`config_to_dict`) differ in,
-    the iteration count excluded (a resumed or reused run may run longer)."""
+    :data:`RESUMABLE_TRAINING_FIELDS` excluded (a resumed or reused run may run longer, on other threads)."""
     have, want = json.loads(json.dumps(have)), json.loads(json.dumps(want))
     for side in (have, want):
-        side.get("training", {}).pop("iterations", None)
+        for name in RESUMABLE_TRAINING_FIELDS:
+            side.get("training", {}).pop(name, None)
     diff = []
     for key in sorted(set(have) | set(want)):
         a, b = have.get(key), want.get(key)
@@ -153,19 +160,21 @@ def config_diff(have: Mapping[str, Any], want: Mapping[str, Any]) -> list[str]:
 
 
 def resumed_config(saved: TrainConfig, config: TrainConfig, paths: RunPaths) -> TrainConfig:
-    """``saved`` with ``config``'s iteration count; :class:`ResumeError` if they differ in anything else."""
+    """``saved`` with ``config``'s :data:`RESUMABLE_TRAINING_FIELDS`; :class:`ResumeError` if they differ in
+    anything else."""
     diff = config_diff(config_to_dict(saved), config_to_dict(config))
     if diff:
         raise ResumeError(
-            f"--resume continues the run saved in {str(paths.config)!r}; only the iteration count may change, "
-            f"but the config differs: {'; '.join(diff)}"
+            f"--resume continues the run saved in {str(paths.config)!r}; only the iteration count and "
+            f"training.torch_threads may change, but the config differs: {'; '.join(diff)}"
         )
-    return replace(saved, training=replace(saved.training, iterations=config.training.iterations))
+    kept = {name: getattr(config.training, name) for name in RESUMABLE_TRAINING_FIELDS}
+    return replace(saved, training=replace(saved.training, **kept))
 
 
 def resolve_learned_config(config: TrainConfig, paths: RunPaths, resume: bool) -> TrainConfig:
-    """A learned run's config: ``config`` for a new run; on resume the saved one, with only the iteration
-    count allowed to change."""
+    """A learned run's config: ``config`` for a new run; on resume the saved one, with only
+    :data:`RESUMABLE_TRAINING_FIELDS` allowed to change."""
     if not resume:
         refuse_existing_run(paths)
         return config

@@ -85,3 +85,16 @@ def pushgrasp(
     if check:
         assert result.returncode == 0, result.stderr[-3000:]
     return result
+
+
+WALL_TIME_KEYS = ("wall_seconds", "wall_seconds_per_object", "wall_grasps_per_hour")
+
+
+def without_wall_times(tree):
+    """A result document (``pushgrasp evaluate --out``) without its wall times: what a parallel evaluation
+    must reproduce exactly."""
+    if isinstance(tree, dict):
+        return {k: without_wall_times(v) for k, v in tree.items() if k not in WALL_TIME_KEYS}
+    if isinstance(tree, list):
+        return [without_wall_times(v) for v in tree]
+    return tree

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from pushgrasp.checks import positive_int_arg, seed_arg
+from pushgrasp.distributed.runtime import RayNotInstalledError, RayOptions
 from pushgrasp.evaluation.protocols import PROTOCOLS
 from pushgrasp.io import check_writable
 from pushgrasp.perception.action_masks import ACTION_MASKS
@@ -25,6 +26,28 @@ def check_outputs(command: str, *outputs: tuple[Path | None, str, bool]) -> None
                 check_writable(path, flag, directory=directory)
             except ValueError as error:
                 raise SystemExit(f"pushgrasp {command}: {error}") from error
+
+
+def add_ray_arguments(parser: argparse.ArgumentParser, what: str) -> None:
+    """``--workers`` and ``--ray-address``: spread ``what`` over Ray actors (``pip install -e '.[ray]'``)."""
+    parser.add_argument(
+        "--workers",
+        type=positive_int_arg,
+        default=1,
+        help=f"run the {what} on this many Ray actors, one CPU each (default 1: serially, without Ray)",
+    )
+    parser.add_argument(
+        "--ray-address",
+        metavar="ADDR",
+        help="join this Ray cluster (auto, or HOST:PORT of `ray start --head`) instead of starting a local one",
+    )
+
+
+def ray_options(args: argparse.Namespace) -> RayOptions | None:
+    """The Ray options ``--workers`` / ``--ray-address`` ask for; ``None``: serial."""
+    if args.workers == 1 and args.ray_address is None:
+        return None
+    return RayOptions(workers=args.workers, address=args.ray_address)
 
 
 def add_evaluate_parser(subparsers) -> argparse.ArgumentParser:
@@ -98,6 +121,7 @@ def add_evaluate_parser(subparsers) -> argparse.ArgumentParser:
         help="a checkpoint's action set: none (every pixel) or occupied (grasps on objects, pushes near "
         "them); default: the one it was trained with",
     )
+    add_ray_arguments(parser, "trials")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.set_defaults(handler=cmd_evaluate)
     return parser
@@ -132,8 +156,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
     )
     try:
-        result = evaluate(config)
-    except (ValueError, KeyError, FileNotFoundError) as error:
+        result = evaluate(config, ray=ray_options(args))
+    except (ValueError, KeyError, FileNotFoundError, RayNotInstalledError) as error:
         raise SystemExit(f"pushgrasp evaluate: {error}") from error
     print(markdown_table(result))
     if args.out is not None:

@@ -26,7 +26,7 @@ from tqdm import tqdm
 
 from pushgrasp.agents.policy import Action
 from pushgrasp.agents.rollout import EpisodeStats
-from pushgrasp.evaluation.evaluate import make_policy_env, run_trial
+from pushgrasp.evaluation.evaluate import make_policy_env, run_trial, save_qmap_pictures
 from pushgrasp.evaluation.pictures import save_gif
 from pushgrasp.evaluation.protocols import EvalSettings, make_plan
 from pushgrasp.evaluation.report import build_result
@@ -120,9 +120,10 @@ def run_demo(config: DemoConfig) -> DemoResult:
     try:
         for number, trial in enumerate(plan.trials):
             frames: list = []
-            stats = run_trial(
-                env, policy, trial, frames=frames, qmap_dir=qmap_dir if number == 0 else None, on_step=on_step
-            )
+            qmaps: list | None = [] if number == 0 else None
+            stats = run_trial(env, policy, trial, frames=frames, qmaps=qmaps, on_step=on_step)
+            if qmaps:
+                save_qmap_pictures(qmaps, qmap_dir)
             bar.update((number + 1) * config.max_actions - bar.n)  # a cleared table ends early
             trials.append(stats)
             name = "episode.gif" if number == 0 else f"episode-{number + 1}.gif"

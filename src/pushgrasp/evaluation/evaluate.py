@@ -1,10 +1,13 @@
 """The evaluation runner: a policy through every trial of a protocol, into one result document.
 
-:func:`evaluate` builds the protocol's plan (every setting checked before a simulator starts), one
-environment, the policy (``--agent`` by name, or a trained agent from ``--checkpoint`` via
-:func:`pushgrasp.training.loading.load_policy`, acting greedily), runs the trials in order
-(:func:`run_trial`, on the shared :func:`pushgrasp.agents.rollout.run_episode`) with a progress bar on
-stderr, and returns the result of :func:`pushgrasp.evaluation.report.build_result`.
+:func:`evaluate` builds the protocol's plan (every setting checked before a simulator starts), the
+policy (``--agent`` by name, or a trained agent from ``--checkpoint`` via
+:func:`pushgrasp.training.loading.load_policy`, acting greedily), and a :class:`TrialRunner` (the policy
+and one environment) that runs the trials in order (:func:`run_trial`, on the shared
+:func:`pushgrasp.agents.rollout.run_episode`) with a progress bar on stderr — or, given Ray options
+(``--workers``), one runner per Ray actor taking the trials as they come
+(:func:`pushgrasp.distributed.pool.map_ordered`) — and returns the result of
+:func:`pushgrasp.evaluation.report.build_result`, the trials in the plan's order either way.
 
 Per trial, ``wall_seconds`` is the time spent deciding, executing primitives and rendering heightmaps;
 the scene reset and picture making are excluded, so it measures the agent and robot, not the set-up;
@@ -21,6 +24,7 @@ import re
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -32,9 +36,11 @@ from tqdm import tqdm
 from pushgrasp.agents import POLICIES, make_policy
 from pushgrasp.agents.policy import Action, Policy
 from pushgrasp.agents.rollout import EpisodeStats, completion, grasp_success, run_episode
+from pushgrasp.distributed.pool import map_ordered
+from pushgrasp.distributed.runtime import RayOptions
 from pushgrasp.evaluation.pictures import draw_action
 from pushgrasp.evaluation.protocols import EvalSettings, Plan, TrialSpec, make_plan
-from pushgrasp.evaluation.qmaps import episode_gif, save_qmap_picture
+from pushgrasp.evaluation.qmaps import episode_gif, qmap_picture, save_picture
 from pushgrasp.evaluation.report import build_result
 from pushgrasp.geometry.workspace import Workspace, resolution_for_shape
 from pushgrasp.perception.action_masks import check_action_mask
@@ -131,25 +137,23 @@ def run_trial(
     policy: Policy,
     trial: TrialSpec,
     frames: list[Image.Image] | None = None,
-    qmap_dir: Path | None = None,
+    qmaps: list[Image.Image] | None = None,
     on_step: Callable[[Action, dict[str, np.ndarray], float, dict[str, Any]], None] | None = None,
     on_decision: Callable[[int, dict[str, np.ndarray], Action], None] | None = None,
 ) -> EpisodeStats:
     """Run one trial of a plan (:func:`pushgrasp.agents.rollout.run_episode` from the trial's seeds and
     reset options).
 
-    ``frames`` collects a picture per action (and the final heightmap); ``qmap_dir`` gets one Q-map PNG
-    per decision when the policy has ``q_maps``; ``on_step(action, obs, reward, info)`` is called after
+    ``frames`` collects a picture per action (and the final heightmap); ``qmaps`` one Q-map picture per
+    decision when the policy has ``q_maps`` (:func:`save_qmap_pictures` writes them); ``on_step(action, obs, reward, info)`` is called after
     each step (progress bars); ``on_decision(step, obs, action)`` after each decision, before it executes.
     """
     resolution = env.workspace.resolution
-    q_maps_of = getattr(policy, "q_maps", None) if qmap_dir is not None else None
+    q_maps_of = getattr(policy, "q_maps", None) if qmaps is not None else None
 
     def picture(step: int, obs: dict[str, np.ndarray], action: Action) -> None:
         if q_maps_of is not None:
-            save_qmap_picture(
-                qmap_dir / f"step-{step:02d}.png", obs["color"], q_maps_of(obs), action, resolution
-            )
+            qmaps.append(qmap_picture(obs["color"], q_maps_of(obs), action, resolution))
         if frames is not None:
             frames.append(
                 draw_action(
@@ -187,12 +191,19 @@ def run_trial(
     return stats
 
 
+def save_qmap_pictures(pictures: list[Image.Image], directory: Path) -> list[Path]:
+    """Write :func:`run_trial`'s Q-map pictures as ``directory/step-NN.png``."""
+    return [
+        save_picture(picture, directory / f"step-{step:02d}.png") for step, picture in enumerate(pictures)
+    ]
+
+
 def _safe(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", name)
 
 
 @dataclass(frozen=True)
-class _Setup:
+class Setup:
     """What the run needs besides the plan: the policy and the simulator settings it fixes."""
 
     policy: Policy
@@ -202,7 +213,7 @@ class _Setup:
     heightmap: str
 
 
-def _setup(config: EvaluationConfig, policy: Policy | None) -> _Setup:
+def make_setup(config: EvaluationConfig, policy: Policy | None) -> Setup:
     """The policy and the simulator settings: the user's, else the checkpoint's training run's, else defaults."""
     if policy is None and config.checkpoint is not None:
         if config.torch_threads is not None:
@@ -230,7 +241,7 @@ def _setup(config: EvaluationConfig, policy: Policy | None) -> _Setup:
     num_rotations = int(getattr(policy, "num_rotations", 16))
     if policy is None:
         policy = make_policy(config.agent, resolution=resolution, num_rotations=num_rotations)
-    return _Setup(policy, robot, resolution, num_rotations, heightmap)
+    return Setup(policy, robot, resolution, num_rotations, heightmap)
 
 
 def check_config(config: EvaluationConfig, policy_given: bool = False) -> None:
@@ -255,50 +266,115 @@ def check_config(config: EvaluationConfig, policy_given: bool = False) -> None:
         raise ValueError(f"heightmap must be one of {HEIGHTMAP_SOURCES}, got {config.heightmap!r}")
 
 
-def evaluate(config: EvaluationConfig, policy: Policy | None = None) -> dict[str, Any]:
+@dataclass(frozen=True)
+class TrialJob:
+    """One trial of a plan and the pictures to make of it."""
+
+    trial: TrialSpec
+    frames: bool = False
+    """A picture per action (the GIF of the first trial of each group)."""
+    qmaps: bool = False
+    """The Q-maps of each decision (the first trial, when the policy has them)."""
+
+
+@dataclass(frozen=True)
+class TrialOutput:
+    """What a trial gives back: its statistics and the pictures its job asked for."""
+
+    stats: EpisodeStats
+    frames: list[Image.Image] | None = None
+    qmaps: list[Image.Image] | None = None
+
+
+class TrialRunner:
+    """One process's side of an evaluation: the policy and the environment, built once, then any trial of
+    the plan (in this process, or in a Ray actor: :func:`pushgrasp.distributed.pool.map_ordered`). A trial
+    depends only on its own spec (scene and policy seeds, reset options), not on the trials run before it
+    — which is what lets the parallel result equal the serial one."""
+
+    def __init__(self, plan: Plan, setup: Setup, torch_threads: int | None = None) -> None:
+        if torch_threads is not None:
+            torch.set_num_threads(torch_threads)
+        self.policy = setup.policy
+        self.env = make_env(plan, setup.robot, setup.resolution, setup.num_rotations, setup.heightmap)
+
+    def __call__(self, job: TrialJob) -> TrialOutput:
+        frames: list[Image.Image] | None = [] if job.frames else None
+        qmaps: list[Image.Image] | None = [] if job.qmaps and hasattr(self.policy, "q_maps") else None
+        stats = run_trial(self.env, self.policy, job.trial, frames=frames, qmaps=qmaps)
+        return TrialOutput(stats, frames, qmaps)
+
+    def close(self) -> None:
+        self.env.close()
+
+
+def trial_jobs(plan: Plan, pictures: bool) -> list[TrialJob]:
+    """Every trial of ``plan`` in order; with ``pictures``, frames of the first trial of each group and the
+    Q-maps of the first trial."""
+    if not pictures:
+        return [TrialJob(trial) for trial in plan.trials]
+    jobs, pictured = [], set()
+    for number, trial in enumerate(plan.trials):
+        jobs.append(TrialJob(trial, frames=trial.group not in pictured, qmaps=number == 0))
+        pictured.add(trial.group)
+    return jobs
+
+
+def evaluate(
+    config: EvaluationConfig, policy: Policy | None = None, ray: RayOptions | None = None
+) -> dict[str, Any]:
     """Run every trial of ``config.protocol`` and return the result document.
 
     ``policy``, if given, is used instead of ``config.agent`` / ``config.checkpoint`` (which then only label
-    the result).
+    the result). ``ray`` spreads the trials over Ray actors (each with its own simulator and a copy of the
+    policy, one torch thread unless ``config.torch_threads`` says otherwise); the result equals the serial
+    one except the trials' wall times.
     """
     check_config(config, policy_given=policy is not None)
     plan = make_plan(config.settings())  # every protocol setting is checked before a simulator starts
-    setup = _setup(config, policy)
-    policy = setup.policy
-    agent_name = config.agent or getattr(policy, "name", "policy")
+    setup = make_setup(config, policy)  # and the checkpoint is loaded before Ray starts
+    agent_name = config.agent or getattr(setup.policy, "name", "policy")
     pictures = Path(config.save_pictures) if config.save_pictures else None
-    env = make_env(plan, setup.robot, setup.resolution, setup.num_rotations, setup.heightmap)
-    trials: list[EpisodeStats] = []
-    pictured: set[str] = set()
+    jobs = trial_jobs(plan, pictures is not None)
+    outputs: list[TrialOutput | None] = [None] * len(jobs)
     bar = tqdm(
-        plan.trials,
+        total=len(jobs),
         desc=f"{plan.protocol} ({agent_name})",
         unit="trial",
         file=sys.stderr,
         disable=not config.progress,
         leave=False,
     )
+
+    def finished(number: int, output: TrialOutput) -> None:
+        outputs[number] = output
+        trial = jobs[number].trial
+        if output.frames:
+            episode_gif(output.frames, pictures / f"trial-{trial.index:03d}-{_safe(trial.group)}.gif")
+        if output.qmaps:
+            save_qmap_pictures(output.qmaps, pictures / f"trial-{trial.index:03d}-qmaps")
+        if output.stats.sim_faults:  # not a result key: said here so a broken simulator does not pass unseen
+            tqdm.write(
+                f"pushgrasp evaluate: trial {trial.index} ({trial.scene}): {output.stats.sim_faults} simulator "
+                "fault(s), each undone and counted as a failed action",
+                file=sys.stderr,
+            )
+        done = [o.stats for o in outputs if o is not None]
+        bar.update(1)
+        bar.set_postfix(completion=f"{completion(done):.0f}%", gs=f"{grasp_success(done):.0f}%")
+
     try:
-        for trial in bar:
-            frames = None
-            qmap_dir = None
-            if pictures is not None and trial.group not in pictured:
-                frames = []
-                if trial.index == plan.trials[0].index and hasattr(policy, "q_maps"):
-                    qmap_dir = pictures / f"trial-{trial.index:03d}-qmaps"
-            stats = run_trial(env, policy, trial, frames=frames, qmap_dir=qmap_dir)
-            if frames:
-                episode_gif(frames, pictures / f"trial-{trial.index:03d}-{_safe(trial.group)}.gif")
-                pictured.add(trial.group)
-            trials.append(stats)
-            if stats.sim_faults:  # not a result key: said here so a broken simulator does not pass unseen
-                tqdm.write(
-                    f"pushgrasp evaluate: trial {trial.index} ({trial.scene}): {stats.sim_faults} simulator "
-                    "fault(s), each undone and counted as a failed action",
-                    file=sys.stderr,
-                )
-            bar.set_postfix(completion=f"{completion(trials):.0f}%", gs=f"{grasp_success(trials):.0f}%")
+        if ray is None:
+            runner = TrialRunner(plan, setup)
+            try:
+                for number, job in enumerate(jobs):
+                    finished(number, runner(job))
+            finally:
+                runner.close()
+        else:
+            factory = partial(TrialRunner, plan, setup, config.torch_threads or 1)
+            map_ordered(factory, jobs, ray, on_result=finished)
     finally:
         bar.close()
-        env.close()
+    trials = [output.stats for output in outputs if output is not None]
     return build_result(plan.protocol, agent_name, config.checkpoint, config.seed, trials, plan.groups)

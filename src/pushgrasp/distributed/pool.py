@@ -1,0 +1,84 @@
+"""An ordered map over Ray actors: each actor builds its worker once (a simulator, a network), then takes
+the next item each time it finishes one; results come back in the items' order.
+
+The driver keeps one task in flight per actor and collects them with ``ray.wait`` as they finish — never
+a blocking ``ray.get`` over everything — so a slow item holds up only its own actor. An actor that dies
+(killed, a simulator crash) is restarted by Ray and its item retried, up to ``RayOptions.max_restarts``
+times; a worker's exception reaches the caller as itself (Ray's error is a subclass of it). Work must
+not depend on which actor ran it, or on what it ran before: that is what makes a parallel result equal
+the serial one.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from typing import Any, Generic, TypeVar
+
+from pushgrasp.distributed.runtime import RayOptions, ray_session
+
+__all__ = ["WorkerHost", "map_ordered"]
+
+Item = TypeVar("Item")
+Result = TypeVar("Result")
+
+
+class WorkerHost(Generic[Item, Result]):
+    """The actor's body (wrapped with ``ray.remote`` when a job starts, so Ray stays optional):
+    ``factory()`` once, then ``work(item)`` per call."""
+
+    def __init__(self, factory: Callable[[], Callable[[Item], Result]]) -> None:
+        self.work = factory()
+
+    def run(self, item: Item) -> Result:
+        return self.work(item)
+
+    def pid(self) -> int:
+        """The actor's process id (tests kill it)."""
+        return os.getpid()
+
+
+def map_ordered(
+    factory: Callable[[], Callable[[Item], Result]],
+    items: Sequence[Item],
+    options: RayOptions,
+    on_result: Callable[[int, Result], None] | None = None,
+) -> list[Result]:
+    """``[factory()(item) for item in items]``, spread over ``options.workers`` Ray actors (each calls
+    ``factory`` once); ``on_result(index, result)`` as each item finishes, in finishing order."""
+    if not items:
+        return []
+    with ray_session(options) as ray:
+        host_class = ray.remote(WorkerHost)
+        factory_ref = ray.put(factory)  # one copy in the object store, however many actors
+        hosts = [
+            host_class.options(
+                num_cpus=options.cpus_per_worker,
+                max_restarts=options.max_restarts,
+                max_task_retries=options.max_restarts,
+            ).remote(factory_ref)
+            for _ in range(min(options.workers, len(items)))
+        ]
+        queue = iter(enumerate(items))
+        pending: dict[Any, tuple[Any, int]] = {}
+
+        def give(host: Any) -> None:
+            nxt = next(queue, None)
+            if nxt is not None:
+                pending[host.run.remote(nxt[1])] = (host, nxt[0])
+
+        results: list[Any] = [None] * len(items)
+        try:
+            for host in hosts:
+                give(host)
+            while pending:
+                (ref,), _ = ray.wait(list(pending), num_returns=1)
+                host, index = pending.pop(ref)
+                results[index] = ray.get(ref)
+                if on_result is not None:
+                    on_result(index, results[index])
+                give(host)
+        finally:
+            for host in hosts:
+                ray.kill(host)
+        return results

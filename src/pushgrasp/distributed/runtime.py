@@ -1,0 +1,106 @@
+"""Starting (or joining) Ray for one parallel job, sized for a small machine and checked before work starts.
+
+:func:`ray_session` is a context manager: with no ``address`` it starts a local Ray of exactly the CPUs
+asked for, without the dashboard and with a bounded object store, and shuts it down afterwards; with an
+``address`` (``auto`` or ``HOST:PORT`` of ``ray start --head``) it joins that cluster and leaves it
+running (start its nodes with ``RAY_worker_niceness=0`` for the local session's worker priority). Either way it refuses, naming the figures, a job that asks for more CPUs than Ray reports.
+A Ray already initialised in this process (a test fixture, a notebook) is used as it is.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from types import ModuleType
+
+from pushgrasp.checks import int_at_least
+
+__all__ = ["RayNotInstalledError", "RayOptions", "import_ray", "ray_session"]
+
+INSTALL_HINT = "pip install -e '.[ray]'"
+
+
+class RayNotInstalledError(ImportError):
+    """A parallel job was asked for and ``ray`` is not installed."""
+
+
+@dataclass(frozen=True)
+class RayOptions:
+    """How a parallel job uses Ray."""
+
+    workers: int = 2
+    """Ray actors working at once (each a process with its own simulator)."""
+    address: str | None = None
+    """An existing cluster (``auto``, or ``HOST:PORT`` of ``ray start --head``); ``None``: a local Ray
+    started for this job and stopped after it."""
+    cpus_per_worker: float = 1.0
+    """CPUs reserved per actor (one torch thread each)."""
+    object_store_mb: int = 512
+    """Object store of a local Ray (Ray's default takes 30 % of the memory)."""
+    max_restarts: int = 2
+    """Times Ray restarts an actor that died (killed, a simulator crash) before the job fails."""
+
+    def __post_init__(self) -> None:
+        int_at_least("workers", self.workers, 1)
+        int_at_least("object_store_mb", self.object_store_mb, 64)
+        int_at_least("max_restarts", self.max_restarts, 0)
+        if self.address is not None and not self.address.strip():
+            raise ValueError("address must be auto or HOST:PORT of `ray start --head`, got an empty string")
+        if isinstance(self.cpus_per_worker, bool) or not self.cpus_per_worker > 0:
+            raise ValueError(f"cpus_per_worker must be > 0, got {self.cpus_per_worker!r}")
+
+    @property
+    def cpus(self) -> float:
+        """CPUs the job needs at once."""
+        return self.workers * self.cpus_per_worker
+
+
+def import_ray() -> ModuleType:
+    """The ``ray`` module; :class:`RayNotInstalledError` saying how to install it."""
+    try:
+        return importlib.import_module("ray")
+    except ImportError as error:
+        raise RayNotInstalledError(
+            f"parallel jobs (--workers, --ray-address) need Ray, which is not installed: {INSTALL_HINT}"
+        ) from error
+
+
+@contextmanager
+def ray_session(options: RayOptions) -> Iterator[ModuleType]:
+    """Ray, started or joined for ``options`` (see the module docstring); yields the ``ray`` module."""
+    ray = import_ray()
+    started = False
+    if not ray.is_initialized():
+        if options.address is None:
+            local = os.cpu_count() or 1
+            _check_cpus(options, local, "this machine has")  # before a Ray process starts
+            ray.init(
+                num_cpus=local,
+                include_dashboard=False,
+                object_store_memory=options.object_store_mb * 1024 * 1024,
+                log_to_driver=False,
+                configure_logging=False,
+                # Ray nices its workers to 15; here they do the job's work, and beside any other load
+                # (a training run) a niced simulator ran 25× slower (BENCHMARKS.md, issue 11).
+                _system_config={"worker_niceness": 0},
+            )
+        else:
+            ray.init(address=options.address, log_to_driver=False, configure_logging=False)
+        started = True
+    try:
+        _check_cpus(options, float(ray.cluster_resources().get("CPU", 0.0)), "Ray reports")
+        yield ray
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def _check_cpus(options: RayOptions, have: float, where: str) -> None:
+    if options.cpus > have:
+        raise ValueError(
+            f"{options.workers} workers × {options.cpus_per_worker:g} CPU need {options.cpus:g} CPUs, but "
+            f"{where} {have:g}; ask for at most {int(have // options.cpus_per_worker)} workers"
+        )

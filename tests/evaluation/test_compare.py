@@ -51,7 +51,7 @@ def test_compare_trains_evaluates_tabulates_and_reuses(tmp_path):
     assert runs == ["heuristic-s1", "heuristic-s2", "medqn-s1", "medqn-s2"]
     for run in runs:
         assert len(read_csv_rows(out / "runs" / run / "log.csv")) == 6
-    assert "[1/7] medqn-s1: training 0 → 6 iterations" in first.stderr  # progress on stderr
+    assert "[1/5] medqn-s1: training 0 → 6 iterations" in first.stderr  # progress on stderr, per job
     assert "heuristic: evaluating (rule agent) under clutter, 2 trials" in first.stderr
 
     # the same scenes for every agent: every result has the evaluation seed and the same trial scenes

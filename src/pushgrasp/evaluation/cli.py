@@ -44,10 +44,11 @@ def add_ray_arguments(parser: argparse.ArgumentParser, what: str) -> None:
 
 
 def ray_options(args: argparse.Namespace) -> RayOptions | None:
-    """The Ray options ``--workers`` / ``--ray-address`` ask for; ``None``: serial."""
+    """The Ray options ``--workers`` / ``--ray-address`` (/ ``--cpus-per-run``) ask for; ``None``: serial."""
     if args.workers == 1 and args.ray_address is None:
         return None
-    return RayOptions(workers=args.workers, address=args.ray_address)
+    cpus = getattr(args, "cpus_per_run", None)
+    return RayOptions(workers=args.workers, address=args.ray_address, cpus_per_worker=cpus or 1.0)
 
 
 def add_evaluate_parser(subparsers) -> argparse.ArgumentParser:
@@ -316,6 +317,13 @@ def add_compare_parser(subparsers) -> argparse.ArgumentParser:
         default=200,
         help="rolling window in grasps (VPG: 200); Table 5 counts a level once the window is full",
     )
+    add_ray_arguments(parser, "jobs (a run with its evaluation, or a rule agent's evaluation)")
+    parser.add_argument(
+        "--cpus-per-run",
+        type=positive_int_arg,
+        default=1,
+        help="with --workers: CPUs Ray reserves per job (set training.torch_threads to match; default 1)",
+    )
     parser.add_argument("--list-agents", action="store_true", help="print every agent by name and exit")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     parser.set_defaults(handler=cmd_compare)
@@ -360,8 +368,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
             window=args.window,
             progress=not args.no_progress,
         )
-        result = compare(config)
-    except (ValueError, RunLockedError, ResumeError, FileExistsError) as error:  # CompareError included
+        result = compare(config, ray=ray_options(args))
+    except (ValueError, RunLockedError, ResumeError, FileExistsError, RayNotInstalledError) as error:
         raise SystemExit(f"pushgrasp compare: {error}") from error
     print(result.markdown)
     print(f"\ntable written to {result.table_path}")

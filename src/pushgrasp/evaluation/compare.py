@@ -22,6 +22,13 @@ before any work starts. A result is reused when ``compare.json`` records that it
 checkpoint under the same evaluation settings (a result file of the older format too:
 :func:`~pushgrasp.evaluation.report.load_result` converts it). So the same command twice does the work
 once, and a killed compare continues where it stopped. Progress goes to stderr.
+
+**Jobs.** The work is a list of :class:`Unit` jobs — a run with its checkpoint's evaluation, a rule
+agent's run, a rule agent's evaluation — done by :class:`UnitRunner` in table order, or, with Ray options
+(``--workers``), spread over Ray actors (:func:`pushgrasp.distributed.pool.map_ordered`), each job on
+``--cpus-per-run`` CPUs. The actors write only their run directories (so on a cluster ``OUT`` must be on a
+filesystem every node mounts); this process writes every result file and ``compare.json`` as each job
+finishes, and the tables list everything in the plan's order, so the output is the serial one.
 """
 
 from __future__ import annotations
@@ -29,10 +36,14 @@ from __future__ import annotations
 import json
 import sys
 from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 from pushgrasp.agents.registry import make_rule_policy
+from pushgrasp.distributed.pool import map_ordered
+from pushgrasp.distributed.runtime import RayOptions
 from pushgrasp.evaluation.compare_plan import (
     COMPARE_FORMAT,
     CompareConfig,
@@ -85,7 +96,7 @@ def _newest_checkpoint(run_dir: Path, say: Callable[[str], None]):
 
 
 def _ensure_trained(
-    job: RunJob, iterations: int, progress: bool, say: Callable[[str], None], tag: str
+    job: RunJob, iterations: int, progress: bool, say: Callable[[str], None]
 ) -> tuple[int, bool, Any]:
     """Train (or resume) ``job`` up to ``iterations`` unless its newest usable checkpoint has reached them.
 
@@ -93,9 +104,9 @@ def _ensure_trained(
     newest = _newest_checkpoint(job.run_dir, say) if job.run_dir.exists() else None
     done = newest.iteration if newest is not None else 0
     if done >= iterations:
-        say(f"{tag} {job.name}: reusing {job.run_dir} ({done} iterations)")
+        say(f"{job.name}: reusing {job.run_dir} ({done} iterations)")
         return done, False, newest
-    say(f"{tag} {job.name}: training {done} → {iterations} iterations in {job.run_dir}")
+    say(f"{job.name}: training {done} → {iterations} iterations in {job.run_dir}")
     resume = (job.run_dir / "config.json").exists()
     # A compare killed before the run's first checkpoint left only its config: start that run over.
     options = {"resume": resume, "from_scratch": newest is None, "progress": progress, "report": say}
@@ -176,64 +187,144 @@ def _evaluate(plan: ComparePlan, job: EvalJob, checkpoint: Path | None) -> dict[
     return evaluate(settings, policy=policy)
 
 
-def _ensure_evaluated(
-    plan: ComparePlan, job: EvalJob, newest: Any, state: dict[str, Any], say: Callable[[str], None], tag: str
-) -> tuple[dict[str, Any], bool]:
-    """The result of ``job``: reused when ``compare.json`` says it was made from the same checkpoint under
-    the same settings, else evaluated now; returns (result document, whether it was evaluated now)."""
+@dataclass(frozen=True)
+class Unit:
+    """What one worker does in one go: a run trained (or reused) and its checkpoint's evaluation, a rule
+    agent's run (its log), or a rule agent's one evaluation."""
 
-    key = _eval_key(plan, job, newest)
-    if state["evaluations"].get(job.name) == key and job.result_path.is_file():
-        try:
-            document = load_result(job.result_path)
-        except ValueError as error:
-            say(f"{tag} {job.name}: evaluating again: {error}")
-        else:
-            say(f"{tag} {job.name}: reusing {job.result_path}")
-            return document, False
-    what = f"checkpoint {newest.path.name}" if newest is not None else "rule agent"
-    say(f"{tag} {job.name}: evaluating ({what}) under {plan.config.protocol}, {trials_text(plan.trials)}")
-    document = _evaluate(plan, job, None if newest is None else newest.path)
-    atomic_write_json(job.result_path, document, allow_nan=False)
-    state["evaluations"][job.name] = key
-    atomic_write_json(
-        plan.out / "compare.json", state, allow_nan=False
-    )  # recorded after the result: a kill re-evaluates
-    return document, True
+    run: RunJob | None
+    evals: tuple[EvalJob, ...]
+    previous: dict[str, Any]
+    """Evaluation name → the key ``compare.json`` recorded for its result (reused when unchanged)."""
 
 
-def compare(config: CompareConfig, report: Callable[[str], None] | None = None) -> CompareResult:
-    """Train, evaluate, tabulate and plot (module docstring); returns what was done and written."""
+@dataclass(frozen=True)
+class EvalOutcome:
+    name: str
+    key: dict[str, Any]
+    document: dict[str, Any]
+    fresh: bool
+    """Evaluated now (the driver writes it), not reused."""
+
+
+@dataclass(frozen=True)
+class UnitOutcome:
+    run: str | None
+    iterations: int | None
+    trained: bool
+    evals: tuple[EvalOutcome, ...]
+    messages: tuple[str, ...]
+
+
+class UnitRunner:
+    """Does a :class:`Unit` (in this process or a Ray actor); writes only run directories — the result files
+    and ``compare.json`` are the driver's, so one process writes them."""
+
+    def __init__(self, plan: ComparePlan, progress: bool, say: Callable[[str], None] | None = None) -> None:
+        self.plan, self.progress, self.say = plan, progress, say
+
+    def __call__(self, unit: Unit) -> UnitOutcome:
+        messages: list[str] = []
+
+        def say(message: str) -> None:
+            messages.append(message)
+            if self.say is not None:
+                self.say(message)
+
+        iterations, fresh, newest = None, False, None
+        if unit.run is not None:
+            iterations, fresh, newest = _ensure_trained(
+                unit.run, self.plan.config.iterations, self.progress, say
+            )
+        evals = tuple(self._evaluated(job, newest, unit.previous.get(job.name), say) for job in unit.evals)
+        return UnitOutcome(unit.run.name if unit.run else None, iterations, fresh, evals, tuple(messages))
+
+    def _evaluated(
+        self, job: EvalJob, newest: Any, previous: dict[str, Any] | None, say: Callable[[str], None]
+    ) -> EvalOutcome:
+        """``job``'s result: reused when ``previous`` (the key ``compare.json`` recorded) matches and the file
+        loads, else evaluated now."""
+        plan = self.plan
+        key = _eval_key(plan, job, newest)
+        if previous == key and job.result_path.is_file():
+            try:
+                document = load_result(job.result_path)
+            except ValueError as error:
+                say(f"{job.name}: evaluating again: {error}")
+            else:
+                say(f"{job.name}: reusing {job.result_path}")
+                return EvalOutcome(job.name, key, document, False)
+        what = f"checkpoint {newest.path.name}" if newest is not None else "rule agent"
+        say(f"{job.name}: evaluating ({what}) under {plan.config.protocol}, {trials_text(plan.trials)}")
+        document = _evaluate(plan, job, None if newest is None else newest.path)
+        return EvalOutcome(job.name, key, document, True)
+
+
+def compare_units(plan: ComparePlan, state: dict[str, Any]) -> list[Unit]:
+    """The work in table order — an agent's runs, each learned run with its evaluation, then a rule agent's
+    one evaluation — so a long serial compare has results early."""
+    previous = dict(state["evaluations"])
+    units = []
+    for name in plan.config.agents:
+        for run in (job for job in plan.runs if job.agent == name):
+            units.append(Unit(run, tuple(e for e in plan.evals if e.run is run), previous))
+        units += [Unit(None, (e,), previous) for e in plan.evals if e.agent == name and e.run is None]
+    return units
+
+
+def compare(
+    config: CompareConfig, report: Callable[[str], None] | None = None, ray: RayOptions | None = None
+) -> CompareResult:
+    """Train, evaluate, tabulate and plot (module docstring); returns what was done and written. ``ray``
+    spreads the jobs over Ray actors (one run with its evaluation per job)."""
     say = report or _stderr
     plan = plan_compare(config)
     out = plan.out
     with _lock(out):
         state_path = out / "compare.json"
         state = _read_state(state_path)
-        # in table order: an agent's runs, each learned run evaluated as soon as it is trained, then a
-        # rule agent's one evaluation — so a long compare has results early
-        steps: list[RunJob | EvalJob] = []
-        for name in config.agents:
-            for run in (job for job in plan.runs if job.agent == name):
-                steps.append(run)
-                steps += [e for e in plan.evals if e.run is run]
-            steps += [e for e in plan.evals if e.agent == name and e.run is None]
+        units = compare_units(plan, state)
         trained, evaluated, iterations = [], [], {}
-        checkpoints: dict[str, Any] = {}  # run name → its newest LoadedCheckpoint
         results: dict[str, Path] = {}
         documents: dict[str, dict[str, Any]] = {}
-        for index, job in enumerate(steps):
-            tag = f"[{index + 1}/{len(steps)}]"
-            if isinstance(job, RunJob):
-                iterations[job.name], fresh, checkpoints[job.name] = _ensure_trained(
-                    job, config.iterations, config.progress, say, tag
-                )
-                trained += [job.name] if fresh else []
-                continue
-            document, fresh = _ensure_evaluated(plan, job, checkpoints.get(job.name), state, say, tag)
-            evaluated += [job.name] if fresh else []
-            results[job.name] = job.result_path
-            documents[job.name] = document
+        paths = {job.name: job.result_path for job in plan.evals}
+        finished_count = 0
+
+        def finished(_index: int, outcome: UnitOutcome) -> None:
+            nonlocal finished_count
+            finished_count += 1
+            if ray is not None:  # an actor's messages, said when it is done
+                for message in outcome.messages:
+                    say(f"[{finished_count}/{len(units)}] {message}")
+            if outcome.run is not None:
+                iterations[outcome.run] = outcome.iterations
+                trained.extend([outcome.run] if outcome.trained else [])
+            for done in outcome.evals:
+                if done.fresh:
+                    atomic_write_json(paths[done.name], done.document, allow_nan=False)
+                    state["evaluations"][done.name] = done.key
+                    # recorded after the result: a kill re-evaluates
+                    atomic_write_json(state_path, state, allow_nan=False)
+                    evaluated.append(done.name)
+                results[done.name] = paths[done.name]
+                documents[done.name] = done.document
+
+        if ray is None:
+            runner = UnitRunner(plan, config.progress)
+            for index, unit in enumerate(units):
+                tag = f"[{index + 1}/{len(units)}]"
+                runner.say = lambda message, tag=tag: say(f"{tag} {message}")
+                finished(index, runner(unit))
+        else:
+            say(f"compare: {len(units)} jobs on {ray.workers} Ray workers ({ray.cpus_per_worker:g} CPU each)")
+            map_ordered(partial(UnitRunner, plan, False), units, ray, on_result=finished)
+        # in the plan's order, however the jobs finished
+        order = [job.name for job in plan.runs] + [job.name for job in plan.evals]
+        results = {name: results[name] for name in order if name in results}
+        documents = {name: documents[name] for name in order if name in documents}
+        iterations = {name: iterations[name] for name in order if name in iterations}
+        trained.sort(key=order.index)
+        evaluated.sort(key=order.index)
         summary = summarize_comparison(plan, documents, iterations)
         markdown = comparison_markdown(plan, summary, documents)
         table_path = out / "compare.md"

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from functools import partial
 from pathlib import Path
 
 from tqdm import tqdm
@@ -57,9 +58,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     run.set_defaults(handler=cmd_run)
 
-    from pushgrasp.training.cli import add_train_parser
+    from pushgrasp.training.cli import add_train_parser, cmd_train
 
-    add_train_parser(sub)
+    add_train_parser(sub).set_defaults(handler=partial(cmd_train, distributed=_train_on_ray))
 
     from pushgrasp.evaluation.cli import (
         add_compare_parser,
@@ -77,6 +78,20 @@ def build_parser() -> argparse.ArgumentParser:
     add_export_parser(sub)
     add_diagnose_parser(sub)
     return parser
+
+
+def _train_on_ray(config, run_dir: Path, *, ray_address: str | None, **options):
+    """``pushgrasp train --workers N``: the Ape-X actor–learner (imported only then: it needs torch)."""
+    from pushgrasp.distributed.apex import train_distributed
+    from pushgrasp.distributed.runtime import RayNotInstalledError, RayOptions
+
+    ray = RayOptions(
+        workers=config.distributed.actors, address=ray_address, max_restarts=config.distributed.max_restarts
+    )
+    try:
+        return train_distributed(config, run_dir, ray=ray, **options)
+    except RayNotInstalledError as error:
+        raise SystemExit(f"pushgrasp train: {error}") from error
 
 
 def cmd_run(args: argparse.Namespace) -> int:

@@ -94,7 +94,7 @@ def test_overrides_parse_each_type():
     [
         ("agent.lrr=1", "did you mean lr"),
         ("agent.lrr=1", "valid agent keys: agent.gamma"),
-        ("foo.bar=1", "sections ['env', 'network', 'agent', 'replay', 'training']"),
+        ("foo.bar=1", "sections ['env', 'network', 'agent', 'replay', 'training', 'distributed']"),
         ("foo.bar=1", "env.num_objects"),
         ("lr=1", "valid keys"),
         ("agent.network=x", "network.*"),

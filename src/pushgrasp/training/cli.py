@@ -18,7 +18,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from pushgrasp.checks import positive_int_arg, seed_arg
 from pushgrasp.io import check_writable
@@ -78,6 +80,17 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
     train.add_argument(
         "--print-config", action="store_true", help="print the resolved config as JSON and exit"
     )
+    train.add_argument(
+        "--workers",
+        type=positive_int_arg,
+        help="Ape-X on Ray: this many actor processes act and simulate while this process learns "
+        "(sets distributed.actors; pip install -e '.[ray]')",
+    )
+    train.add_argument(
+        "--ray-address",
+        metavar="ADDR",
+        help="with --workers: join this Ray cluster (auto, or HOST:PORT of `ray start --head`)",
+    )
     train.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     train.set_defaults(handler=cmd_train)
     return train
@@ -88,12 +101,20 @@ def _fail(message: str) -> int:
     return 2
 
 
-def cmd_train(args: argparse.Namespace) -> int:
-    """Build the config, then train (or list keys / print the config)."""
+DistributedTrainer = Callable[..., Any]
+"""``(config, run_dir, *, ray_address, resume, progress, from_scratch) -> TrainResult``: the Ray
+actor–learner, which the top-level command line passes in (it lives above this floor)."""
+
+
+def cmd_train(args: argparse.Namespace, distributed: DistributedTrainer | None = None) -> int:
+    """Build the config, then train (or list keys / print the config); a config with
+    ``distributed.actors`` > 0 (``--workers``) trains with ``distributed``."""
     from pushgrasp.training.config import ConfigError, config_to_dict, load_config
     from pushgrasp.training.presets import describe_keys, make_config
 
     overrides = list(args.overrides) + list(args.positional_overrides)
+    if args.workers is not None:
+        overrides.append(f"distributed.actors={args.workers}")
     if args.from_scratch and not args.resume:
         return _fail("--from-scratch needs --resume (a run without --resume always starts from scratch)")
     if args.run_dir is not None:
@@ -150,14 +171,16 @@ def cmd_train(args: argparse.Namespace) -> int:
     from pushgrasp.training.loop import train
     from pushgrasp.training.run import ResumeError, RunLockedError
 
+    options = {"resume": args.resume, "progress": not args.no_progress, "from_scratch": args.from_scratch}
+    if config.distributed.actors == 0 and args.ray_address is not None:
+        return _fail("--ray-address needs --workers N (or a run with distributed.actors > 0)")
     try:
-        result = train(
-            config,
-            args.run_dir,
-            resume=args.resume,
-            progress=not args.no_progress,
-            from_scratch=args.from_scratch,
-        )
+        if config.distributed.actors > 0:
+            if distributed is None:
+                return _fail("distributed.actors > 0 trains on Ray: run it as `pushgrasp train --workers N`")
+            result = distributed(config, args.run_dir, ray_address=args.ray_address, **options)
+        else:
+            result = train(config, args.run_dir, **options)
     except (FileExistsError, RunLockedError, ResumeError, InsufficientDiskSpaceError, ValueError) as error:
         return _fail(str(error))
     print(
@@ -196,6 +219,8 @@ def _rule_agent(args: argparse.Namespace) -> str | int | None:
 
 def _cmd_train_rule(args: argparse.Namespace, overrides: list[str], agent: str) -> int:
     """``pushgrasp train --agent heuristic|random``: the same config handling, the rule loop."""
+    if args.workers is not None or args.ray_address is not None:
+        return _fail(f"{agent!r} is a rule agent: it learns nothing, so it runs serially (drop --workers)")
     from pushgrasp.training.presets import apply_overrides, describe_keys, make_config
     from pushgrasp.training.run import read_rule_run, rule_run_to_dict
 

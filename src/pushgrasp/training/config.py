@@ -1,9 +1,11 @@
 """The training configuration: nested, typed, frozen dataclasses; ``section.key=value`` parsing; JSON.
 
-``TrainConfig`` has five sections — ``env`` (:class:`EnvConfig`), ``network``
+``TrainConfig`` has six sections — ``env`` (:class:`EnvConfig`), ``network``
 (:class:`~pushgrasp.models.QNetworkConfig`), ``agent`` (:class:`~pushgrasp.agents.medqn.MEDQNConfig`,
 whose own ``network`` field is kept equal to the ``network`` section and not listed as a key), ``replay``
-(:class:`ReplayConfig`) and ``training`` (:class:`TrainingConfig`) — plus the agent variant's name.
+(:class:`ReplayConfig`), ``training`` (:class:`TrainingConfig`) and ``distributed``
+(:class:`DistributedConfig`) — plus the agent variant's name (the sections of the trainer's own live in
+:mod:`pushgrasp.training.sections`).
 Every field has a docstring; :func:`key_table` lists them (``pushgrasp train --list-keys``).
 
 A config is built (:mod:`pushgrasp.training.presets`) as: preset (``PRESETS``) → agent variant
@@ -26,16 +28,15 @@ from pathlib import Path
 from typing import Any
 
 from pushgrasp.agents.medqn import MEDQN_VARIANTS, MEDQNConfig
-from pushgrasp.checks import int_at_least
-from pushgrasp.geometry.workspace import Workspace
 from pushgrasp.io import atomic_write_json
 from pushgrasp.models.qnetwork import QNetworkConfig
-from pushgrasp.replay import DEPTH_DTYPES, PRIORITY_MODES
+from pushgrasp.training.sections import DistributedConfig, EnvConfig, ReplayConfig, TrainingConfig
 
 __all__ = [
     "CONFIG_FORMAT",
     "SECTIONS",
     "ConfigError",
+    "DistributedConfig",
     "EnvConfig",
     "ReplayConfig",
     "TrainConfig",
@@ -52,168 +53,10 @@ __all__ = [
 ]
 
 CONFIG_FORMAT = "pushgrasp.train-config/1"
-DEVICES = ("cpu", "cuda", "auto")
 
 
 class ConfigError(ValueError):
     """A bad preset name, override key or value; the message lists what would be valid."""
-
-
-@dataclass(frozen=True)
-class EnvConfig:
-    """The simulated work cell the agent trains in (``pushgrasp.sim.env.PushGraspEnv`` arguments)."""
-
-    robot: str = "floating"
-    """Robot by name (``floating`` gripper, fast; or ``ur5``)."""
-    object_set: str = "blocks"
-    """Object set by name (``blocks``: VPG's toy blocks)."""
-    scene: str = "random"
-    """Scene kind: ``random`` clutter of mixed shapes (``same``: one shape; ``different``); ``arranged``
-    (or ``arranged-<kind>``, ``pushgrasp.sim.arranged.ARRANGEMENTS``) generated arrangements only."""
-    num_objects: int = 10
-    """Objects dropped per scene (paper: 10)."""
-    resolution: float = 0.002
-    """Heightmap cell in metres: 0.002 → 224×224 (paper), 0.004 → 112×112."""
-    max_actions: int = 10
-    """Actions before a training episode is cut off (truncated, still bootstrapped). The paper performs
-    "a maximum of 10 operations in each scenario" in training; VPG instead resets only when the table is
-    clear (or nothing changes for a while). Here an episode ends when the table is clear (terminated) or
-    after ``max_actions`` actions, whichever comes first."""
-    reward: str = "paper"
-    """Reward function by name (``paper``: Eq. 7 + 8; ``paper-multi``: −2 per step; ``paper-sparse``; ``vpg``)."""
-    heightmap_source: str = "ortho"
-    """``ortho``: one orthographic render (fast); ``camera``: the simulated RGB-D camera."""
-    fresh_sim_per_episode: bool = True
-    """Build a new simulator for every episode. PyBullet carries state across scene resets (measured: the
-    same seed lays out a different scene depending on the episodes before it), so only a fresh build makes
-    an episode a function of its seed — which exact resume needs. Costs ≈ 0.3 s per episode."""
-    min_objects: int | None = None
-    """If set, each training episode drops a number of objects drawn uniformly from ``min_objects`` …
-    ``num_objects`` (a function of the episode's seed). Episodes that start at 10 objects and stop after
-    ``max_actions`` rarely reach a sparse table, so a network of local features values one last block like
-    a grasp in clutter (≈ 20 where at most 10 is possible); sparse scenes, and the exact targets of their
-    final grasps, teach it the difference. ``None``: always ``num_objects``."""
-    arranged_fraction: float = 0.0
-    """Fraction of training episodes that are generated arranged scenes (tight packs, rows against the
-    edge, blocks side by side: ``pushgrasp.sim.arranged``) instead of random drops, chosen per episode from
-    the env's seeded RNG (so a scene stays a function of its episode seed). 0 keeps VPG's drops only."""
-
-    def __post_init__(self) -> None:
-        int_at_least("env.num_objects", self.num_objects, 1)
-        if self.min_objects is not None:
-            int_at_least("env.min_objects", self.min_objects, 1)
-            if self.min_objects > self.num_objects:
-                raise ValueError(
-                    f"env.min_objects ({self.min_objects}) must not exceed env.num_objects ({self.num_objects})"
-                )
-        if not (
-            isinstance(self.arranged_fraction, int | float)
-            and not isinstance(self.arranged_fraction, bool)
-            and 0.0 <= self.arranged_fraction <= 1.0
-        ):
-            raise ValueError(f"env.arranged_fraction must be in [0, 1], got {self.arranged_fraction!r}")
-        if self.num_objects > 30:
-            raise ValueError(f"env.num_objects must be in 1..30, got {self.num_objects}")
-        int_at_least("env.max_actions", self.max_actions, 1)
-        if not (isinstance(self.resolution, int | float) and 0 < self.resolution <= 0.05):
-            raise ValueError(f"env.resolution must be in (0, 0.05] metres, got {self.resolution!r}")
-
-    @property
-    def heightmap_shape(self) -> tuple[int, int]:
-        """(H, W) of the heightmaps at this resolution."""
-        return Workspace(resolution=self.resolution).shape
-
-
-@dataclass(frozen=True)
-class ReplayConfig:
-    """Prioritized experience replay (ME-DQN Eq. 5–6) on memory-mapped files."""
-
-    capacity: int = 580_000
-    """Transitions kept (paper: 580,000). Disk: ≈ 250 kB per transition at 224², 63 kB at 112² (sparse
-    files, reserved up front)."""
-    mode: str = "proportional"
-    """``proportional`` (p = |δ| + ε) or ``rank`` (p = 1/rank)."""
-    alpha: float = 0.6
-    """Priority exponent α (0: uniform sampling)."""
-    beta0: float = 0.4
-    """Initial importance-sampling exponent β, annealed linearly to 1."""
-    beta_steps: int = 100_000
-    """Batches sampled over which β reaches 1."""
-    eps: float = 1e-6
-    """ε added to |δ| so no transition gets zero priority."""
-    depth_dtype: str = "uint16"
-    """Stored depth: ``uint16`` (0.1 mm units) or ``float16`` (metres)."""
-    directory: str | None = None
-    """Where the live replay files go; ``None``: ``RUN_DIR/replay``. Checkpoints copy them."""
-
-    def __post_init__(self) -> None:
-        int_at_least("replay.capacity", self.capacity, 1)
-        int_at_least("replay.beta_steps", self.beta_steps, 0)
-        if self.mode not in PRIORITY_MODES:
-            raise ValueError(f"replay.mode must be one of {PRIORITY_MODES}, got {self.mode!r}")
-        if self.depth_dtype not in DEPTH_DTYPES:
-            raise ValueError(f"replay.depth_dtype must be one of {DEPTH_DTYPES}, got {self.depth_dtype!r}")
-
-
-@dataclass(frozen=True)
-class TrainingConfig:
-    """The loop: how long, when learning starts, checkpoints, evaluation, device, logging."""
-
-    iterations: int = 10_000
-    """Total iterations (one iteration = one environment step, plus gradient steps once learning started);
-    a resumed run continues up to this count. Paper: "10,000 epochs" (Sec. 4), curves over 4,000."""
-    seed: int = 0
-    """Seeds everything: network initialisation, scenes, exploration, replay sampling."""
-    learning_starts: int = 5000
-    """Transitions in the replay before the first gradient step (paper: 5,000)."""
-    gradient_steps: int = 1
-    """Gradient steps per iteration once learning has started, each on a batch of ``agent.batch_size``."""
-    train_on_current: bool = False
-    """Before those, one gradient step on the just-executed transition (VPG; set by the ``vpg`` variants),
-    also from ``learning_starts`` on."""
-    checkpoint_every: int = 100
-    """Iterations between checkpoints (a killed run loses at most this many); 0: only at the end."""
-    keep_checkpoints: int = 3
-    """Newest checkpoints kept."""
-    eval_every: int = 0
-    """Iterations between evaluation hooks (default: greedy episodes on fixed seeds); 0: none."""
-    eval_episodes: int = 2
-    """Episodes per default evaluation."""
-    eval_seed: int = 1_000_000
-    """Seed of the default evaluation's scenes (the same scenes every time)."""
-    eval_max_actions: int = 30
-    """Action budget of an evaluation episode (the paper's test trials: 30)."""
-    probe_every: int = 0
-    """Iterations between runs of the value probe (``pushgrasp.training.probe``: greedy episodes on fixed
-    sparse and cluttered scenes, max Q against the achieved discounted return by objects left), written to
-    ``RUN_DIR/probe/iter-NNNNNN.json``; 0: never. ≈ 20 s each with the ``fast`` preset."""
-    bound_targets: bool = True
-    """Clamp each bootstrapped ``V(s′)`` into the return range the reward function and γ allow from
-    ``s′``'s objects left (``sim.rewards.return_bounds``): no target above what any policy could collect."""
-    device: str = "cpu"
-    """``cpu``, ``cuda`` or ``auto`` (CUDA if available)."""
-    torch_threads: int | None = None
-    """``torch.set_num_threads`` for the run; ``None`` leaves torch's default."""
-    deterministic: bool = True
-    """``torch.use_deterministic_algorithms(True)`` (CUDA needs ``CUBLAS_WORKSPACE_CONFIG=:4096:8``)."""
-    tensorboard: bool = True
-    """Write TensorBoard scalars to ``RUN_DIR/tensorboard``."""
-    init_from: str | None = None
-    """Start the networks from these weights (a pretrained file, a checkpoint or run directory — anything
-    ``--checkpoint`` takes): a fine-tune. Online and target networks are loaded; optimizer, replay,
-    counters and schedules start fresh. ``None``: random initialisation."""
-
-    def __post_init__(self) -> None:
-        int_at_least("training.iterations", self.iterations, 1)
-        int_at_least("training.seed", self.seed, 0)
-        for name in ("learning_starts", "checkpoint_every", "eval_every", "eval_seed", "probe_every"):
-            int_at_least(f"training.{name}", getattr(self, name), 0)
-        for name in ("gradient_steps", "keep_checkpoints", "eval_episodes", "eval_max_actions"):
-            int_at_least(f"training.{name}", getattr(self, name), 1)
-        if self.device not in DEVICES:
-            raise ValueError(f"training.device must be one of {DEVICES}, got {self.device!r}")
-        if self.torch_threads is not None:
-            int_at_least("training.torch_threads", self.torch_threads, 1)
 
 
 @dataclass(frozen=True)
@@ -231,6 +74,7 @@ class TrainConfig:
     agent: MEDQNConfig = field(default_factory=MEDQNConfig)
     replay: ReplayConfig = field(default_factory=ReplayConfig)
     training: TrainingConfig = field(default_factory=TrainingConfig)
+    distributed: DistributedConfig = field(default_factory=DistributedConfig)
 
     def __post_init__(self) -> None:
         if self.agent_name not in MEDQN_VARIANTS:
@@ -270,6 +114,7 @@ SECTIONS: dict[str, type] = {
     "agent": MEDQNConfig,
     "replay": ReplayConfig,
     "training": TrainingConfig,
+    "distributed": DistributedConfig,
 }
 """Section name → dataclass; keys are ``section.field`` (``agent.network`` is not a key: use ``network.*``)."""
 _TOP_LEVEL = ("preset", "agent_name")
@@ -541,6 +386,7 @@ def config_from_dict(data: dict[str, Any]) -> TrainConfig:
             agent=MEDQNConfig(network=network, **sections["agent"]),
             replay=ReplayConfig(**sections["replay"]),
             training=TrainingConfig(**sections["training"]),
+            distributed=DistributedConfig(**sections["distributed"]),
         )
     except (TypeError, ValueError) as error:
         raise ConfigError(f"invalid config: {error}") from error

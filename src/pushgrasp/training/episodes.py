@@ -33,12 +33,14 @@ __all__ = [
     "LoopState",
     "Step",
     "count_step",
+    "end_episode",
     "episode_seed",
     "episode_value_error",
     "log_step",
     "replay_episode",
     "start_episode",
     "step_row",
+    "write_row",
 ]
 
 _MAX_EMPTY_SCENES = 100  # scenes in a row with no object on the table before giving up
@@ -82,6 +84,8 @@ class LoopState:
     gradient_steps: int = 0
     nonfinite_steps: int = 0
     """Gradient steps the agent refused (non-finite loss or gradient)."""
+    actor_episodes: list[int] = field(default_factory=list)
+    """Ray actor–learner runs: the episode each actor starts next (a resume continues their scenes)."""
 
 
 def episode_seed(seed: int, episode: int) -> int:
@@ -158,6 +162,30 @@ def log_step(
     recent: deque[tuple[float, int, int]],
 ) -> None:
     """Write ``row``, count the iteration done and close the episode if it ended (``obs``: the new one)."""
+    write_row(row, state, action, info, csv_log, tb, recent)
+    if terminated or truncated:
+        summary = {
+            "return": state.episode_return,
+            "length": len(state.episode_actions),
+            "cleared": int(terminated),
+            "grasp_success": state.episode_grasp_successes / max(state.episode_grasps, 1),
+        }
+        end_episode(state, summary, tb)
+        state.episode_open = False
+    else:
+        state.obs_sha256 = obs_hash(obs)
+
+
+def write_row(
+    row: Mapping[str, Any],
+    state: LoopState,
+    action,
+    info: Mapping[str, Any],
+    csv_log: CsvLog,
+    tb: TensorBoardLog | None,
+    recent: deque[tuple[float, int, int]],
+) -> None:
+    """Write an iteration's ``row`` (CSV, TensorBoard's ``train/``) and count the iteration done."""
     csv_log.write(row)
     if tb is not None:
         tb.scalars(
@@ -166,22 +194,14 @@ def log_step(
     recent.append((float(row["reward"]), int(action.primitive == 1), int(bool(info["grasp_success"]))))
     state.iteration += 1
     state.csv_rows = csv_log.rows
-    if terminated or truncated:
-        if tb is not None:
-            tb.scalars(
-                {
-                    "return": state.episode_return,
-                    "length": len(state.episode_actions),
-                    "cleared": int(terminated),
-                    "grasp_success": state.episode_grasp_successes / max(state.episode_grasps, 1),
-                },
-                state.iteration,
-                "episode/",
-            )
-        state.episode += 1
-        state.episode_open = False
-    else:
-        state.obs_sha256 = obs_hash(obs)
+
+
+def end_episode(state: LoopState, summary: Mapping[str, float], tb: TensorBoardLog | None) -> None:
+    """An episode ended: its ``summary`` (return, length, cleared, grasp success) to TensorBoard's
+    ``episode/``, and one more episode counted."""
+    if tb is not None:
+        tb.scalars(dict(summary), state.iteration, "episode/")
+    state.episode += 1
 
 
 def episode_value_error(state: LoopState, gamma: float) -> float:

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import os
 import shutil
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import replace
 from pathlib import Path
 from typing import Any, Protocol
@@ -41,6 +41,7 @@ __all__ = [
     "Learner",
     "RuleLearner",
     "build_agent",
+    "replay_extras",
     "with_value_bounds",
 ]
 
@@ -164,6 +165,16 @@ def with_value_bounds(batch: ReplaySample, config: TrainConfig) -> ReplaySample:
     return replace(batch, extras=extras)
 
 
+def replay_extras(info: Mapping[str, Any]) -> dict[str, Any]:
+    """A step's replay extra fields (:func:`make_replay`) from the environment's ``info``."""
+    return {
+        "grasp_success": bool(info["grasp_success"]),
+        "push_changed_scene": bool(info["push_changed_scene"]),
+        "scene_changed": bool(info["scene_changed"]),
+        "objects_left": int(info["objects_left"]),
+    }
+
+
 _LEARN_METRICS = ("loss", "mean_q", "target_q", "grad_norm", "td_abs", "clamped", "lr")
 
 
@@ -279,12 +290,7 @@ class AgentLearner:
 
     def record(self, state: LoopState, step: Step) -> None:
         info, action, reward = step.info, step.action, step.reward
-        extras = {
-            "grasp_success": bool(info["grasp_success"]),
-            "push_changed_scene": bool(info["push_changed_scene"]),
-            "scene_changed": bool(info["scene_changed"]),
-            "objects_left": int(info["objects_left"]),
-        }
+        extras = replay_extras(info)
         end = (step.terminated, step.truncated)
         color, depth = step.next_obs["color"], step.next_obs["depth"]
         index = self._replay.add_step(action.as_array(), reward, color, depth, *end, **extras)
@@ -293,6 +299,24 @@ class AgentLearner:
             float(step.act_info["action_q"]) if step.act_info is not None else float("nan")
         )
         state.episode_rewards.append(float(reward))
+
+    def record_remote(self, step: Step, priority: float | None) -> None:
+        """A step an actor executed (:mod:`pushgrasp.distributed.apex`), with the initial priority the actor
+        computed (its ``|δ|``; ``None``: the replay's largest, as for a local step): stored as a whole
+        transition — ``s`` is written again only when it does not continue the replay's latest stored
+        observation (another actor's step came between)."""
+        action = step.action
+        extras = replay_extras(step.info)
+        end = (step.terminated, step.truncated)
+        replay = self._replay
+        obs, next_obs = step.obs, step.next_obs
+        index = replay.add(
+            obs["color"], obs["depth"], action.as_array(), step.reward, next_obs["color"], next_obs["depth"],
+            *end, **extras,
+        )  # fmt: skip
+        if priority is not None:
+            replay.update_priorities(np.array([index]), np.array([priority]))
+        self._current = single_transition(obs, action, step.reward, next_obs, *end, extras, index)
 
     def learn(self, state: LoopState, say: Callable[[str], None]) -> dict[str, float]:
         """Gradient steps of one iteration (none before ``learning_starts``): with ``train_on_current`` one

@@ -29,7 +29,11 @@ import os
 import time
 from collections import deque
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
 
 from pushgrasp.agents.registry import RULE, get_agent
 from pushgrasp.training.checkpoint import remove_stale_temporaries
@@ -51,6 +55,7 @@ from pushgrasp.training.episodes import (
 from pushgrasp.training.hooks import EvalContext, EvalHook, greedy_evaluation, probe_hook
 from pushgrasp.training.learners import AgentLearner, Learner, RuleLearner
 from pushgrasp.training.loading import check_init_from
+from pushgrasp.training.logging import CsvLog, TensorBoardLog
 from pushgrasp.training.run import (
     RunPaths,
     TrainResult,
@@ -64,7 +69,7 @@ from pushgrasp.training.run import (
     run_lock,
 )
 
-__all__ = ["train", "train_rule_agent"]
+__all__ = ["RunLogs", "learner_hooks", "open_run", "train", "train_rule_agent"]
 
 
 def train(
@@ -95,22 +100,31 @@ def train(
         config = resolve_learned_config(config, paths, resume)
         config.check_names()
         learner = AgentLearner(config)
-        cfg_t = config.training
-        if eval_hook is None and cfg_t.eval_every:
-            eval_hook = greedy_evaluation(cfg_t.eval_episodes, cfg_t.eval_seed, cfg_t.eval_max_actions)
-        probe = probe_hook()
-
-        def hooks(iteration: int) -> dict[str, float] | None:
-            """The evaluation's scalars when one is due (after the probe, if that is due too)."""
-            ctx = EvalContext(iteration, learner.agent, config, paths.root)
-            result = None
-            if eval_hook is not None and cfg_t.eval_every and iteration % cfg_t.eval_every == 0:
-                result = {k: float(v) for k, v in eval_hook(ctx).items()}
-            if cfg_t.probe_every and iteration % cfg_t.probe_every == 0:
-                probe(ctx)
-            return result
-
+        hooks = learner_hooks(learner, config, paths, eval_hook)
         return _run(learner, config, paths, resume, hooks, progress, say, from_scratch)
+
+
+def learner_hooks(
+    learner: AgentLearner, config: TrainConfig, paths: RunPaths, eval_hook: EvalHook | None = None
+) -> Callable[[int], dict[str, float] | None]:
+    """A learning run's hooks: every ``eval_every`` iterations the evaluation (``eval_hook``, default
+    :func:`~pushgrasp.training.hooks.greedy_evaluation`), every ``probe_every`` the value probe."""
+    cfg_t = config.training
+    if eval_hook is None and cfg_t.eval_every:
+        eval_hook = greedy_evaluation(cfg_t.eval_episodes, cfg_t.eval_seed, cfg_t.eval_max_actions)
+    probe = probe_hook()
+
+    def hooks(iteration: int) -> dict[str, float] | None:
+        """The evaluation's scalars when one is due (after the probe, if that is due too)."""
+        ctx = EvalContext(iteration, learner.agent, config, paths.root)
+        result = None
+        if eval_hook is not None and cfg_t.eval_every and iteration % cfg_t.eval_every == 0:
+            result = {k: float(v) for k, v in eval_hook(ctx).items()}
+        if cfg_t.probe_every and iteration % cfg_t.probe_every == 0:
+            probe(ctx)
+        return result
+
+    return hooks
 
 
 def train_rule_agent(
@@ -150,33 +164,9 @@ def _run(
     from_scratch: bool = False,
 ) -> TrainResult:
     cfg_t = config.training
-    paths.root.mkdir(parents=True, exist_ok=True)
-
-    # ---- set up: fresh, or from the newest checkpoint that verifies and parses (refused before anything
-    # is changed when there is none to resume, or it is already at cfg_t.iterations)
-    state = LoopState()
-    remove_stale_temporaries(paths.checkpoints)
-    found = None
-    if resume:
-        parse, errors = learner.parse_checkpoint, learner.parse_errors
-        found = resume_point(paths, say, parse, errors, cfg_t.iterations, from_scratch)
-    ckpt = None
-    if found is not None:
-        ckpt, parsed = found
-        state = learner.restore(ckpt, parsed, paths)
-    else:
-        learner.start_fresh(paths, say)
-    align_csv(paths, state, ckpt, resume, say)
-    resumed_from = state.iteration if ckpt is not None else None
-
-    csv_log, tb = open_logs(paths, config, state)
+    state, resumed_from = open_run(learner, config, paths, resume, say, from_scratch)
+    run = RunLogs.open(learner, config, paths, state, hooks, progress)
     env = None
-    last_ckpt = newest_checkpoint(paths)
-    evaluations: list[dict[str, float]] = []
-    checkpoint_seconds: list[float] = []
-    recent: deque[tuple[float, int, int]] = deque(maxlen=100)  # (reward, grasp attempt, grasp success)
-    seconds_total, start_iteration = 0.0, state.iteration
-    bar = progress_bar(config, state, learner.name, progress)
     try:
         if state.episode_open:  # re-create the open episode's scene by re-executing its actions
             env, obs = replay_episode(config, state, say)
@@ -200,9 +190,7 @@ def _run(
             t4 = time.perf_counter()
             learn = learner.learn(state, say)
             t5 = time.perf_counter()
-            seconds = t5 - t0
-            seconds_total += seconds
-            # 4. log
+            # 4. log, hooks, checkpoint
             row = step_row(
                 state,
                 action,
@@ -212,41 +200,128 @@ def _run(
                 info,
                 learner_columns=learner.columns(state, act_info, terminated or truncated),
                 gradient_steps=state.gradient_steps,
-                seconds=seconds,
+                seconds=t5 - t0,
                 act_seconds=t2 - t1,
                 env_seconds=(t3 - t2) + (t1 - t0),
                 learn_seconds=t5 - t4,
             )
-            log_step({**row, **learn}, state, obs, action, terminated, truncated, info, csv_log, tb, recent)
-            bar.update(1)
-            bar.set_postfix(postfix(state, recent, act_info, learn), refresh=False)
-            # evaluation before the checkpoint, so a resume never skips an evaluation it owes
-            result = hooks(state.iteration) if hooks is not None else None
-            if result is not None:
-                evaluations.append({"iteration": float(state.iteration), **result})
-                if tb is not None:
-                    tb.scalars(result, state.iteration, "eval/")
-                bar.write(
-                    f"eval @ {state.iteration}: " + ", ".join(f"{k} {v:.3g}" for k, v in result.items())
-                )
-            if checkpoint_due(config, state):
-                last_ckpt, saved_in = timed_checkpoint(
-                    csv_log, tb, lambda: learner.save(paths, config, state)
-                )
-                checkpoint_seconds.append(saved_in)
-                if tb is not None:
-                    tb.scalars({"seconds": saved_in}, state.iteration, "checkpoint/")
+            log_step(
+                {**row, **learn}, state, obs, action, terminated, truncated, info, run.csv, run.tb, run.recent
+            )
+            run.end_iteration(state, act_info, learn, t5 - t0)
     finally:
-        close_run(bar, csv_log, tb, env)
+        run.close()
+        if env is not None:
+            env.close()
         learner.close()
-    done = state.iteration - start_iteration
-    return TrainResult(
-        run_dir=paths.root,
-        iterations=state.iteration,
-        episodes=state.episode,
-        resumed_from=resumed_from,
-        last_checkpoint=last_ckpt,
-        mean_seconds_per_iteration=seconds_total / done if done else float("nan"),
-        evaluations=evaluations,
-        checkpoint_seconds=checkpoint_seconds,
-    )
+    return run.result(state, resumed_from)
+
+
+def open_run(
+    learner: Learner,
+    config: TrainConfig,
+    paths: RunPaths,
+    resume: bool,
+    say: Callable[[str], None],
+    from_scratch: bool = False,
+) -> tuple[LoopState, int | None]:
+    """Set a run up: fresh, or from the newest checkpoint that verifies and parses (refused before anything
+    is changed when there is none to resume, or it is already at ``training.iterations``); the CSV cut
+    back to the checkpoint. Returns the loop's state and the iteration resumed from (``None``: fresh)."""
+    paths.root.mkdir(parents=True, exist_ok=True)
+    state = LoopState()
+    remove_stale_temporaries(paths.checkpoints)
+    found = None
+    if resume:
+        parse, errors = learner.parse_checkpoint, learner.parse_errors
+        found = resume_point(paths, say, parse, errors, config.training.iterations, from_scratch)
+    ckpt = None
+    if found is not None:
+        ckpt, parsed = found
+        state = learner.restore(ckpt, parsed, paths)
+    else:
+        learner.start_fresh(paths, say)
+    align_csv(paths, state, ckpt, resume, say)
+    return state, (state.iteration if ckpt is not None else None)
+
+
+@dataclass
+class RunLogs:
+    """What an iteration ends with, whoever produced its step (this loop or a Ray actor): the CSV and
+    TensorBoard logs, the progress bar, the hooks (evaluation before the checkpoint, so a resume never
+    skips one it owes) and the checkpoints."""
+
+    learner: Learner
+    config: TrainConfig
+    paths: RunPaths
+    hooks: Callable[[int], dict[str, float] | None] | None
+    csv: CsvLog
+    tb: TensorBoardLog | None
+    bar: tqdm
+    start_iteration: int
+    last_checkpoint: Path | None = None
+    recent: deque[tuple[float, int, int]] = field(default_factory=lambda: deque(maxlen=100))
+    """(reward, grasp attempt, grasp success) of the latest 100 iterations (the progress bar)."""
+    evaluations: list[dict[str, float]] = field(default_factory=list)
+    checkpoint_seconds: list[float] = field(default_factory=list)
+    seconds_total: float = 0.0
+
+    @classmethod
+    def open(
+        cls,
+        learner: Learner,
+        config: TrainConfig,
+        paths: RunPaths,
+        state: LoopState,
+        hooks: Callable[[int], dict[str, float] | None] | None,
+        progress: bool,
+    ) -> RunLogs:
+        csv_log, tb = open_logs(paths, config, state)
+        bar = progress_bar(config, state, learner.name, progress)
+        return cls(learner, config, paths, hooks, csv_log, tb, bar, state.iteration, newest_checkpoint(paths))
+
+    def end_iteration(
+        self,
+        state: LoopState,
+        act_info: dict[str, Any] | None,
+        learn: dict[str, float],
+        seconds: float,
+        extra_postfix: dict[str, Any] | None = None,
+    ) -> None:
+        """After the iteration's row was logged: the progress bar, the hooks when due, a checkpoint when due."""
+        self.seconds_total += seconds
+        self.bar.update(1)
+        self.bar.set_postfix(
+            {**postfix(state, self.recent, act_info, learn), **(extra_postfix or {})}, refresh=False
+        )
+        result = self.hooks(state.iteration) if self.hooks is not None else None
+        if result is not None:
+            self.evaluations.append({"iteration": float(state.iteration), **result})
+            if self.tb is not None:
+                self.tb.scalars(result, state.iteration, "eval/")
+            self.bar.write(
+                f"eval @ {state.iteration}: " + ", ".join(f"{k} {v:.3g}" for k, v in result.items())
+            )
+        if checkpoint_due(self.config, state):
+            self.last_checkpoint, saved_in = timed_checkpoint(
+                self.csv, self.tb, lambda: self.learner.save(self.paths, self.config, state)
+            )
+            self.checkpoint_seconds.append(saved_in)
+            if self.tb is not None:
+                self.tb.scalars({"seconds": saved_in}, state.iteration, "checkpoint/")
+
+    def close(self) -> None:
+        close_run(self.bar, self.csv, self.tb, None)
+
+    def result(self, state: LoopState, resumed_from: int | None) -> TrainResult:
+        done = state.iteration - self.start_iteration
+        return TrainResult(
+            run_dir=self.paths.root,
+            iterations=state.iteration,
+            episodes=state.episode,
+            resumed_from=resumed_from,
+            last_checkpoint=self.last_checkpoint,
+            mean_seconds_per_iteration=self.seconds_total / done if done else float("nan"),
+            evaluations=self.evaluations,
+            checkpoint_seconds=self.checkpoint_seconds,
+        )

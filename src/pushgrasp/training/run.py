@@ -102,6 +102,10 @@ class TrainResult:
     evaluations: list[dict[str, float]]
     checkpoint_seconds: list[float]
     """Wall seconds of each checkpoint written."""
+    actor_restarts: int = 0
+    """Ray actor–learner runs: actors that died and were restarted."""
+    lost_transitions: int = 0
+    """… and the environment steps lost with them (the chunks they were acting)."""
 
 
 def run_lock(paths: RunPaths) -> AbstractContextManager[None]:

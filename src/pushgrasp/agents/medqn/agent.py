@@ -195,9 +195,15 @@ class MEDQNAgent:
 
     # -- acting ----------------------------------------------------------------------------------------
     def act(
-        self, obs: dict[str, np.ndarray], rng: np.random.Generator, step: int, greedy: bool = False
+        self,
+        obs: dict[str, np.ndarray],
+        rng: np.random.Generator,
+        step: int,
+        greedy: bool = False,
+        epsilon: float | None = None,
     ) -> tuple[Action, dict[str, float]]:
-        """Choose an action for ``obs`` (``color`` uint8 H×W×3, ``depth`` float32 H×W metres).
+        """Choose an action for ``obs`` (``color`` uint8 H×W×3, ``depth`` float32 H×W metres); ``epsilon``
+        replaces the schedule's ε at ``step`` (an Ape-X actor's own ε).
 
         Info: ``epsilon`` (0 when greedy), ``eta``, ``policy_entropy`` (of the Boltzmann part, nats),
         ``max_q``, ``push_max_q``, ``grasp_max_q``, ``action_q``, ``explored`` (1 if the ε branch acted),
@@ -209,7 +215,9 @@ class MEDQNAgent:
             raise ValueError(f"obs['color'] must be uint8 (H, W, 3), got {color.dtype} {color.shape}")
         self._check_hw("obs['color']", color.shape[:2])
         self._check_hw("obs['depth']", depth.shape)
-        epsilon = 0.0 if greedy else self.epsilon(step)
+        if epsilon is not None and not 0.0 <= epsilon <= 1.0:
+            raise ValueError(f"epsilon must be in [0, 1], got {epsilon!r}")
+        epsilon = 0.0 if greedy else (self.epsilon(step) if epsilon is None else float(epsilon))
         q = self.online.q_maps(color, depth)  # eval mode, no grad, all rotations in one batch
         self.last_q_maps = q
         if not np.isfinite(q).all():

@@ -90,7 +90,7 @@ def _train_on_ray(config, run_dir: Path, *, ray_address: str | None, **options):
     )
     try:
         return train_distributed(config, run_dir, ray=ray, **options)
-    except RayNotInstalledError as error:
+    except (RayNotInstalledError, RuntimeError) as error:  # no Ray; an actor that kept dying
         raise SystemExit(f"pushgrasp train: {error}") from error
 
 

@@ -42,14 +42,14 @@ def test_two_actors_feed_one_learner_at_the_serial_replay_ratio(ray_local, tmp_p
 
 def test_a_killed_actor_is_restarted_and_the_run_goes_on(ray_local, tmp_path):
     run_dir = tmp_path / "run"
-    config = _config(16, 2, "distributed.max_restarts=2")
+    config = _config(24, 2, "distributed.max_restarts=2")
     killed = []
 
     def kill_when_running():
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline:
             if (run_dir / "log.csv").exists() and len(read_csv_rows(run_dir / "log.csv")) >= 4:
-                handle = ray_local.get_actor(actor_name(run_dir, 0))
+                handle = ray_local.get_actor(actor_name(run_dir, 0, 0))
                 ray_local.kill(handle, no_restart=False)
                 killed.append(True)
                 return
@@ -63,10 +63,11 @@ def test_a_killed_actor_is_restarted_and_the_run_goes_on(ray_local, tmp_path):
     )
     killer.join()
     assert killed
-    assert result.iterations == 16 and result.actor_restarts >= 1
-    assert result.lost_transitions == result.actor_restarts * config.distributed.chunk_steps
-    assert any("actor 0 died" in note for note in notes)
-    assert len(read_csv_rows(run_dir / "log.csv")) == 16
+    # one death, one restart: the tasks that fail while it restarts are not counted as more deaths
+    assert result.iterations == 24 and result.actor_restarts == 1
+    assert result.lost_transitions == config.distributed.chunk_steps
+    assert sum("actor 0 died" in note for note in notes) == 1
+    assert len(read_csv_rows(run_dir / "log.csv")) == 24
 
 
 def test_resume_continues_the_learner_and_the_actors_episodes(ray_local, tmp_path):

@@ -44,3 +44,12 @@ def test_config_diff_ignores_only_the_resumable_fields():
     a = make_config("fast", iterations=10)
     b = replace(a, training=replace(a.training, iterations=20, torch_threads=3, seed=9))
     assert config_diff(config_to_dict(a), config_to_dict(b)) == ["training.seed: 0 → 9"]
+
+
+def test_the_serial_loop_refuses_a_config_for_ray(tmp_path):
+    from pushgrasp.training.loop import train
+
+    config = make_config("fast", overrides=["distributed.actors=2"], iterations=4)
+    with pytest.raises(ValueError, match="train it on Ray"):
+        train(config, tmp_path / "run", progress=False)
+    assert not (tmp_path / "run" / "config.json").exists()

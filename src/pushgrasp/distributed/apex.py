@@ -46,10 +46,12 @@ from pushgrasp.training.run import RunPaths, TrainResult, reporter, resolve_lear
 __all__ = ["actor_name", "train_distributed"]
 
 
-def actor_name(run_dir: str | os.PathLike[str], index: int) -> str:
-    """The Ray name of actor ``index`` of the run in ``run_dir`` (one run per directory: its lock)."""
+def actor_name(run_dir: str | os.PathLike[str], start: int, index: int) -> str:
+    """The Ray name of actor ``index`` of the run in ``run_dir`` started (or resumed) at iteration ``start``:
+    one run per directory (its lock), and a resumed run's actors never meet the names of its earlier ones,
+    which Ray may still be taking down."""
     token = hashlib.sha1(str(Path(run_dir).resolve()).encode()).hexdigest()[:12]
-    return f"pushgrasp-apex-{token}-{index}"
+    return f"pushgrasp-apex-{token}-{start}-{index}"
 
 
 def train_distributed(
@@ -64,11 +66,12 @@ def train_distributed(
 ) -> TrainResult:
     """Train ``config`` with ``config.distributed.actors`` Ray actors and this process as the learner, in
     ``run_dir`` (arguments as :func:`pushgrasp.training.loop.train`); ``ray`` says where Ray runs (its
-    ``workers`` must equal the actors; default: a local Ray sized for them)."""
+    ``workers`` must equal the actors; default: a local Ray sized for them). Actor restarts follow
+    ``distributed.max_restarts`` (the run's config), not ``ray.max_restarts``."""
     actors = config.distributed.actors
     if actors < 1:
         raise ValueError(f"distributed.actors must be >= 1 for a Ray run, got {actors} (0 trains serially)")
-    ray = ray or RayOptions(workers=actors, max_restarts=config.distributed.max_restarts)
+    ray = ray or RayOptions(workers=actors)
     if ray.workers != actors:
         raise ValueError(f"Ray options ask for {ray.workers} workers, distributed.actors is {actors}")
     say = reporter(report)
@@ -82,16 +85,20 @@ def train_distributed(
         learner = AgentLearner(config)
         hooks = learner_hooks(learner, config, paths, eval_hook)
         state, resumed_from = open_run(learner, config, paths, resume, say, from_scratch)
-        # a serial run's checkpoint mid-episode cannot get here (another config); the actors start anew
+        # the actors start their own episodes: nothing of the loop's single open episode carries over
         state.episode_open, state.episode_actions = False, []
-        run = RunLogs.open(learner, config, paths, state, hooks, progress)
-        loop = _ApexLoop(ray_module, ray, config, paths, learner, state, run, say)
+        run: RunLogs | None = None
+        loop: _ApexLoop | None = None
         try:
+            run = RunLogs.open(learner, config, paths, state, hooks, progress)
+            loop = _ApexLoop(ray_module, config, paths, learner, state, run, say)
             learner.write_run_config(paths)
             loop.run()
         finally:
-            loop.stop()
-            run.close()
+            if loop is not None:
+                loop.stop()
+            if run is not None:
+                run.close()
             learner.close()
         result = run.result(state, resumed_from)
     say(
@@ -101,13 +108,26 @@ def train_distributed(
     return replace(result, actor_restarts=loop.restarts, lost_transitions=loop.lost)
 
 
+_RESTART_POLLS = 600
+_RESTART_POLL_SECONDS = 0.5  # a restart builds a network and imports torch: seconds, not minutes
+
+
+def _next_episode(chunk: ActorChunk, used: int, actors: int) -> int:
+    """The episode actor ``chunk.actor`` starts next after the learner used ``used`` of the chunk's steps:
+    the actor's own answer when all were used, else the first unused step's episode — or the one after
+    it, if that episode had already begun (its first steps are in the log: a resume must not replay it)."""
+    if used == len(chunk.steps):
+        return chunk.next_episode
+    first = chunk.steps[used]
+    return first.episode if first.episode_step == 0 else first.episode + actors
+
+
 class _ApexLoop:
     """The learner's side of the actors: dispatching chunks, collecting them, publishing weights."""
 
     def __init__(
         self,
         ray: Any,
-        options: RayOptions,
         config: TrainConfig,
         paths: RunPaths,
         learner: AgentLearner,
@@ -128,8 +148,8 @@ class _ApexLoop:
         actor_class = ray.remote(ApexActor)
         self.handles = [
             actor_class.options(
-                name=actor_name(paths.root, i),
-                num_cpus=options.cpus_per_worker,
+                name=actor_name(paths.root, state.iteration, i),
+                num_cpus=1,  # one torch thread each
                 max_restarts=dist.max_restarts,
                 max_task_retries=0,  # a lost chunk is counted, not silently redone
             ).remote(config, i, self.n)
@@ -145,9 +165,11 @@ class _ApexLoop:
         weights = {k: v.detach().cpu() for k, v in self.learner.agent.online.state_dict().items()}
         return self.ray.put(weights)
 
-    def _dispatch(self, i: int) -> None:
+    def _dispatch(self, i: int, unlearned: int = 0) -> None:
+        """Give actor ``i`` its next chunk; ``unlearned``: steps received but not yet learned from, which
+        with the chunks other actors are acting count towards the run's step that sets the actor's ε."""
         steps = self.config.distributed.chunk_steps
-        ahead = sum(self.in_flight)  # steps other actors are acting now: ε's step is the run's
+        ahead = sum(self.in_flight) + unlearned
         new = self.has_version[i] != self.version
         ref = self.handles[i].run.remote(
             steps,
@@ -173,11 +195,10 @@ class _ApexLoop:
             except self.ray.exceptions.RayActorError as error:
                 self._restarted(i, error)
                 continue
-            self.state.actor_episodes[i] = chunk.next_episode
-            self._dispatch(i)  # it acts on while the learner learns from this chunk
-            for step in chunk.steps:
-                if self.state.iteration >= cfg_t.iterations:
-                    break
+            self._dispatch(i, len(chunk.steps))  # it acts on while the learner learns from this chunk
+            for used, step in enumerate(chunk.steps[: cfg_t.iterations - self.state.iteration], start=1):
+                # before the step's checkpoint, if one is due: where this actor goes on after a resume
+                self.state.actor_episodes[i] = _next_episode(chunk, used, self.n)
                 self._learn_from(step, chunk)
 
     def _restarted(self, i: int, error: Exception) -> None:
@@ -189,14 +210,29 @@ class _ApexLoop:
             ) from error
         self.restarts += 1
         self.lost += self.config.distributed.chunk_steps
-        self.has_version[i] = -1  # a restarted actor has its constructor's weights: send the newest
+        self.has_version[i] = -1  # a restarted actor has no weights: send the newest
         if self.run_logs.tb is not None:
             counts = {"actor_restarts": self.restarts, "lost_transitions": self.lost}
             self.run_logs.tb.scalars(counts, self.state.iteration, "distributed/")
         self.say(
             f"pushgrasp train: actor {i} died ({type(error).__name__}); Ray restarts it, its chunk is lost"
         )
-        self._dispatch(i)  # waits for the restart; fails with the actor once max_restarts are spent
+        self._await_restart(i)
+        self._dispatch(i)
+
+    def _await_restart(self, i: int) -> None:
+        """Until actor ``i`` answers again: a task sent while it restarts fails at once (no task retries),
+        which must not count as another death."""
+        for _ in range(_RESTART_POLLS):
+            try:
+                self.ray.get(self.handles[i].pid.remote())
+                return
+            except self.ray.exceptions.RayActorError:
+                time.sleep(_RESTART_POLL_SECONDS)
+        raise RuntimeError(
+            f"actor {i} did not come back within {_RESTART_POLLS * _RESTART_POLL_SECONDS:.0f} s of its death; "
+            "the newest checkpoint is kept: --resume continues"
+        )
 
     def _learn_from(self, step: ActorStep, chunk: ActorChunk) -> None:
         state, learner, run = self.state, self.learner, self.run_logs

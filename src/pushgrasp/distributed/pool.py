@@ -74,7 +74,12 @@ def map_ordered(
             while pending:
                 (ref,), _ = ray.wait(list(pending), num_returns=1)
                 host, index = pending.pop(ref)
-                results[index] = ray.get(ref)
+                try:
+                    results[index] = ray.get(ref)
+                except ray.exceptions.RayActorError as error:
+                    raise RuntimeError(
+                        f"a Ray actor died more than {options.max_restarts} times (item {index}): {error}"
+                    ) from error
                 if on_result is not None:
                     on_result(index, results[index])
                 give(host)

@@ -1,9 +1,12 @@
 """Starting (or joining) Ray for one parallel job, sized for a small machine and checked before work starts.
 
-:func:`ray_session` is a context manager: with no ``address`` it starts a local Ray of exactly the CPUs
-asked for, without the dashboard and with a bounded object store, and shuts it down afterwards; with an
-``address`` (``auto`` or ``HOST:PORT`` of ``ray start --head``) it joins that cluster and leaves it
-running (start its nodes with ``RAY_worker_niceness=0`` for the local session's worker priority). Either way it refuses, naming the figures, a job that asks for more CPUs than Ray reports.
+:func:`ray_session` is a context manager: with no ``address`` it starts a local Ray of all the CPUs this
+process may use (``os.sched_getaffinity``), without the dashboard, with a bounded object store and its
+workers not niced, and shuts it down afterwards; with an ``address`` (``auto`` or ``HOST:PORT`` of
+``ray start --head``) it joins that cluster and leaves it running (start its nodes with
+``RAY_worker_niceness=0`` for the same worker priority). Either way it refuses, naming the figures, a job
+whose workers need more CPUs than Ray reports (a Ray actor–learner's learner runs in this process, beside
+them: leave it ``training.torch_threads`` CPUs of its own).
 A Ray already initialised in this process (a test fixture, a notebook) is used as it is.
 """
 
@@ -75,7 +78,7 @@ def ray_session(options: RayOptions) -> Iterator[ModuleType]:
     started = False
     if not ray.is_initialized():
         if options.address is None:
-            local = os.cpu_count() or 1
+            local = len(os.sched_getaffinity(0))  # the CPUs this process may use (containers, taskset)
             _check_cpus(options, local, "this machine has")  # before a Ray process starts
             ray.init(
                 num_cpus=local,
@@ -88,7 +91,10 @@ def ray_session(options: RayOptions) -> Iterator[ModuleType]:
                 _system_config={"worker_niceness": 0},
             )
         else:
-            ray.init(address=options.address, log_to_driver=False, configure_logging=False)
+            try:
+                ray.init(address=options.address, log_to_driver=False, configure_logging=False)
+            except ConnectionError as error:
+                raise ValueError(f"cannot join the Ray cluster at {options.address!r}: {error}") from error
         started = True
     try:
         _check_cpus(options, float(ray.cluster_resources().get("CPU", 0.0)), "Ray reports")

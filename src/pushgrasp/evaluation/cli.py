@@ -43,12 +43,14 @@ def add_ray_arguments(parser: argparse.ArgumentParser, what: str) -> None:
     )
 
 
-def ray_options(args: argparse.Namespace) -> RayOptions | None:
-    """The Ray options ``--workers`` / ``--ray-address`` (/ ``--cpus-per-run``) ask for; ``None``: serial."""
+def ray_options(args: argparse.Namespace, command: str, cpus: int | None = None) -> RayOptions | None:
+    """The Ray options ``--workers`` / ``--ray-address`` ask for, ``cpus`` per worker (default 1); ``None``:
+    serial. ``SystemExit`` for a CPU count given without them."""
     if args.workers == 1 and args.ray_address is None:
+        if getattr(args, "cpus_per_run", 1) != 1:
+            raise SystemExit(f"pushgrasp {command}: --cpus-per-run needs --workers N (or --ray-address)")
         return None
-    cpus = getattr(args, "cpus_per_run", None)
-    return RayOptions(workers=args.workers, address=args.ray_address, cpus_per_worker=cpus or 1.0)
+    return RayOptions(workers=args.workers, address=args.ray_address, cpus_per_worker=cpus or 1)
 
 
 def add_evaluate_parser(subparsers) -> argparse.ArgumentParser:
@@ -157,8 +159,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
     )
     try:
-        result = evaluate(config, ray=ray_options(args))
-    except (ValueError, KeyError, FileNotFoundError, RayNotInstalledError) as error:
+        # an actor runs --torch-threads threads: Ray reserves that many CPUs for it
+        result = evaluate(config, ray=ray_options(args, "evaluate", args.torch_threads))
+    except (ValueError, KeyError, FileNotFoundError, RayNotInstalledError, RuntimeError) as error:
         raise SystemExit(f"pushgrasp evaluate: {error}") from error
     print(markdown_table(result))
     if args.out is not None:
@@ -368,8 +371,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
             window=args.window,
             progress=not args.no_progress,
         )
-        result = compare(config, ray=ray_options(args))
-    except (ValueError, RunLockedError, ResumeError, FileExistsError, RayNotInstalledError) as error:
+        result = compare(config, ray=ray_options(args, "compare", args.cpus_per_run))
+    except (
+        ValueError, RunLockedError, ResumeError, FileExistsError, RayNotInstalledError, RuntimeError
+    ) as error:  # fmt: skip
         raise SystemExit(f"pushgrasp compare: {error}") from error
     print(result.markdown)
     print(f"\ntable written to {result.table_path}")

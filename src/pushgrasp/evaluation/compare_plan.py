@@ -195,7 +195,7 @@ def _check_existing(job: RunJob) -> None:
 
 def plan_compare(config: CompareConfig) -> ComparePlan:
     """Check every setting (agents, preset, overrides, protocol, existing runs) and list the work."""
-    out = Path(config.out)
+    out = Path(config.out).resolve()  # Ray actors on other machines start elsewhere
     try:
         specs = [get_agent(name) for name in config.agents]
     except ValueError as error:

@@ -331,6 +331,8 @@ def evaluate(
     one except the trials' wall times.
     """
     check_config(config, policy_given=policy is not None)
+    if ray is not None and config.device != "cpu":
+        raise ValueError(f"Ray workers evaluate on their CPUs; device {config.device!r} needs the serial run")
     plan = make_plan(config.settings())  # every protocol setting is checked before a simulator starts
     setup = make_setup(config, policy)  # and the checkpoint is loaded before Ray starts
     agent_name = config.agent or getattr(setup.policy, "name", "policy")

@@ -99,6 +99,11 @@ def train(
     with run_lock(paths):
         config = resolve_learned_config(config, paths, resume)
         config.check_names()
+        if config.distributed.actors:
+            raise ValueError(
+                f"distributed.actors is {config.distributed.actors}: train it on Ray "
+                "(pushgrasp.distributed.apex.train_distributed, `pushgrasp train --workers N`)"
+            )
         learner = AgentLearner(config)
         hooks = learner_hooks(learner, config, paths, eval_hook)
         return _run(learner, config, paths, resume, hooks, progress, say, from_scratch)

@@ -87,7 +87,7 @@ def ray_session(options: RayOptions) -> Iterator[ModuleType]:
                 log_to_driver=False,
                 configure_logging=False,
                 # Ray nices its workers to 15; here they do the job's work, and beside any other load
-                # (a training run) a niced simulator ran 25× slower (BENCHMARKS.md, issue 11).
+                # (a training run) a niced simulator gets what is left of the CPU, many times slower.
                 _system_config={"worker_niceness": 0},
             )
         else:

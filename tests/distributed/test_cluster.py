@@ -2,10 +2,12 @@
 two machines: a short evaluation and a short training run, each with two workers — which, one CPU each,
 Ray can only place one per node."""
 
+import os
+from pathlib import Path
+
 import pytest
 
 from cli_helpers import TINY_TRAINING, without_wall_times
-from conftest import TEST_PATH
 from pushgrasp.distributed import RayOptions
 from pushgrasp.distributed.apex import train_distributed
 from pushgrasp.evaluation.evaluate import EvaluationConfig, evaluate
@@ -13,6 +15,9 @@ from pushgrasp.training.logging import read_csv_rows
 from pushgrasp.training.presets import make_config
 
 pytestmark = pytest.mark.slow
+
+# The actors unpickle test helpers by module name (as in conftest.py's local Ray).
+TEST_PATH = os.pathsep.join(str(p) for p in (Path(__file__).parent, Path(__file__).parents[1]))
 
 
 @pytest.fixture(scope="module")

@@ -28,15 +28,13 @@ import torch
 from pushgrasp.agents.medqn import single_transition
 from pushgrasp.agents.policy import Action
 from pushgrasp.training.config import TrainConfig
-from pushgrasp.training.envs import make_env
-from pushgrasp.training.episodes import reset_episode
+from pushgrasp.training.episodes import open_scene
 from pushgrasp.training.learners import build_agent, replay_extras, with_value_bounds
 from pushgrasp.training.probe import discounted_returns
 
 __all__ = ["ActorChunk", "ActorStep", "ApexActor", "actor_epsilon"]
 
 _ACTOR_STREAM = 0xAC7
-_MAX_EMPTY_SCENES = 100
 INFO_KEYS = (
     "grasp_success",
     "push_changed_scene",
@@ -141,21 +139,9 @@ class ApexActor:
 
     # -- one step
     def _start_episode(self) -> None:
-        if self.env is not None:
-            self.env.close()
-        for _ in range(_MAX_EMPTY_SCENES):
-            episode = self.next_episode
-            self.next_episode += self.actors
-            self.env = make_env(self.config)
-            obs, info = reset_episode(self.env, self.config, episode)
-            if info["objects_left"] > 0:
-                self.obs, self.episode = obs, episode
-                self._q, self._rewards, self._grasps, self._successes = [], [], 0, 0
-                return
-            self.env.close()
-        raise RuntimeError(
-            f"{_MAX_EMPTY_SCENES} scenes in a row had no object on the table; check env settings"
-        )
+        self.env, self.obs, self.episode = open_scene(self.config, self.env, self.next_episode, self.actors)
+        self.next_episode = self.episode + self.actors
+        self._q, self._rewards, self._grasps, self._successes = [], [], 0, 0
 
     def _step(self, iteration: int) -> ActorStep:
         t0 = time.perf_counter()

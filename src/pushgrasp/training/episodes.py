@@ -37,6 +37,7 @@ __all__ = [
     "episode_seed",
     "episode_value_error",
     "log_step",
+    "open_scene",
     "replay_episode",
     "start_episode",
     "step_row",
@@ -280,22 +281,33 @@ def start_episode(
 ) -> tuple[PushGraspEnv, dict[str, np.ndarray]]:
     """Open the next episode whose scene has an object on the table (its first observation passed to
     ``first_frame``, e.g. a replay's ``start_episode``); returns (env, first observation)."""
+    env, obs, state.episode = open_scene(config, env, state.episode, 1)
+    if first_frame is not None:
+        first_frame(obs)
+    state.episode_open = True
+    state.episode_actions = []
+    state.episode_return = 0.0
+    state.episode_grasps = state.episode_grasp_successes = 0
+    state.episode_q, state.episode_rewards = [], []
+    return env, obs
+
+
+def open_scene(
+    config: TrainConfig, env: PushGraspEnv | None, episode: int, stride: int
+) -> tuple[PushGraspEnv, dict[str, np.ndarray], int]:
+    """Reset for episode ``episode``, then ``episode + stride``, … (a fresh simulator each time with
+    ``env.fresh_sim_per_episode``) until a scene has an object on the table — when every object fell off,
+    there is nothing to learn from it; returns (env, first observation, the episode opened). The serial
+    loop walks every episode (stride 1), a Ray actor its own (stride: the actors)."""
     for _ in range(_MAX_EMPTY_SCENES):
         if env is None or config.env.fresh_sim_per_episode:
             if env is not None:
                 env.close()
             env = make_env(config)
-        obs, info = reset_episode(env, config, state.episode)
+        obs, info = reset_episode(env, config, episode)
         if info["objects_left"] > 0:
-            if first_frame is not None:
-                first_frame(obs)
-            state.episode_open = True
-            state.episode_actions = []
-            state.episode_return = 0.0
-            state.episode_grasps = state.episode_grasp_successes = 0
-            state.episode_q, state.episode_rewards = [], []
-            return env, obs
-        state.episode += 1  # every object fell off the table: nothing to learn from this scene
+            return env, obs, episode
+        episode += stride
     raise RuntimeError(f"{_MAX_EMPTY_SCENES} scenes in a row had no object on the table; check env settings")
 
 

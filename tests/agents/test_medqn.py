@@ -358,6 +358,27 @@ def test_targets_match_explicit_formula() -> None:
     assert agent.online.training and not agent.target.training
 
 
+def test_precomputed_q_maps_stand_in_for_the_forward_pass() -> None:
+    # An Ape-X actor computes s′'s maps once: for the priority's bootstrap and for its next decision.
+    agent = _agent(eta=0.2, gamma=0.7)
+    rng = np.random.default_rng(8)
+    agent.train_step(_batch(rng, [[PUSH, 0, 1, 1]]))
+    batch = _batch(rng, [[GRASP, 1, 2, 2], [PUSH, 3, 4, 4]], terminated=[True, False])
+    maps = np.stack([agent.state_q_maps({"color": c, "depth": d}) for c, d in
+                     zip(batch.next_obs_color, batch.next_obs_depth, strict=True)])  # fmt: skip
+    torch.testing.assert_close(agent.compute_targets(batch, maps)[0], agent.compute_targets(batch)[0])
+    agent.target = None  # the actor's case: the online network bootstraps itself
+    torch.testing.assert_close(agent.compute_targets(batch, maps)[0], agent.compute_targets(batch)[0])
+    obs = {"color": batch.next_obs_color[1], "depth": batch.next_obs_depth[1]}
+    plain = agent.act(obs, np.random.default_rng(1), step=0)
+    reused = agent.act(obs, np.random.default_rng(1), step=0, q_maps=maps[1])
+    assert plain == reused
+    with pytest.raises(ValueError, match="q_maps must be"):
+        agent.act(obs, rng, step=0, q_maps=maps)
+    with pytest.raises(ValueError, match="next_q_maps must be"):
+        agent.compute_targets(batch, maps[:1])
+
+
 def test_raw_and_decoded_batches_agree() -> None:
     agent = _agent()
     rng = np.random.default_rng(8)

@@ -23,11 +23,19 @@ def test_an_actor_plays_its_own_episodes_in_chunks_with_finite_priorities():
     config = make_config("fast", overrides=[*TINY_TRAINING, "distributed.actors=2"], iterations=20, seed=3)
     weights = build_agent(config, "cpu").online.state_dict()
     actor = ApexActor(config, 1, 2)
+    forwards = []  # the network runs once per step: the priority's s′ maps are the next decision's
+    real_forward = actor.agent.online.forward
+    actor.agent.online.forward = lambda *a, **k: forwards.append(1) or real_forward(*a, **k)
     with pytest.raises(RuntimeError, match="no weights"):
         actor.run(1, 0, 1)
     first = actor.run(4, 0, 1, weights, 0)
     second = actor.run(4, 4, 1)
     steps = [*first.steps, *second.steps]
+    episodes = len({s.episode for s in steps})
+    # one forward per step, plus one per episode start and one more per weight load mid-episode at most
+    assert len(forwards) <= len(steps) + episodes
+    terminated = sum(s.terminated for s in steps)
+    assert len(forwards) >= len(steps) - terminated
     assert first.actor == 1 and second.weights_version == 0
     assert {s.episode % 2 for s in steps} == {1}  # actor 1 of 2: episodes 1, 3, 5, …
     for step in steps:

@@ -34,6 +34,11 @@ def test_smoke_run_writes_log_tensorboard_config_and_checkpoints(tmp_path):
     assert learning and int(learning[0]["iteration"]) == 9
     assert all(r["primitive"] in ("push", "grasp") for r in rows)
     assert all(float(r["seconds"]) > 0 and 0 <= float(r["epsilon"]) <= 1 for r in rows)
+    stamps = [float(r["wall_time"]) for r in rows]  # steps per second over any stretch of the run
+    assert (
+        stamps == sorted(stamps)
+        and stamps[-1] - stamps[0] >= sum(float(r["seconds"]) for r in rows[1:]) * 0.9
+    )
     assert int(rows[-1]["gradient_steps"]) == 21
 
     events = list((run_dir / "tensorboard").glob("events.out.tfevents.*"))

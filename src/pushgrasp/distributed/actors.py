@@ -8,7 +8,9 @@ environment step (the learner says which) raised, for N > 1, to the power 1 + α
 (``distributed.epsilon_spread``, Ape-X's α): actor 0 explores as a serial run does, the last one almost
 never. The initial priority of a transition is ``|y − Q(s, a)|`` from the actor's own network: ``Q(s, a)``
 is the value it acted on, ``y`` the learner's target (same reward, γ, return bounds, bootstrap rule) with
-the actor's network bootstrapping itself (it holds no target network).
+the actor's network bootstrapping itself (it holds no target network). The network runs once per step:
+the Q-maps of ``s′`` that bootstrap the priority are the ones the next action is chosen on (unless new
+weights came in between), so the priority costs no forward pass of its own.
 
 An actor restarted after a crash (Ray replays its constructor) is told, with each chunk, the first episode
 it may start (``episode_floor``), so it does not repeat the scenes it played before it died.
@@ -109,6 +111,8 @@ class ApexActor:
         self.env: Any = None
         self.obs: dict[str, np.ndarray] | None = None
         self.episode = -1
+        self.obs_q_maps: np.ndarray | None = None
+        """The current weights' Q-maps of :attr:`obs`, when the last step computed them."""
         self._q: list[float] = []
         self._rewards: list[float] = []
         self._grasps = self._successes = 0
@@ -131,6 +135,7 @@ class ApexActor:
             self.agent.online.load_state_dict(weights)
             self.agent.online.eval()
             self.version = int(version if version is not None else self.version + 1)
+            self.obs_q_maps = None  # computed with the old weights
         if self.version < 0:
             raise RuntimeError("the actor has no weights: the learner sends them with its first chunk")
         self.next_episode = max(self.next_episode, episode_floor)
@@ -153,12 +158,20 @@ class ApexActor:
         epsilon = actor_epsilon(
             self.agent.epsilon(iteration), self.index, self.actors, cfg.distributed.epsilon_spread
         )
-        action, act_info = self.agent.act(obs, self.rng, step=iteration, epsilon=epsilon)
+        action, act_info = self.agent.act(
+            obs, self.rng, step=iteration, epsilon=epsilon, q_maps=self.obs_q_maps
+        )
         t2 = time.perf_counter()
         next_obs, reward, terminated, truncated, info = self.env.step(action.as_array())
         t3 = time.perf_counter()
         info = {key: info[key] for key in INFO_KEYS}
-        priority = self._priority(obs, action, act_info, reward, next_obs, terminated, truncated, info)
+        # s′'s maps: the priority's bootstrap and, if the episode goes on, the next decision's
+        next_q_maps = None if terminated else self.agent.state_q_maps(next_obs)
+        priority = self._priority(
+            obs, action, act_info, reward, next_obs, terminated, truncated, info, next_q_maps
+        )
+        self.obs_q_maps = None if terminated or truncated else next_q_maps
+        t4 = time.perf_counter()
         self._q.append(float(act_info["action_q"]))
         self._rewards.append(float(reward))
         self._grasps += int(action.primitive == 1)
@@ -179,7 +192,8 @@ class ApexActor:
             self.obs = next_obs
         return ActorStep(
             obs, action, act_info, float(reward), next_obs, bool(terminated), bool(truncated), info, priority,
-            episode, episode_step, value_error, summary, act_seconds=t2 - t1, env_seconds=(t3 - t2) + (t1 - t0),
+            episode, episode_step, value_error, summary, act_seconds=(t2 - t1) + (t4 - t3),
+            env_seconds=(t3 - t2) + (t1 - t0),
         )  # fmt: skip
 
     def _priority(
@@ -192,11 +206,12 @@ class ApexActor:
         terminated: bool,
         truncated: bool,
         info: dict[str, Any],
+        next_q_maps: np.ndarray | None,
     ) -> float | None:
         extras = replay_extras(info)
         batch = single_transition(obs, action, reward, next_obs, terminated, truncated, extras)
         if self.config.training.bound_targets:
             batch = with_value_bounds(batch, self.config)
-        y, _ = self.agent.compute_targets(batch)
+        y, _ = self.agent.compute_targets(batch, None if next_q_maps is None else next_q_maps[None])
         priority = abs(float(y[0]) - float(act_info["action_q"]))
         return priority if math.isfinite(priority) else None  # the learner gives it the largest

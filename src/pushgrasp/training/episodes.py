@@ -147,6 +147,7 @@ def step_row(
         "env_seconds": env_seconds,
         "learn_seconds": learn_seconds,
         "sim_seconds": float(info["sim_seconds"]),
+        "wall_time": round(time.time(), 3),
     }
 
 

@@ -56,8 +56,9 @@ CSV_COLUMNS: tuple[str, ...] = (
     "env_seconds",  # of which the primitive and the new heightmap (and, at an episode's start, the reset)
     "learn_seconds",  # of which the gradient steps (sampling, targets, update, priorities)
     "sim_seconds",  # simulated seconds of the primitive
+    "wall_time",  # Unix time the row was logged: steps per second over any stretch, serial or on Ray
 )
-TIMING_COLUMNS = ("seconds", "act_seconds", "env_seconds", "learn_seconds")
+TIMING_COLUMNS = ("seconds", "act_seconds", "env_seconds", "learn_seconds", "wall_time")
 """Columns that depend on the wall clock, hence differ between otherwise identical runs."""
 
 

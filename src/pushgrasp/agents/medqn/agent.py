@@ -201,9 +201,12 @@ class MEDQNAgent:
         step: int,
         greedy: bool = False,
         epsilon: float | None = None,
+        q_maps: np.ndarray | None = None,
     ) -> tuple[Action, dict[str, float]]:
         """Choose an action for ``obs`` (``color`` uint8 H×W×3, ``depth`` float32 H×W metres); ``epsilon``
-        replaces the schedule's ε at ``step`` (an Ape-X actor's own ε).
+        replaces the schedule's ε at ``step`` (an Ape-X actor's own ε); ``q_maps``, if given, are
+        :meth:`state_q_maps` of ``obs`` already computed with the current weights (an actor computed them for
+        the previous transition's priority), so the network does not run twice on one state.
 
         Info: ``epsilon`` (0 when greedy), ``eta``, ``policy_entropy`` (of the Boltzmann part, nats),
         ``max_q``, ``push_max_q``, ``grasp_max_q``, ``action_q``, ``explored`` (1 if the ε branch acted),
@@ -218,7 +221,10 @@ class MEDQNAgent:
         if epsilon is not None and not 0.0 <= epsilon <= 1.0:
             raise ValueError(f"epsilon must be in [0, 1], got {epsilon!r}")
         epsilon = 0.0 if greedy else (self.epsilon(step) if epsilon is None else float(epsilon))
-        q = self.online.q_maps(color, depth)  # eval mode, no grad, all rotations in one batch
+        expected = (2, self.num_rotations, *self.heightmap_shape)
+        if q_maps is not None and tuple(np.shape(q_maps)) != expected:
+            raise ValueError(f"q_maps must be {expected} (primitive, rotation, H, W), got {np.shape(q_maps)}")
+        q = self.online.q_maps(color, depth) if q_maps is None else np.asarray(q_maps, dtype=np.float32)
         self.last_q_maps = q
         if not np.isfinite(q).all():
             raise FloatingPointError("the online network's Q-maps are not finite; cannot choose an action")
@@ -261,6 +267,14 @@ class MEDQNAgent:
             "is_argmax": float(index == argmax),
         }
         return Action(p, k, r, c), info
+
+    def state_q_maps(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """``[2, R, H, W]`` float32: the online network's Q-maps of ``obs``, as :meth:`act` computes them
+        (eval mode, no gradients, all rotations in one batch)."""
+        color = np.asarray(obs["color"])
+        depth = np.asarray(obs["depth"], dtype=np.float32)
+        self._check_hw("obs['depth']", depth.shape)
+        return self.online.q_maps(color, depth)
 
     def valid_actions(self, depth: np.ndarray) -> np.ndarray | None:
         """``[2, H, W]`` (or ``[B, 2, H, W]``) bool: the pixels that are actions under ``action_mask`` for
@@ -337,7 +351,9 @@ class MEDQNAgent:
             live &= changed
         return live
 
-    def compute_targets(self, batch: ReplaySample) -> tuple[Tensor, dict[str, float]]:
+    def compute_targets(
+        self, batch: ReplaySample, next_q_maps: np.ndarray | None = None
+    ) -> tuple[Tensor, dict[str, float]]:
         """``[B]`` float32 targets ``y`` for ``batch`` (no gradients), ``next_entropy`` (mean Boltzmann
         entropy on the bootstrapped next states, NaN if none or η = 0) and ``clamped`` (how many ``V(s′)`` were
         outside their bounds). Samples that do not bootstrap (terminated, or unchanged with
@@ -348,7 +364,8 @@ class MEDQNAgent:
         bootstrapped target never exceeds what any policy could achieve. The clamp applies to the soft value
         as a whole, entropy bonus included: targets stay inside the reward's return range (the bonus is cut
         where values reach the bound, e.g. a last object's grasp) rather than above it by up to
-        ``η·log|A|/(1−γ)``."""
+        ``η·log|A|/(1−γ)``. ``next_q_maps`` (``[B, 2, R, H, W]``, :meth:`state_q_maps` of the next states,
+        already computed with the current weights) stand in for the online network's forward pass."""
         cfg = self.config
         b = len(batch)
         rewards = torch.as_tensor(np.asarray(batch.rewards, dtype=np.float32).reshape(b), device=self.device)
@@ -361,16 +378,25 @@ class MEDQNAgent:
             depth = depth_metres(batch.next_obs_depth)[live]
             self._check_hw("next_obs", depth.shape[1:])
             prims = None if len(self.primitives) == 2 else list(self.primitives)
+            expected = (b, 2, self.num_rotations, *self.heightmap_shape)
+            if next_q_maps is not None and tuple(np.shape(next_q_maps)) != expected:
+                raise ValueError(f"next_q_maps must be {expected}, got {np.shape(next_q_maps)}")
+
+            def online() -> Tensor:
+                if next_q_maps is None:
+                    return self._online_eval(color, depth)
+                return torch.as_tensor(np.asarray(next_q_maps, dtype=np.float32)[live], device=self.device)
+
             with torch.inference_mode():
                 q_on = None
                 if self.target is None:  # VPG: the online network bootstraps itself
-                    q_tg = self._online_eval(color, depth)
+                    q_tg = online()
                     double = False  # Q_on = Q_tg: the double form equals the single one
                 else:
                     q_tg = self.target(color, depth)  # target is always in eval mode
                     double = cfg.double
                     if double:
-                        q_on = self._online_eval(color, depth)
+                        q_on = online()
                 valid = self.valid_actions(depth)
                 if valid is not None:  # π(s′) and the max cover the action set only
                     keep = torch.as_tensor(valid, device=self.device)[:, :, None]  # [b, 2, 1, H, W]

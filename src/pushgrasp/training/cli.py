@@ -101,6 +101,28 @@ def _fail(message: str) -> int:
     return 2
 
 
+INTERRUPTED = 130
+"""The exit status after Ctrl-C (128 + SIGINT, as a shell reports it)."""
+
+
+def _interrupted(run_dir: Path) -> int:
+    """Ctrl-C: the run stopped where it was (its logs closed, Ray's actors stopped); say which checkpoint a
+    resume continues from."""
+    from pushgrasp.training.checkpoint import latest_checkpoint
+
+    newest = latest_checkpoint(run_dir / "checkpoints", report=lambda _: None)
+    where = (
+        f"from iteration {newest.iteration} ({newest.path})"
+        if newest
+        else "from the start (no checkpoint yet)"
+    )
+    print(
+        f"pushgrasp train: interrupted; `pushgrasp train --run-dir {run_dir} --resume` continues {where}",
+        file=sys.stderr,
+    )
+    return INTERRUPTED
+
+
 DistributedTrainer = Callable[..., Any]
 """``(config, run_dir, *, ray_address, resume, progress, from_scratch) -> TrainResult``: the Ray
 actor–learner, which the top-level command line passes in (it lives above this floor)."""
@@ -183,6 +205,8 @@ def cmd_train(args: argparse.Namespace, distributed: DistributedTrainer | None =
             result = train(config, args.run_dir, **options)
     except (FileExistsError, RunLockedError, ResumeError, InsufficientDiskSpaceError, ValueError) as error:
         return _fail(str(error))
+    except KeyboardInterrupt:
+        return _interrupted(args.run_dir)
     print(
         f"trained {result.iterations} iterations ({result.episodes} episodes) in {result.run_dir}"
         + (f", resumed from {result.resumed_from}" if result.resumed_from is not None else "")
@@ -263,6 +287,8 @@ def _cmd_train_rule(args: argparse.Namespace, overrides: list[str], agent: str) 
         )
     except (FileExistsError, RunLockedError, ResumeError) as error:
         return _fail(str(error))
+    except KeyboardInterrupt:
+        return _interrupted(args.run_dir)
     print(
         f"ran {agent} for {result.iterations} iterations ({result.episodes} episodes, no learning) in "
         f"{result.run_dir}"

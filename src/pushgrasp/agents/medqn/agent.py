@@ -369,6 +369,9 @@ class MEDQNAgent:
         cfg = self.config
         b = len(batch)
         rewards = torch.as_tensor(np.asarray(batch.rewards, dtype=np.float32).reshape(b), device=self.device)
+        maps_shape = (b, 2, self.num_rotations, *self.heightmap_shape)
+        if next_q_maps is not None and tuple(np.shape(next_q_maps)) != maps_shape:
+            raise ValueError(f"next_q_maps must be {maps_shape}, got {np.shape(next_q_maps)}")
         live = np.flatnonzero(self._bootstraps(batch))
         eta = self.eta
         y = rewards.double().clone()
@@ -378,25 +381,19 @@ class MEDQNAgent:
             depth = depth_metres(batch.next_obs_depth)[live]
             self._check_hw("next_obs", depth.shape[1:])
             prims = None if len(self.primitives) == 2 else list(self.primitives)
-            expected = (b, 2, self.num_rotations, *self.heightmap_shape)
-            if next_q_maps is not None and tuple(np.shape(next_q_maps)) != expected:
-                raise ValueError(f"next_q_maps must be {expected}, got {np.shape(next_q_maps)}")
-
-            def online() -> Tensor:
-                if next_q_maps is None:
-                    return self._online_eval(color, depth)
-                return torch.as_tensor(np.asarray(next_q_maps, dtype=np.float32)[live], device=self.device)
-
+            given = None  # the online network's maps of s′, when the caller computed them already
+            if next_q_maps is not None:
+                given = torch.as_tensor(np.asarray(next_q_maps, dtype=np.float32)[live], device=self.device)
             with torch.inference_mode():
                 q_on = None
                 if self.target is None:  # VPG: the online network bootstraps itself
-                    q_tg = online()
+                    q_tg = self._online_eval(color, depth) if given is None else given
                     double = False  # Q_on = Q_tg: the double form equals the single one
                 else:
                     q_tg = self.target(color, depth)  # target is always in eval mode
                     double = cfg.double
                     if double:
-                        q_on = online()
+                        q_on = self._online_eval(color, depth) if given is None else given
                 valid = self.valid_actions(depth)
                 if valid is not None:  # π(s′) and the max cover the action set only
                     keep = torch.as_tensor(valid, device=self.device)[:, :, None]  # [b, 2, 1, H, W]

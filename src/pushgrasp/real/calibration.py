@@ -1,0 +1,182 @@
+"""Camera-to-robot calibration, as VPG's ``calibrate.py`` does it, in pure numpy: the arm holds a checkerboard
+at a grid of known tool positions; the camera sees the board's centre corner at a pixel and a depth; the
+camera pose is the rigid transform that best maps the deprojected corners onto the tool positions (Kabsch /
+SVD), and the depth scale is the factor on the camera's depth that makes that fit best (a RealSense's
+depth is a few per cent off; VPG optimises the same factor).
+
+The result is one JSON file (:class:`Calibration`) that ``pushgrasp real run`` loads and checks: its age,
+and that the robot and camera it was made with are the ones connected.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+from pushgrasp.io import atomic_write_json
+
+__all__ = [
+    "CALIBRATION_FORMAT",
+    "Calibration",
+    "CalibrationError",
+    "deproject",
+    "fit_calibration",
+    "rigid_transform",
+]
+
+CALIBRATION_FORMAT = "pushgrasp.calibration/1"
+DEPTH_SCALE_RANGE = (0.8, 1.2)
+"""The depth corrections searched: a depth stream off by more than 20 % is a wrong depth unit, not noise."""
+
+
+class CalibrationError(ValueError):
+    """Calibration data that cannot give a pose, or a calibration file that does not fit this cell."""
+
+
+def rigid_transform(source: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """The 4×4 rotation + translation ``T`` minimising ``Σ ‖R·sᵢ + t − tᵢ‖²`` over paired ``(N, 3)`` points
+    (Kabsch: SVD of the centred cross-covariance, with the reflection removed)."""
+    source, target = np.asarray(source, np.float64), np.asarray(target, np.float64)
+    if source.shape != target.shape or source.ndim != 2 or source.shape[1] != 3:
+        raise CalibrationError(f"need paired (N, 3) point sets, got {source.shape} and {target.shape}")
+    if len(source) < 3 or not (np.isfinite(source).all() and np.isfinite(target).all()):
+        raise CalibrationError(f"need at least 3 finite point pairs, got {len(source)}")
+    cs, ct = source.mean(axis=0), target.mean(axis=0)
+    u, sigma, vt = np.linalg.svd((source - cs).T @ (target - ct))
+    if sigma[1] < 1e-9 * max(sigma[0], 1e-12):
+        raise CalibrationError("the points lie on a line: move the board over a grid, not along one axis")
+    d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
+    rotation = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    pose = np.eye(4)
+    pose[:3, :3], pose[:3, 3] = rotation, ct - rotation @ cs
+    return pose
+
+
+def deproject(pixels: np.ndarray, depths: np.ndarray, intrinsics: np.ndarray) -> np.ndarray:
+    """Camera-frame points ``(N, 3)`` of ``(N, 2)`` pixels ``(col, row)`` at depths ``(N,)`` (metres along
+    the optical axis, OpenCV frame) through the 3×3 ``intrinsics``."""
+    pixels, depths = np.asarray(pixels, np.float64), np.asarray(depths, np.float64).reshape(-1)
+    k = np.asarray(intrinsics, np.float64)
+    if pixels.ndim != 2 or pixels.shape[1] != 2 or len(pixels) != len(depths) or k.shape != (3, 3):
+        raise CalibrationError(
+            f"need (N, 2) pixels, (N,) depths and 3×3 intrinsics, got {pixels.shape}, {depths.shape}, {k.shape}"
+        )
+    rays = np.linalg.solve(k, np.column_stack([pixels, np.ones(len(pixels))]).T).T
+    return rays * depths[:, None]
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """The camera's pose in the robot's base frame and the depth correction, with where they came from."""
+
+    camera_pose: tuple[tuple[float, ...], ...]
+    """4×4 camera-to-robot-base transform (OpenCV camera frame)."""
+    depth_scale: float
+    """Multiply the camera's depth by this (on top of the device's own depth unit)."""
+    rmse: float
+    """Root-mean-square distance, metres, between the fitted corners and the tool positions."""
+    points: int
+    intrinsics: tuple[tuple[float, ...], ...]
+    robot_serial: str = ""
+    camera_serial: str = ""
+    created: str = ""
+    """UTC, ISO 8601."""
+    format: str = CALIBRATION_FORMAT
+
+    @property
+    def pose(self) -> np.ndarray:
+        return np.asarray(self.camera_pose, np.float64)
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        return atomic_write_json(path, asdict(self))
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> Calibration:
+        try:
+            data = json.loads(Path(path).read_text())
+        except (OSError, json.JSONDecodeError) as error:
+            raise CalibrationError(f"cannot read calibration {str(path)!r}: {error}") from error
+        if not isinstance(data, dict) or data.get("format") != CALIBRATION_FORMAT:
+            got = data.get("format") if isinstance(data, dict) else type(data).__name__
+            raise CalibrationError(f"{str(path)!r} is not a {CALIBRATION_FORMAT} file (format {got!r})")
+        data["camera_pose"] = tuple(tuple(row) for row in data["camera_pose"])
+        data["intrinsics"] = tuple(tuple(row) for row in data["intrinsics"])
+        return cls(**data)
+
+    def check(
+        self,
+        robot_serial: str,
+        camera_serial: str,
+        max_age_days: float = 30.0,
+        now: dt.datetime | None = None,
+    ) -> None:
+        """Refuse a calibration made with another robot or camera, or older than ``max_age_days`` (a camera
+        mount drifts; recalibrate)."""
+        if self.robot_serial and robot_serial and self.robot_serial != robot_serial:
+            raise CalibrationError(
+                f"the calibration was made with robot {self.robot_serial!r}, this is {robot_serial!r}: "
+                "run `pushgrasp real calibrate` on this cell"
+            )
+        if self.camera_serial and camera_serial and self.camera_serial != camera_serial:
+            raise CalibrationError(
+                f"the calibration was made with camera {self.camera_serial!r}, this is {camera_serial!r}: "
+                "run `pushgrasp real calibrate` on this cell"
+            )
+        now = now or dt.datetime.now(dt.timezone.utc)
+        age = (now - dt.datetime.fromisoformat(self.created)).total_seconds() / 86400
+        if age > max_age_days:
+            raise CalibrationError(
+                f"the calibration is {age:.0f} days old (limit {max_age_days:g}): run `pushgrasp real calibrate`"
+            )
+
+
+def _fit(points_camera: np.ndarray, robot_points: np.ndarray, scale: float) -> tuple[np.ndarray, float]:
+    pose = rigid_transform(points_camera * scale, robot_points)
+    moved = (points_camera * scale) @ pose[:3, :3].T + pose[:3, 3]
+    return pose, float(np.sqrt(np.mean(np.sum((moved - robot_points) ** 2, axis=1))))
+
+
+def fit_calibration(
+    pixels: np.ndarray,
+    depths: np.ndarray,
+    robot_points: np.ndarray,
+    intrinsics: np.ndarray,
+    robot_serial: str = "",
+    camera_serial: str = "",
+) -> Calibration:
+    """The camera pose and depth scale from corners seen at ``pixels`` ``(N, 2)`` with ``depths`` ``(N,)``
+    while the board's centre was at ``robot_points`` ``(N, 3)`` (base frame, metres). Pixels without a depth
+    (0 or not finite) are dropped; fewer than 4 left, or a degenerate grid, is a :class:`CalibrationError`."""
+    pixels, depths = np.asarray(pixels, np.float64), np.asarray(depths, np.float64).reshape(-1)
+    robot_points = np.asarray(robot_points, np.float64)
+    if len(pixels) != len(depths) or len(pixels) != len(robot_points):
+        raise CalibrationError(
+            f"need one pixel, depth and robot point per pose, got {len(pixels)}, {len(depths)}, {len(robot_points)}"
+        )
+    keep = np.isfinite(depths) & (depths > 0) & np.isfinite(pixels).all(axis=1)
+    if keep.sum() < 4:
+        raise CalibrationError(f"only {int(keep.sum())} poses saw the board with a depth; need at least 4")
+    camera_points = deproject(pixels[keep], depths[keep], intrinsics)
+    targets = robot_points[keep]
+    best = minimize_scalar(
+        lambda s: _fit(camera_points, targets, s)[1], bounds=DEPTH_SCALE_RANGE, method="bounded",
+        options={"xatol": 1e-7},
+    )  # fmt: skip
+    scale = float(best.x)
+    pose, rmse = _fit(camera_points, targets, scale)
+    return Calibration(
+        camera_pose=tuple(tuple(float(v) for v in row) for row in pose),
+        depth_scale=scale,
+        rmse=rmse,
+        points=int(keep.sum()),
+        intrinsics=tuple(tuple(float(v) for v in row) for row in np.asarray(intrinsics, np.float64)),
+        robot_serial=robot_serial,
+        camera_serial=camera_serial,
+        created=dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+    )

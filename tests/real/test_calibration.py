@@ -13,6 +13,7 @@ from pushgrasp.real.calibration import (
     deproject,
     fit_calibration,
     rigid_transform,
+    synthetic_observations,
 )
 
 K = np.array([[615.0, 0.0, 320.0], [0.0, 615.0, 240.0], [0.0, 0.0, 1.0]])  # a D435's colour stream, 640×480
@@ -34,14 +35,8 @@ def _camera_pose():
     return pose
 
 
-def _observations(pose, depth_error, rng, pixel_noise=0.2, depth_noise=0.0005):
-    xs, ys, zs = np.linspace(-0.65, -0.35, 4), np.linspace(-0.15, 0.15, 4), np.array([0.05, 0.12, 0.2])
-    robot = np.array([(x, y, z) for x in xs for y in ys for z in zs])
-    inv = np.linalg.inv(pose)
-    cam = robot @ inv[:3, :3].T + inv[:3, 3]
-    pixels = (cam @ K.T)[:, :2] / cam[:, 2:3] + rng.normal(0, pixel_noise, (len(cam), 2))
-    depths = cam[:, 2] / depth_error + rng.normal(0, depth_noise, len(cam))  # the camera reads short
-    return pixels, depths, robot
+def _observations(pose, depth_error, rng):
+    return synthetic_observations(pose, K, rng, depth_error)
 
 
 def _angle_degrees(a, b):

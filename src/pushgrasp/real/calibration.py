@@ -28,6 +28,7 @@ __all__ = [
     "deproject",
     "fit_calibration",
     "rigid_transform",
+    "synthetic_observations",
 ]
 
 CALIBRATION_FORMAT = "pushgrasp.calibration/1"
@@ -180,3 +181,30 @@ def fit_calibration(
         camera_serial=camera_serial,
         created=dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
     )
+
+
+def synthetic_observations(
+    camera_pose: np.ndarray,
+    intrinsics: np.ndarray,
+    rng: np.random.Generator,
+    depth_error: float = 1.0,
+    pixel_noise: float = 0.2,
+    depth_noise: float = 0.0005,
+    grid: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What :func:`fit_calibration` would see from a camera at ``camera_pose`` (camera → base) whose depth
+    reads ``1 / depth_error`` of the truth: pixels with ``pixel_noise`` px and depths with ``depth_noise`` m of
+    Gaussian noise of the board's centre at each point of ``grid`` (default: 4 × 4 × 3 over VPG's workspace,
+    5–20 cm above the table). Returns ``(pixels, depths, robot_points)`` — for tests and the benchmark."""
+    if grid is None:
+        grid = (np.linspace(-0.65, -0.35, 4), np.linspace(-0.15, 0.15, 4), np.array([0.05, 0.12, 0.2]))
+    xs, ys, zs = grid
+    robot = np.array([(x, y, z) for x in xs for y in ys for z in zs], dtype=np.float64)
+    inverse = np.linalg.inv(np.asarray(camera_pose, np.float64))
+    camera = robot @ inverse[:3, :3].T + inverse[:3, 3]
+    if (camera[:, 2] <= 0).any():
+        raise CalibrationError("some grid points are behind the camera")
+    pixels = (camera @ np.asarray(intrinsics, np.float64).T)[:, :2] / camera[:, 2:3]
+    pixels = pixels + rng.normal(0.0, pixel_noise, pixels.shape)
+    depths = camera[:, 2] / depth_error + rng.normal(0.0, depth_noise, len(camera))
+    return pixels, depths, robot

@@ -1,0 +1,208 @@
+"""A UR arm (UR3/5/10, CB3 or e-Series) through ur-rtde: one ``RTDEControlInterface`` /
+``RTDEReceiveInterface`` pair, and the dashboard client for what the pendant would do (serial number,
+remote control, protective-stop recovery). Never a second URScript channel while the control script runs.
+
+Every motion is checked first (:mod:`pushgrasp.real.safety`: finite, in the box, above the table, under
+the speed caps, reachable by the controller's own inverse kinematics) and the arm's safety state read; a
+protective or emergency stop raises :class:`ArmStopped`, which nothing here retries. ``dry_run`` connects
+only the receive side and prints each ``moveL`` instead of sending it; the first motion of a session
+waits for ``confirm`` (a typed yes in the CLI) unless the caller passed ``confirm=None``.
+
+The errors ur-rtde's users meet are turned into what to change on the teach pendant (:func:`explain`).
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from pushgrasp.real.safety import SafetyLimits, check_motion, check_path, check_pose
+
+__all__ = ["SAFETY_MODES", "ArmError", "ArmStopped", "RTDEModules", "URArm", "explain", "import_rtde"]
+
+SAFETY_MODES = {
+    1: "normal", 2: "reduced", 3: "protective stop", 4: "recovery", 5: "safeguard stop",
+    6: "system emergency stop", 7: "robot emergency stop", 8: "violation", 9: "fault",
+    10: "validate joint id", 11: "undefined", 12: "automatic mode safeguard stop",
+    13: "three-position enabling stop",
+}  # fmt: skip
+"""``getSafetyMode()``'s codes (UR's ``SafetyMode``)."""
+MOVING_MODES = (1, 2)
+
+_PENDANT_FIXES = (
+    ("remote control", "enable remote control: Settings › System › Remote Control › Enable, then switch the "
+                       "pendant to Remote (top-right corner) — e-Series only"),
+    ("input registers", "a fieldbus holds the RTDE input registers: Installation › Fieldbus — disable the "
+                        "EtherNet/IP adapter, PROFINET and any MODBUS client unit, then reconnect"),
+    ("control script", "the control script did not start: stop any program running on the pendant, bring the "
+                       "robot to Normal mode (power on, brakes released), and check that no other client "
+                       "holds port 30002/30004"),
+    ("timeout", "the robot did not answer: check the network (same subnet as the robot, ping it) and that the "
+                "controller is booted"),
+    ("refused", "the robot refused the connection: check the IP address, and on e-Series that remote control "
+                "is on"),
+)  # fmt: skip
+
+
+class ArmError(RuntimeError):
+    """The arm or its connection failed; the message says what to change."""
+
+
+class ArmStopped(ArmError):
+    """A protective or emergency stop: the run stops and reports; it never retries by itself."""
+
+
+def explain(error: BaseException, robot_ip: str) -> ArmError:
+    """ur-rtde's ``error`` as an :class:`ArmError` that says what to do on the teach pendant."""
+    text = str(error)
+    for needle, fix in _PENDANT_FIXES:
+        if needle in text.lower():
+            return ArmError(f"UR at {robot_ip}: {text.strip()} — {fix}")
+    return ArmError(f"UR at {robot_ip}: {text.strip()}")
+
+
+@dataclass(frozen=True)
+class RTDEModules:
+    """The three ur-rtde classes (or fakes of them), each called with the robot's IP."""
+
+    control: Callable[[str], Any]
+    receive: Callable[[str], Any]
+    dashboard: Callable[[str], Any]
+
+
+def import_rtde() -> RTDEModules:
+    """ur-rtde's classes; an :class:`ArmError` with the install command if it is missing."""
+    try:
+        control = importlib.import_module("rtde_control")
+        receive = importlib.import_module("rtde_receive")
+        dashboard = importlib.import_module("dashboard_client")
+    except ImportError as error:
+        raise ArmError(
+            f"the UR arm needs ur-rtde, which is not installed: pip install -e '.[real]' ({error})"
+        ) from error
+    return RTDEModules(control.RTDEControlInterface, receive.RTDEReceiveInterface, dashboard.DashboardClient)
+
+
+class URArm:
+    """The arm, checked and guarded. ``speed`` / ``acceleration`` are the defaults of :meth:`move_l`."""
+
+    def __init__(
+        self,
+        robot_ip: str,
+        limits: SafetyLimits,
+        speed: float = 0.1,
+        acceleration: float = 0.5,
+        dry_run: bool = False,
+        confirm: Callable[[str], bool] | None = None,
+        report: Callable[[str], None] = print,
+        rtde: RTDEModules | None = None,
+    ) -> None:
+        check_motion(speed, acceleration, limits)  # bad defaults are refused before connecting
+        self.robot_ip, self.limits, self.speed, self.acceleration = robot_ip, limits, speed, acceleration
+        self.dry_run, self.confirm, self.report = dry_run, confirm, report
+        self.confirmed = confirm is None
+        modules = rtde or import_rtde()
+        try:
+            self.dashboard = modules.dashboard(robot_ip)
+            self.dashboard.connect()
+            self.receive = modules.receive(robot_ip)
+            self.control = None if dry_run else modules.control(robot_ip)  # starts the control script
+        except RuntimeError as error:
+            raise explain(error, robot_ip) from error
+        self.moves = 0
+
+    # -- state
+    @property
+    def serial(self) -> str:
+        return str(self.dashboard.getSerialNumber()).strip()
+
+    def safety_mode(self) -> str:
+        return SAFETY_MODES.get(int(self.receive.getSafetyMode()), "unknown")
+
+    def check_state(self) -> None:
+        """Raise :class:`ArmStopped` unless the arm may move (normal or reduced mode, no stop)."""
+        code = int(self.receive.getSafetyMode())
+        if self.receive.isEmergencyStopped() or code in (6, 7):
+            raise ArmStopped(
+                f"UR at {self.robot_ip}: emergency stop — release it on the pendant and start again"
+            )
+        if self.receive.isProtectiveStopped() or code == 3:
+            raise ArmStopped(
+                f"UR at {self.robot_ip}: protective stop (a collision or a limit) — look at the pendant's "
+                "message, clear the cell, unlock it there (or `pushgrasp real check --unlock`), then start again"
+            )
+        if code not in MOVING_MODES:
+            raise ArmStopped(
+                f"UR at {self.robot_ip}: safety mode {SAFETY_MODES.get(code, code)!r}, not normal"
+            )
+
+    def tool_pose(self) -> np.ndarray:
+        return np.asarray(self.receive.getActualTCPPose(), dtype=float)
+
+    def reachable(self, pose: np.ndarray) -> bool:
+        """The controller's answer: an inverse-kinematics solution within the joint limits, and the pose within
+        the installation's safety limits (dry runs have no controller: the box checks only)."""
+        if self.control is None:
+            return True
+        p = [float(v) for v in pose]
+        solvable = getattr(self.control, "getInverseKinematicsHasSolution", None)  # PolyScope 5.6+ / 3.15+
+        return (solvable is None or bool(solvable(p))) and bool(self.control.isPoseWithinSafetyLimits(p))
+
+    # -- motion
+    def move_l(
+        self, pose: Sequence[float], speed: float | None = None, acceleration: float | None = None
+    ) -> None:
+        """A straight tool move to ``pose``, checked (module docstring); returns when the arm is there."""
+        v = self.speed if speed is None else speed
+        a = self.acceleration if acceleration is None else acceleration
+        check_motion(v, a, self.limits)
+        check_pose(pose, self.limits, self.reachable)
+        self.check_state()
+        target = [float(x) for x in pose]
+        if self.dry_run:
+            self.report(f"dry run: moveL({np.round(target, 4).tolist()}, speed={v:g}, acceleration={a:g})")
+            return
+        if not self.confirmed:
+            prompt = (
+                f"first motion: moveL to {np.round(target, 3).tolist()} at {v:g} m/s — type yes to move: "
+            )
+            if not self.confirm(prompt):
+                raise ArmError("the first motion was not confirmed; nothing moved")
+            self.confirmed = True
+        if not self.control.moveL(target, v, a):
+            self.check_state()  # a stop is what the pendant says, not a failed move
+            raise ArmError(f"UR at {self.robot_ip}: moveL to {np.round(target, 4).tolist()} failed")
+        self.moves += 1
+
+    def move_path(self, poses: Sequence[Sequence[float]], speed: float | None = None) -> None:
+        """Straight moves through ``poses``, the whole path checked before the first is sent."""
+        check_path(poses, self.limits, self.reachable)
+        for pose in poses:
+            self.move_l(pose, speed)
+
+    def stop(self) -> None:
+        """Decelerate to a stop now (Ctrl-C)."""
+        if self.control is not None:
+            self.control.stopL(2.0)
+
+    def unlock_protective_stop(self) -> None:
+        """What the pendant's "unlock" does — only when a person asks for it (``real check --unlock``)."""
+        self.dashboard.closeSafetyPopup()
+        self.dashboard.unlockProtectiveStop()
+
+    def close(self) -> None:
+        if self.control is not None:
+            self.control.stopScript()
+            self.control.disconnect()
+        self.receive.disconnect()
+        self.dashboard.disconnect()
+
+    def __enter__(self) -> URArm:
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self.close()

@@ -1,0 +1,167 @@
+"""A fake ur-rtde pair (and dashboard client) backed by the simulated UR5, so a real arm's commands follow
+real kinematics — ``moveL`` runs the simulated arm along the line, an out-of-reach pose has no IK solution
+and fails as the controller's does — and so the arm's error paths are tested: a protective stop mid-motion,
+remote control off, fieldbus registers in use, a control script that does not start.
+
+``FakeUR(robot).modules()`` gives the :class:`~pushgrasp.real.arm.RTDEModules` to pass as ``rtde=``; the UR5
+stands at the simulation's origin, so the robot base frame is the world frame, and its TCP is the
+simulated tool point.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from pushgrasp.real.arm import RTDEModules
+from pushgrasp.real.poses import position_yaw, top_down_pose
+
+__all__ = ["FakeUR"]
+
+_TILT_TOLERANCE = 0.02  # radians: the simulated tool only points down
+_STEPS_PER_METRE = 4000  # simulation budget of a move (240 Hz, ≥ 0.06 m/s)
+
+
+class FakeUR:
+    """One simulated UR controller; its three interfaces share it."""
+
+    def __init__(
+        self,
+        robot: Any,
+        serial: str = "FAKE-UR5-0001",
+        remote_control: bool = True,
+        registers_in_use: bool = False,
+        script_starts: bool = True,
+        home: tuple[float, float, float] = (-0.5, 0.0, 0.3),
+    ) -> None:
+        if not robot.teleport_tool(home, 0.0):  # a real arm is switched on where it was left: over the table
+            raise ValueError(f"the simulated arm cannot reach its home {home}")
+        self.robot, self.serial = robot, serial
+        self.remote_control, self.registers_in_use, self.script_starts = (
+            remote_control,
+            registers_in_use,
+            script_starts,
+        )
+        self.safety_mode = 1
+        self.stop_after: int | None = None
+        """Raise a protective stop during the move after this many more ``moveL`` calls (``None``: never)."""
+        self.calls: list[tuple[str, tuple]] = []
+        self.script_running = False
+
+    def modules(self) -> RTDEModules:
+        return RTDEModules(
+            lambda ip: _Control(self, ip), lambda ip: _Receive(self), lambda ip: _Dashboard(self)
+        )
+
+    def protective_stop_in(self, moves: int) -> None:
+        self.stop_after = moves
+
+
+class _Control:
+    """``RTDEControlInterface``'s subset the arm uses, under ur-rtde's own (camelCase) names."""
+
+    def __init__(self, ur: FakeUR, ip: str) -> None:
+        if not ur.remote_control:
+            raise RuntimeError("ur_rtde: Please enable remote control on the robot!")
+        if ur.registers_in_use:
+            raise RuntimeError(
+                "One of the RTDE input registers are already in use! Currently you must disable the EtherNet/IP "
+                "adapter, PROFINET or any MODBUS unit configured on the robot. This might change in the future."
+            )
+        if not ur.script_starts:
+            raise RuntimeError("ur_rtde: Failed to start control script, before timeout of 5 seconds")
+        self.ur = ur
+        ur.script_running = True
+
+    def _solution(self, pose: list[float]) -> tuple[np.ndarray, float] | None:
+        position, yaw, tilt = position_yaw(pose)
+        if tilt > _TILT_TOLERANCE or not self.ur.robot.reachable(position, yaw):
+            return None
+        return position, yaw
+
+    def getInverseKinematicsHasSolution(self, pose: list[float], *_: Any) -> bool:
+        return self._solution(pose) is not None
+
+    def isPoseWithinSafetyLimits(self, pose: list[float]) -> bool:
+        return True
+
+    def moveL(
+        self, pose: list[float], speed: float = 0.25, acceleration: float = 1.2, asynchronous: bool = False
+    ) -> bool:
+        ur = self.ur
+        ur.calls.append(("moveL", (tuple(pose), speed, acceleration)))
+        if ur.safety_mode != 1:
+            return False
+        solution = self._solution(pose)
+        if solution is None:
+            return False
+        position, yaw = solution
+        if ur.stop_after is not None:
+            if ur.stop_after == 0:  # stopped halfway: the arm stays where it got to
+                ur.stop_after, ur.safety_mode = None, 3
+                here = ur.robot.tool_position()
+                ur.robot.move_tool(0.5 * (here + position), yaw, speed, self._budget(0.5 * (position - here)))
+                return False
+            ur.stop_after -= 1
+        return bool(
+            ur.robot.move_tool(position, yaw, speed, self._budget(position - ur.robot.tool_position()))
+        )
+
+    @staticmethod
+    def _budget(delta: np.ndarray) -> int:
+        return 240 + math.ceil(_STEPS_PER_METRE * float(np.linalg.norm(delta)))
+
+    def stopL(self, acceleration: float = 10.0, asynchronous: bool = False) -> None:
+        self.ur.calls.append(("stopL", (acceleration,)))
+
+    def stopScript(self) -> None:
+        self.ur.script_running = False
+
+    def disconnect(self) -> None:
+        self.ur.script_running = False
+
+
+class _Receive:
+    def __init__(self, ur: FakeUR) -> None:
+        self.ur = ur
+
+    def getActualTCPPose(self) -> list[float]:
+        return top_down_pose(self.ur.robot.tool_position(), self.ur.robot.tool_yaw()).tolist()
+
+    def getSafetyMode(self) -> int:
+        return self.ur.safety_mode
+
+    def isProtectiveStopped(self) -> bool:
+        return self.ur.safety_mode == 3
+
+    def isEmergencyStopped(self) -> bool:
+        return self.ur.safety_mode in (6, 7)
+
+    def disconnect(self) -> None:
+        pass
+
+
+class _Dashboard:
+    def __init__(self, ur: FakeUR) -> None:
+        self.ur = ur
+
+    def connect(self) -> None:
+        pass
+
+    def getSerialNumber(self) -> str:
+        return self.ur.serial
+
+    def isInRemoteControl(self) -> bool:
+        return self.ur.remote_control
+
+    def closeSafetyPopup(self) -> None:
+        pass
+
+    def unlockProtectiveStop(self) -> None:
+        if self.ur.safety_mode == 3:
+            self.ur.safety_mode = 1
+
+    def disconnect(self) -> None:
+        pass

@@ -11,8 +11,9 @@ import pytest
 
 from pushgrasp.geometry.workspace import VPG_WORKSPACE, Workspace
 from pushgrasp.sim.client import create_client
-from pushgrasp.sim.primitives import DEFAULT_PRIMITIVES, PrimitiveConfig, grasp, push
+from pushgrasp.sim.primitives import DEFAULT_PRIMITIVES, PrimitiveConfig, grasp, plan_grasp, plan_push, push
 from pushgrasp.sim.robots import ROBOTS, make_robot
+from pushgrasp.sim.robots.gripper import GripperSpec
 from pushgrasp.sim.table import create_table
 
 WS = VPG_WORKSPACE
@@ -276,3 +277,23 @@ def test_fingertips_resting_on_neighbours_do_not_pinch_a_top_edge(scene, neighbo
     result = grasp(client, robot, WS, heightmap(client, [cube, *others]), CENTRE, 0.0, [cube, *others])
     assert result.executed and result.success == holds, result
     assert sinks and sinks[0] < 0.001  # resting on what stopped them (Bullet keeps ≤ 1 mm of overlap)
+
+
+def test_plans_come_from_the_heightmap_alone():
+    # the waypoints the simulated and the real arm both follow, with no simulator
+    hm = np.zeros(WS.shape, np.float32)
+    row, col = WS.world_to_pixel(*CENTRE)
+    hm[row - 5 : row + 6, col - 5 : col + 6] = 0.05  # a 2 cm-wide, 5 cm-tall block at the centre
+    cfg = DEFAULT_PRIMITIVES
+    g = plan_grasp(WS, hm, CENTRE, 0.3, GripperSpec())
+    assert g.target == pytest.approx((*CENTRE, 0.05 - cfg.grasp_depth))
+    assert g.above[2] == pytest.approx(0.05 + cfg.clearance) and g.local_top == pytest.approx(0.05)
+    assert g.lift[2] == pytest.approx(g.target[2] + cfg.lift_height) and g.poses[0] == g.above
+    low = plan_grasp(WS, np.zeros_like(hm), CENTRE, 0.0, GripperSpec())
+    assert low.target[2] == pytest.approx(cfg.min_height)  # never lower than min_height over the table
+    edge = (WS.x_max - 0.02, 0.0)
+    p = plan_push(WS, hm, edge, 0.0, GripperSpec(), length=0.1)
+    assert p.end[0] == pytest.approx(WS.x_max) and p.start[2] == p.end[2]  # clipped to the workspace
+    assert p.lift == pytest.approx((*p.end[:2], p.end[2] + cfg.push_lift)) and len(p.poses) == 4
+    with pytest.raises(ValueError, match="outside the workspace"):
+        plan_grasp(WS, hm, (0.5, 0.0), 0.0, GripperSpec())

@@ -18,6 +18,7 @@ from pybullet_utils.bullet_client import BulletClient
 
 from pushgrasp.geometry.workspace import Workspace
 from pushgrasp.sim.robots.base import DEFAULT_ACCELERATION, Robot
+from pushgrasp.sim.robots.gripper import GripperSpec
 
 
 @dataclass(frozen=True)
@@ -120,6 +121,39 @@ class PushResult:
     """Planned end of the push (clipped to the workspace)."""
 
 
+@dataclass(frozen=True)
+class GraspPlan:
+    """Where a grasp goes, from the heightmap alone (the same on the simulated and the real arm): the tool
+    over the spot (``above``), where the fingers close (``target``) and the planned lift, all with the
+    fingers along ``angle``; ``local_top`` is the heightmap's top near the spot (metres above the table)."""
+
+    above: tuple[float, float, float]
+    target: tuple[float, float, float]
+    lift: tuple[float, float, float]
+    angle: float
+    local_top: float
+
+    @property
+    def poses(self) -> list[tuple[float, float, float]]:
+        return [self.above, self.target, self.lift]
+
+
+@dataclass(frozen=True)
+class PushPlan:
+    """Where a push goes, from the heightmap alone: over the start (``above``), down to ``start``, along the
+    heading to ``end`` (clipped to the workspace), then the planned lift."""
+
+    above: tuple[float, float, float]
+    start: tuple[float, float, float]
+    end: tuple[float, float, float]
+    lift: tuple[float, float, float]
+    angle: float
+
+    @property
+    def poses(self) -> list[tuple[float, float, float]]:
+        return [self.above, self.start, self.end, self.lift]
+
+
 def _check_action(
     workspace: Workspace, heightmap: np.ndarray, position_xy: Sequence[float], angle: float
 ) -> tuple[np.ndarray, float, float, float]:
@@ -150,10 +184,62 @@ def _window_max(workspace: Workspace, heightmap: np.ndarray, x: float, y: float,
     return max(float(np.nanmax(patch)) if np.any(np.isfinite(patch)) else 0.0, 0.0)
 
 
-def _footprint(robot: Robot) -> float:
+def _footprint(spec: GripperSpec) -> float:
     """Half-width of the square the open gripper covers seen from above, with a little margin."""
-    px, py, _ = robot.spec.palm_size
+    px, py, _ = spec.palm_size
     return 0.5 * math.hypot(px, py) + 0.01
+
+
+def plan_grasp(
+    workspace: Workspace,
+    depth_heightmap: np.ndarray,
+    position_xy: Sequence[float],
+    angle: float,
+    spec: GripperSpec,
+    config: PrimitiveConfig = DEFAULT_PRIMITIVES,
+) -> GraspPlan:
+    """The grasp's waypoints (:class:`GraspPlan`): ``grasp_depth`` below the local top, not lower than
+    ``min_height`` over the table, approached from ``clearance`` over the gripper's footprint."""
+    hm, x, y, angle = _check_action(workspace, depth_heightmap, position_xy, angle)
+    z_table = workspace.z_min
+    z_top = _window_max(workspace, hm, x, y, config.local_window)
+    z_grasp = z_table + max(z_top - config.grasp_depth, config.min_height)
+    z_above = z_table + max(
+        _window_max(workspace, hm, x, y, _footprint(spec)) + config.clearance,
+        z_grasp - z_table + config.clearance,
+    )
+    return GraspPlan((x, y, z_above), (x, y, z_grasp), (x, y, z_grasp + config.lift_height), angle, z_top)
+
+
+def plan_push(
+    workspace: Workspace,
+    depth_heightmap: np.ndarray,
+    position_xy: Sequence[float],
+    angle: float,
+    spec: GripperSpec,
+    length: float = 0.10,
+    config: PrimitiveConfig = DEFAULT_PRIMITIVES,
+) -> PushPlan:
+    """The push's waypoints (:class:`PushPlan`): the fingertips ``push_clearance`` above the local top at the
+    start (VPG: over what the start pixel shows), at least ``min_height`` over the table, for ``length``
+    metres along the heading, clipped to the workspace."""
+    hm, x, y, angle = _check_action(workspace, depth_heightmap, position_xy, angle)
+    length = float(length)
+    if not (math.isfinite(length) and length > 0):
+        raise ValueError(f"length must be a finite number > 0 m, got {length!r}")
+    z_table = workspace.z_min
+    pad = 0.5 * max(spec.finger_width, 2 * spec.finger_thickness)
+    z_local = _window_max(workspace, hm, x, y, max(config.local_window, pad))
+    z_push = z_table + max(z_local + config.push_clearance, config.min_height)
+    z_above = z_table + max(
+        _window_max(workspace, hm, x, y, _footprint(spec)) + config.clearance,
+        z_push - z_table + config.clearance,
+    )
+    ex = float(np.clip(x + length * math.cos(angle), workspace.x_min, workspace.x_max))
+    ey = float(np.clip(y + length * math.sin(angle), workspace.y_min, workspace.y_max))
+    return PushPlan(
+        (x, y, z_above), (x, y, z_push), (ex, ey, z_push), (ex, ey, z_push + config.push_lift), angle
+    )
 
 
 def _budget(client: BulletClient, distance: float, speed: float, config: PrimitiveConfig) -> int:
@@ -182,16 +268,11 @@ def grasp(
     closed. On failure the fingers
     open again so nothing stays pinched; on success the object stays held for the caller to remove.
     """
-    hm, x, y, angle = _check_action(workspace, depth_heightmap, position_xy, angle)
+    plan = plan_grasp(workspace, depth_heightmap, position_xy, angle, robot.spec, config)
     objects = [int(b) for b in object_ids]
-    z_table = workspace.z_min
-    z_top = _window_max(workspace, hm, x, y, config.local_window)
-    z_grasp = z_table + max(z_top - config.grasp_depth, config.min_height)
-    z_above = z_table + max(
-        _window_max(workspace, hm, x, y, _footprint(robot)) + config.clearance,
-        z_grasp - z_table + config.clearance,
-    )
-    target = (x, y, z_grasp)
+    z_table, z_top, angle = workspace.z_min, plan.local_top, plan.angle
+    (x, y, z_above), target = plan.above, plan.target
+    z_grasp = target[2]
     steps0 = robot.steps
 
     def result(
@@ -208,10 +289,9 @@ def grasp(
             robot.gripper_width(),
         )
 
-    poses = [(x, y, z_above), target, (x, y, z_grasp + config.lift_height)]
-    if not all(robot.reachable(p, angle) for p in poses):
+    if not all(robot.reachable(p, angle) for p in plan.poses):
         return result("unreachable")
-    if not robot.teleport_tool(poses[0], angle, gripper_width=robot.spec.stroke):
+    if not robot.teleport_tool(plan.above, angle, gripper_width=robot.spec.stroke):
         return result("unreachable")
     heights = {b: client.getBasePositionAndOrientation(b)[0][2] for b in objects}
     # A blocked descent (fingers landing on something) still closes and lifts: that is the physical outcome.
@@ -278,28 +358,15 @@ def push(
     shows, so they slide into the object ahead rather than land on it), at least ``min_height`` over the
     table; the end is clipped to the workspace. Descend, push, lift by ``push_lift``.
     """
-    hm, x, y, angle = _check_action(workspace, depth_heightmap, position_xy, angle)
-    length = float(length)
-    if not (math.isfinite(length) and length > 0):
-        raise ValueError(f"length must be a finite number > 0 m, got {length!r}")
-    z_table = workspace.z_min
-    pad = 0.5 * max(robot.spec.finger_width, 2 * robot.spec.finger_thickness)
-    z_local = _window_max(workspace, hm, x, y, max(config.local_window, pad))
-    z_push = z_table + max(z_local + config.push_clearance, config.min_height)
-    z_above = z_table + max(
-        _window_max(workspace, hm, x, y, _footprint(robot)) + config.clearance,
-        z_push - z_table + config.clearance,
-    )
-    ex = float(np.clip(x + length * math.cos(angle), workspace.x_min, workspace.x_max))
-    ey = float(np.clip(y + length * math.sin(angle), workspace.y_min, workspace.y_max))
-    start, end = (x, y, z_push), (ex, ey, z_push)
+    plan = plan_push(workspace, depth_heightmap, position_xy, angle, robot.spec, length, config)
+    angle, start, end = plan.angle, plan.start, plan.end
+    (x, y, z_above), (ex, ey, z_push) = plan.above, end
     steps0 = robot.steps
 
     def result(executed: bool, success: bool, reason: str) -> PushResult:
         return PushResult(executed, success, reason, robot.steps - steps0, start, end)
 
-    lift_to = (ex, ey, z_push + config.push_lift)
-    if not all(robot.reachable(p, angle) for p in ((x, y, z_above), start, end, lift_to)):
+    if not all(robot.reachable(p, angle) for p in plan.poses):
         return result(False, False, "unreachable")
     if not robot.teleport_tool((x, y, z_above), angle, gripper_width=0.0):
         return result(False, False, "unreachable")

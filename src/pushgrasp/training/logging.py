@@ -86,14 +86,17 @@ def read_csv_rows(path: str | os.PathLike[str]) -> list[dict[str, str]]:
 
 
 def truncate_csv(path: str | os.PathLike[str], rows: int, columns: Iterable[str] = CSV_COLUMNS) -> int:
-    """Keep the header and the first ``rows`` data rows of ``path`` (atomically); returns the rows kept.
+    """Keep the header and the first ``rows`` data rows of ``path`` (atomically, the header as ``columns``:
+    a log from before a column was added gains it, empty in the old rows); returns the rows kept.
 
     Fewer rows on disk than ``rows`` (a log lost with the machine) is kept as it is and reported on stderr.
     """
     path = Path(path)
     columns = list(columns)
     kept = read_csv_rows(path)
-    if kept and list(kept[0].keys()) != columns:
+    # A log written before a column was added keeps its rows, the new column empty in them; any other
+    # header is another file.
+    if kept and not set(kept[0]) <= set(columns):
         raise ValueError(f"{str(path)!r} has columns {list(kept[0].keys())}, expected {columns}")
     if len(kept) < rows:
         print(

@@ -176,7 +176,7 @@ class WorkCell:
             self.objects = drop_random(
                 self.client, self.workspace, self.object_set, num_objects, rng, structure
             )
-        self._drop_objects_outside()
+        self.drop_objects_outside()
 
     def object_ids(self) -> list[int]:
         return [o.body_id for o in self.objects]
@@ -278,7 +278,7 @@ class WorkCell:
         remove_objects(self.client, removed)
         self.objects = kept
 
-    def _drop_objects_outside(self) -> None:
+    def drop_objects_outside(self) -> None:
         """Objects that settled outside the workspace are not part of the task: take them away."""
         outside = [
             o

@@ -31,8 +31,10 @@ class FakeRobotiq:
         activation_seconds: float = 0.2,
         time_scale: float = 1.0,
         closed_position: int = 228,
+        on_open: Callable[[], None] | None = None,
     ) -> None:
         self.object_width = object_width
+        self.on_open = on_open  # asked as each opening starts (the simulated fingers open too)
         self.activation_seconds = activation_seconds
         self.time_scale = time_scale  # > 1: fingers move faster than the real ones (short tests)
         self.closed_position = closed_position  # where the pads meet: a real unit's counts, not 255
@@ -135,6 +137,8 @@ class FakeRobotiq:
             self._object = None
             if value > self._position:  # what is between the pads is asked once per close, as it starts
                 self._object = self.object_width() if callable(self.object_width) else self.object_width
+            elif value < self._position and self.on_open is not None:
+                self.on_open()
         elif name == "GTO":
             self.regs["GTO"] = value
             self._moving_since = time.monotonic()

@@ -22,6 +22,7 @@ __all__ = ["FakeUR"]
 
 _TILT_TOLERANCE = 0.02  # radians: the simulated tool only points down
 _STEPS_PER_METRE = 4000  # simulation budget of a move (240 Hz, ≥ 0.06 m/s)
+_BLOCKED = 0.02  # metres short of the target at which the simulated arm counts as stopped by a collision
 
 
 class FakeUR:
@@ -105,9 +106,11 @@ class _Control:
                 ur.robot.move_tool(0.5 * (here + position), yaw, speed, self._budget(0.5 * (position - here)))
                 return False
             ur.stop_after -= 1
-        return bool(
-            ur.robot.move_tool(position, yaw, speed, self._budget(position - ur.robot.tool_position()))
-        )
+        ur.robot.move_tool(position, yaw, speed, self._budget(position - ur.robot.tool_position()))
+        if np.linalg.norm(ur.robot.tool_position() - position) > _BLOCKED:
+            ur.safety_mode = 3  # a real arm stopped short by what it pushes into raises a protective stop
+            return False
+        return True
 
     @staticmethod
     def _budget(delta: np.ndarray) -> int:

@@ -1,0 +1,146 @@
+"""The real work cell: what :class:`pushgrasp.sim.workcell.WorkCell` is to the simulator — ``observe`` gives
+the colour and height maps, ``execute`` runs one primitive at a heightmap cell — on a UR arm, a Robotiq
+2F-85 and a RealSense, so the policy and the evaluation code drive either without knowing which.
+
+Both cells follow the same plans (:func:`~pushgrasp.sim.primitives.plan_grasp`,
+:func:`~pushgrasp.sim.primitives.plan_push`, from the heightmap alone) and the same heightmap maths
+(``rgbd_to_heightmap``, with the calibrated camera pose and depth scale). What differs is physical: the arm
+moves to the plan's waypoints instead of teleporting over them; a grasp holds when the gripper reports an
+object between its pads after the lift (the simulator asks PyBullet who touches both pads); a held object
+is dropped in a bin beside the table instead of being deleted; between actions the arm waits at ``home``,
+out of the camera's view. Every waypoint of an action is checked before the first motion of it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pushgrasp.geometry.workspace import VPG_WORKSPACE, Workspace
+from pushgrasp.perception.heightmap import rgbd_to_heightmap
+from pushgrasp.real.arm import URArm
+from pushgrasp.real.calibration import Calibration
+from pushgrasp.real.camera import RealSenseCamera
+from pushgrasp.real.poses import top_down_pose
+from pushgrasp.real.robotiq import ObjectStatus, RobotiqGripper
+from pushgrasp.real.safety import check_path
+from pushgrasp.sim.primitives import DEFAULT_PRIMITIVES, PrimitiveConfig, plan_grasp, plan_push
+from pushgrasp.sim.robots.base import wrap_half_turn
+from pushgrasp.sim.robots.gripper import GripperSpec
+from pushgrasp.sim.workcell import PrimitiveOutcome
+
+__all__ = ["RealCellConfig", "RealWorkCell"]
+
+
+@dataclass(frozen=True)
+class RealCellConfig:
+    """Where things are and how fast the arm moves (robot base frame, metres, m/s)."""
+
+    workspace: Workspace = VPG_WORKSPACE
+    """The table area the heightmaps cover (its resolution is the policy's)."""
+    home: tuple[float, float, float] = (-0.5, 0.35, 0.3)
+    """Where the tool waits between actions: out of the camera's view, inside the safety box."""
+    bin: tuple[float, float, float] = (-0.3, 0.35, 0.25)
+    """Over the bin that grasped objects are dropped into."""
+    speed: float = 0.2
+    """Free-space moves."""
+    descend_speed: float = 0.05
+    push_speed: float = 0.05
+    lift_speed: float = 0.1
+    primitives: PrimitiveConfig = field(default_factory=lambda: DEFAULT_PRIMITIVES)
+    """The plans' heights (the simulator's, so a plan means the same on both)."""
+    gripper: GripperSpec = field(default_factory=GripperSpec)
+    """Its footprint keeps the approach clear of what is around the spot."""
+
+
+class RealWorkCell:
+    """``observe()`` and ``execute(...)`` as :class:`~pushgrasp.sim.workcell.WorkCell`'s, on hardware."""
+
+    def __init__(
+        self,
+        arm: URArm,
+        gripper: RobotiqGripper,
+        camera: RealSenseCamera,
+        calibration: Calibration,
+        config: RealCellConfig | None = None,
+    ) -> None:
+        self.arm, self.gripper, self.camera, self.calibration = arm, gripper, camera, calibration
+        self.config = config or RealCellConfig()
+        self.workspace = self.config.workspace
+        self.camera_config = camera.config(calibration.pose)
+        check_path([self._pose(self.config.home), self._pose(self.config.bin)], arm.limits, arm.reachable)
+
+    @staticmethod
+    def _pose(position: tuple[float, float, float], yaw: float = 0.0) -> np.ndarray:
+        return top_down_pose(position, wrap_half_turn(yaw))  # the gripper is symmetric: never wind the wrist
+
+    def go_home(self) -> None:
+        self.arm.move_l(self._pose(self.config.home), self.config.speed)
+
+    def observe(self, rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Colour (uint8 H×W×3) and depth (float32 H×W, metres above the table) heightmaps; the arm goes home
+        first. (``rng`` is the simulator's depth noise; a real camera brings its own.)"""
+        self.go_home()
+        rgb, depth = self.camera.capture()
+        depth = depth * np.float32(self.calibration.depth_scale)
+        color, heights = rgbd_to_heightmap(rgb, depth, self.camera_config, self.workspace)
+        return color, heights.astype(np.float32)
+
+    def execute(
+        self, primitive: int, rotation: int, row: int, col: int, depth: np.ndarray, num_rotations: int = 16
+    ) -> PrimitiveOutcome:
+        """Run one primitive at heightmap cell (row, col), rotation k (angle k·2π/R), as the simulator's cell
+        does; the arm ends at home. A refused waypoint (:class:`~pushgrasp.real.safety.UnsafeCommand`) or a
+        stop (:class:`~pushgrasp.real.arm.ArmStopped`) propagates: the run stops, it does not guess."""
+        height, width = self.workspace.shape
+        if (
+            primitive not in (0, 1)
+            or not 0 <= rotation < num_rotations
+            or not (0 <= row < height and 0 <= col < width)
+        ):
+            raise ValueError(
+                f"action (primitive {primitive}, rotation {rotation}, row {row}, col {col}) is outside "
+                f"2 × {num_rotations} × {height} × {width}"
+            )
+        x, y = self.workspace.pixel_to_world(row, col)
+        angle = rotation * 2 * math.pi / num_rotations
+        if primitive == 1:
+            outcome = self._grasp(depth, x, y, angle)
+        else:
+            outcome = self._push(depth, x, y, angle)
+        self.go_home()
+        return outcome
+
+    def _grasp(self, depth: np.ndarray, x: float, y: float, angle: float) -> PrimitiveOutcome:
+        cfg = self.config
+        plan = plan_grasp(self.workspace, depth, (x, y), angle, cfg.gripper, cfg.primitives)
+        above, target, lift = (self._pose(p, angle) for p in plan.poses)
+        bin_pose = self._pose(cfg.bin)
+        check_path([above, target, lift, bin_pose], self.arm.limits, self.arm.reachable)
+        self.gripper.open()
+        self.arm.move_l(above, cfg.speed)
+        self.arm.move_l(target, cfg.descend_speed)
+        closed = self.gripper.close()
+        self.arm.move_l(lift, cfg.lift_speed)
+        # still holding after the lift: the pads stopped on something and it did not slip out
+        held = closed.holding and self.gripper.get("OBJ") == ObjectStatus.STOPPED_CLOSING
+        if held:
+            self.arm.move_l(bin_pose, cfg.speed)
+        self.gripper.open()
+        return PrimitiveOutcome(
+            1, True, held, None, "ok" if held else ("dropped" if closed.holding else "empty")
+        )
+
+    def _push(self, depth: np.ndarray, x: float, y: float, angle: float) -> PrimitiveOutcome:
+        cfg = self.config
+        plan = plan_push(self.workspace, depth, (x, y), angle, cfg.gripper, config=cfg.primitives)
+        above, start, end, lift = (self._pose(p, angle) for p in plan.poses)
+        check_path([above, start, end, lift], self.arm.limits, self.arm.reachable)
+        self.gripper.close()  # push with closed fingers
+        self.arm.move_l(above, cfg.speed)
+        self.arm.move_l(start, cfg.descend_speed)
+        self.arm.move_l(end, cfg.push_speed)
+        self.arm.move_l(lift, cfg.lift_speed)
+        return PrimitiveOutcome(0, True, reason="ok")

@@ -70,6 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
         add_export_parser,
         add_plot_parser,
     )
+    from pushgrasp.real.cli import add_real_parser
 
     add_demo_parser(sub)
     add_evaluate_parser(sub)
@@ -77,6 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_compare_parser(sub)
     add_export_parser(sub)
     add_diagnose_parser(sub)
+    add_real_parser(sub)
     return parser
 
 

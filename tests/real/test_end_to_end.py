@@ -17,7 +17,7 @@ from pushgrasp.real.safety import SafetyLimits
 
 pytestmark = pytest.mark.slow  # a simulated UR5 moving through every waypoint
 
-LIMITS = SafetyLimits(box_min=(-0.75, -0.25, 0.0), box_max=(-0.25, 0.4, 0.45))  # the table, home and bin
+LIMITS = SafetyLimits()  # the table, and home and the bin beside it
 
 
 @pytest.fixture

@@ -115,3 +115,19 @@ def test_no_urcap_says_what_to_check():
         port = fake.port
     with pytest.raises(RobotiqError, match=r"no Robotiq URCap answers at 127\.0\.0\.1.*URCap installed"):
         RobotiqGripper("127.0.0.1", port, timeout=0.5)
+
+
+def test_a_dry_run_reads_the_gripper_and_moves_nothing():
+    said = []
+    with (
+        FakeRobotiq(object_width=0.03, time_scale=FAST) as fake,
+        _gripper(fake, dry_run=True, report=said.append) as gripper,
+    ):
+        gripper.activate()
+        grasp = gripper.close()
+        assert gripper.status() == GripperStatus.RESET  # never activated: nothing was sent
+        assert not grasp.holding and not any(line.startswith("SET") for line in fake.lines)
+        assert said == [
+            "dry run: SET ACT 1, SET GTO 1 (the gripper activates)",
+            "dry run: SET POS 255 SPE 255 FOR 150, SET GTO 1",
+        ]

@@ -22,9 +22,9 @@ def test_good_commands_pass():
     [
         (
             (-0.9, 0.0, 0.1, 0, math.pi, 0),
-            r"x = -0\.9000 m is outside the workspace box \[-0\.7240, -0\.2760\]",
+            r"x = -0\.9000 m is outside the workspace box \[-0\.7500, -0\.2500\]",
         ),
-        ((-0.5, 0.3, 0.1, 0, math.pi, 0), r"y = 0\.3000 m is outside the workspace box"),
+        ((-0.5, 0.5, 0.1, 0, math.pi, 0), r"y = 0\.5000 m is outside the workspace box"),
         ((-0.5, 0.0, 0.5, 0, math.pi, 0), r"z = 0\.5000 m is outside the workspace box"),
         ((-0.5, 0.0, -0.01, 0, math.pi, 0), r"z = -0\.0100 m is outside"),
         (
@@ -68,9 +68,9 @@ def test_a_push_leaving_the_box_is_refused_at_the_pose_that_leaves():
     push = [
         (-0.5, 0.0, 0.1, 0, math.pi, 0),
         (-0.5, 0.0, 0.02, 0, math.pi, 0),
-        (-0.5, 0.25, 0.02, 0, math.pi, 0),
+        (-0.5, 0.45, 0.02, 0, math.pi, 0),
     ]
-    with pytest.raises(UnsafeCommand, match=r"pose 3 of 3 of the path: y = 0\.2500 m is outside"):
+    with pytest.raises(UnsafeCommand, match=r"pose 3 of 3 of the path: y = 0\.4500 m is outside"):
         check_path(push, LIMITS)
 
 

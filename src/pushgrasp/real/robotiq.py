@@ -101,6 +101,8 @@ class RobotiqGripper:
         closed_position: int = 255,
         poll_seconds: float = 0.02,
         clock: Callable[[], float] = time.monotonic,
+        dry_run: bool = False,
+        report: Callable[[str], None] = print,
     ) -> None:
         if not timeout > 0 or not poll_seconds > 0:
             raise ValueError(f"timeout and poll_seconds must be > 0, got {timeout!r}, {poll_seconds!r}")
@@ -110,6 +112,7 @@ class RobotiqGripper:
         self.host, self.port, self.timeout, self.min_width = host, port, timeout, min_width
         self.open_position, self.closed_position = open_position, closed_position
         self.poll_seconds, self.clock = poll_seconds, clock
+        self.dry_run, self.report = dry_run, report  # a dry run reads the gripper, moves nothing
         try:
             self._socket = socket.create_connection((host, port), timeout=timeout)
         except OSError as error:
@@ -187,6 +190,9 @@ class RobotiqGripper:
 
     def activate(self, timeout: float = 10.0) -> None:
         """Activate (the fingers travel their full stroke once) unless active; then allow motion."""
+        if self.dry_run:
+            self.report("dry run: SET ACT 1, SET GTO 1 (the gripper activates)")
+            return
         if self.get("STA") != GripperStatus.ACTIVE:
             self.set(ACT=0)  # clears a fault; activation starts from a reset gripper
             self.set(ACT=1)
@@ -197,6 +203,9 @@ class RobotiqGripper:
         """Go to ``position`` (0 open … 255 closed) and wait until the fingers stop; why they stopped."""
         for name, value in (("position", position), ("speed", speed), ("force", force)):
             _byte(name, value)
+        if self.dry_run:
+            self.report(f"dry run: SET POS {position} SPE {speed} FOR {force}, SET GTO 1")
+            return ObjectStatus.AT_REQUEST
         if self.get("STA") != GripperStatus.ACTIVE:
             raise RobotiqError("the gripper is not active: call activate() first (pushgrasp real check does)")
         self.set(POS=position, SPE=speed, FOR=force)
@@ -222,7 +231,7 @@ class RobotiqGripper:
     def close(self, speed: int = 255, force: int = 150, timeout: float = 5.0) -> GraspResult:
         """Close until the pads meet or squeeze an object; whether one is held (module docstring)."""
         status = self.move(self.closed_position, speed, force, timeout)
-        position = self.position()
+        position = self.closed_position if self.dry_run else self.position()
         width = self.width(position)
         holding = status == ObjectStatus.STOPPED_CLOSING and width > self.min_width
         return GraspResult(holding, width, position, status)

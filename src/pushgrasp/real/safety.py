@@ -26,9 +26,10 @@ class UnsafeCommand(ValueError):
 class SafetyLimits:
     """The box the tool point may be in (robot base frame, metres) and the motion caps."""
 
-    box_min: tuple[float, float, float] = (-0.724, -0.224, 0.0)
-    box_max: tuple[float, float, float] = (-0.276, 0.224, 0.4)
-    """VPG's workspace, 0.4 m high, by default; set it to the table the arm stands at."""
+    box_min: tuple[float, float, float] = (-0.75, -0.25, 0.0)
+    box_max: tuple[float, float, float] = (-0.25, 0.4, 0.45)
+    """By default VPG's workspace with 2.6 cm around it, 0.45 m high, and on its +y side room for the home
+    pose and the bin (``RealCellConfig``); set it to the table the arm stands at."""
     table_z: float = 0.0
     """The table top's height in the base frame."""
     table_margin: float = 0.003

@@ -63,7 +63,12 @@ class FakeRobotiq:
             self.regs["FLT"] = code
 
     def close(self) -> None:
+        try:  # wakes the accepting thread, which a bare close() leaves listening on Linux
+            self._server.shutdown(socket.SHUT_RDWR)
+        except OSError:
+            pass
         self._server.close()
+        self._thread.join(timeout=5)
 
     def __enter__(self) -> FakeRobotiq:
         return self

@@ -1,0 +1,257 @@
+"""``pushgrasp real check`` and ``pushgrasp real run``: the policy on a UR arm, a Robotiq 2F-85 and a RealSense
+(``pip install -e '.[real]'``), or with ``--fake-hardware`` on the fakes of all three over a simulated table
+(the same protocols: a rehearsal, and what CI runs). ``docs/REAL_ROBOT.md`` walks through both."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import fields, replace
+from pathlib import Path
+from typing import Any
+
+from pushgrasp.checks import positive_int_arg
+from pushgrasp.io import atomic_write_json, check_writable
+
+INTERRUPTED = 130
+
+
+def add_real_parser(subparsers) -> argparse.ArgumentParser:
+    """Register ``pushgrasp real`` and its subcommands."""
+    parser = subparsers.add_parser(
+        "real", help="the same policy on a real UR arm, Robotiq gripper and RealSense"
+    )
+    sub = parser.add_subparsers(dest="real_command", required=True)
+
+    def devices(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--robot-ip", help="the UR controller's address (required unless --fake-hardware)")
+        p.add_argument("--camera-serial", help="the RealSense to use (default: the only one connected)")
+        p.add_argument("--cell", type=Path, help="JSON: safety box, table height, home and bin poses, speeds")
+        p.add_argument("--fake-hardware", action="store_true",
+                       help="rehearse on fake devices over a simulated table of --objects blocks (no hardware)")  # fmt: skip
+
+    check = sub.add_parser("check", help="connection, safety mode, remote control, gripper, camera stream")
+    devices(check)
+    check.add_argument("--unlock", action="store_true", help="unlock a protective stop (as the pendant does)")
+    check.set_defaults(handler=cmd_check)
+
+    run = sub.add_parser("run", help="clear the table with a policy, writing what evaluate writes")
+    devices(run)
+    who = run.add_mutually_exclusive_group(required=True)
+    who.add_argument(
+        "--checkpoint", type=Path, help="default (the shipped model), a run, a checkpoint or a .pt"
+    )
+    who.add_argument("--agent", help="a rule agent by name (heuristic, random)")
+    run.add_argument(
+        "--calibration", type=Path, help="from `pushgrasp real calibrate` (required on hardware)"
+    )
+    run.add_argument(
+        "--objects", type=positive_int_arg, default=10, help="objects put on the table per trial"
+    )
+    run.add_argument("--trials", type=positive_int_arg, default=1)
+    run.add_argument("--max-actions", type=positive_int_arg, default=30)
+    run.add_argument("--out", type=Path, required=True, help="directory: result.json, trial GIFs and Q-maps")
+    run.add_argument(
+        "--dry-run", action="store_true", help="print every arm and gripper command; move nothing"
+    )
+    run.add_argument("--yes", action="store_true", help="skip the typed confirmation of the first motion")
+    run.add_argument("--seed", type=int, default=0, help="the policy's random stream (and the fake table's)")
+    run.set_defaults(handler=cmd_run)
+    return parser
+
+
+def _say(text: str) -> None:
+    print(text, file=sys.stderr)
+
+
+def _said(action: Any, obs: Any, reward: float, info: dict[str, Any]) -> None:
+    """One line per action on stderr: what the arm did and what came of it."""
+    what = "grasp" if action.primitive == 1 else "push"
+    _say(f"{what} at row {action.row}, col {action.col}, rotation {action.rotation}: {info['reason']}"
+         f"{', grasped' if info['grasp_success'] else ''}; {info['objects_left']} object(s) left")  # fmt: skip
+
+
+def _fail(command: str, message: str) -> int:
+    print(f"pushgrasp real {command}: error: {message}", file=sys.stderr)
+    return 2
+
+
+def _cell_settings(path: Path | None) -> tuple[Any, Any]:
+    """``(RealCellConfig, SafetyLimits)`` from ``--cell`` (keys: ``limits`` — SafetyLimits' fields —, ``home``,
+    ``bin``, ``speed``, ``descend_speed``, ``push_speed``, ``lift_speed``), else the defaults."""
+    from pushgrasp.real.cell import RealCellConfig
+    from pushgrasp.real.safety import SafetyLimits
+
+    if path is None:
+        return RealCellConfig(), SafetyLimits()
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as error:
+        raise ValueError(f"cannot read --cell {str(path)!r}: {error}") from error
+    limit_keys = {f.name for f in fields(SafetyLimits)}
+    cell_keys = {"home", "bin", "speed", "descend_speed", "push_speed", "lift_speed"}
+    unknown = sorted(set(data) - cell_keys - {"limits"}) + sorted(set(data.get("limits", {})) - limit_keys)
+    if unknown:
+        raise ValueError(f"--cell {str(path)!r}: unknown keys {unknown}; expected limits ({sorted(limit_keys)}) "
+                         f"and {sorted(cell_keys)}")  # fmt: skip
+    limits = SafetyLimits(
+        **{k: tuple(v) if isinstance(v, list) else v for k, v in data.get("limits", {}).items()}
+    )
+    cell = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items() if k in cell_keys}
+    return RealCellConfig(**cell), limits
+
+
+class _Devices:
+    """The arm, gripper, camera and calibration a command uses: the hardware's, or the fake world's."""
+
+    def __init__(self, args: argparse.Namespace, limits: Any, dry_run: bool, confirm: Any) -> None:
+        from pushgrasp.real.arm import URArm
+        from pushgrasp.real.calibration import Calibration
+        from pushgrasp.real.camera import RealSenseCamera
+        from pushgrasp.real.robotiq import RobotiqGripper
+
+        self.world = None
+        if args.fake_hardware:
+            from pushgrasp.real.fakes.world import FakeWorld
+
+            self.world = FakeWorld(num_objects=getattr(args, "objects", 10), seed=getattr(args, "seed", 0))
+            ip, rtde, rs = "127.0.0.1", self.world.ur.modules(), self.world.realsense
+            # the fake's fingers step the simulation before they answer: allow a busy machine time for it
+            gripper_port = {"port": self.world.robotiq.port, "poll_seconds": 0.002, "timeout": 30.0}
+        else:
+            ip, rtde, rs, gripper_port = args.robot_ip, None, None, {}
+        self.arm = URArm(ip, limits, dry_run=dry_run, confirm=confirm, report=_say, rtde=rtde)
+        self.gripper = RobotiqGripper(ip, dry_run=dry_run, report=_say, **gripper_port)
+        self.camera = RealSenseCamera(serial=args.camera_serial, rs=rs)
+        path = getattr(args, "calibration", None)
+        self.calibration = self.world.calibration if self.world is not None and path is None else None
+        if path is not None:
+            self.calibration = Calibration.load(path)
+
+    def close(self) -> None:
+        self.camera.close()
+        self.gripper.close_connection()
+        self.arm.close()
+        if self.world is not None:
+            self.world.close()
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    """Each device in turn, with what to fix when it fails."""
+    from pushgrasp.real.arm import ArmError
+    from pushgrasp.real.camera import CameraError
+    from pushgrasp.real.robotiq import RobotiqError
+
+    if not args.fake_hardware and not args.robot_ip:
+        return _fail("check", "--robot-ip is required (or --fake-hardware)")
+    try:
+        _, limits = _cell_settings(args.cell)
+        devices = _Devices(args, limits, dry_run=True, confirm=None)  # check moves nothing but the gripper
+    except (ArmError, CameraError, RobotiqError, ValueError) as error:
+        return _fail("check", str(error))
+    ok = True
+    try:
+        arm = devices.arm
+        if args.unlock:
+            arm.unlock_protective_stop()
+        print(f"arm: UR {arm.serial} at {arm.robot_ip}, safety mode {arm.safety_mode()}")
+        remote = bool(arm.dashboard.isInRemoteControl())
+        print(
+            f"arm: remote control {'on' if remote else 'OFF — Settings › System › Remote Control (e-Series)'}"
+        )
+        ok &= remote and arm.safety_mode() in ("normal", "reduced")
+        devices.gripper.dry_run = False  # activation is the one motion check makes
+        devices.gripper.activate()
+        print(f"gripper: active, fingers at {1000 * devices.gripper.width():.1f} mm")
+        rgb, depth = devices.camera.capture()
+        k = devices.camera.intrinsics
+        print(f"camera: RealSense {devices.camera.serial}, {rgb.shape[1]}×{rgb.shape[0]}, fx {k[0, 0]:.1f} fy "
+              f"{k[1, 1]:.1f} cx {k[0, 2]:.1f} cy {k[1, 2]:.1f}, depth unit {devices.camera.depth_scale:g} m, "
+              f"{100 * float((depth > 0).mean()):.0f} % of pixels with depth")  # fmt: skip
+    except (ArmError, CameraError, RobotiqError) as error:
+        print(f"pushgrasp real check: {error}", file=sys.stderr)
+        ok = False
+    finally:
+        devices.close()
+    print("ready" if ok else "not ready: fix the line above")
+    return 0 if ok else 1
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """Trials on the real (or fake) cell through the evaluation's trial loop; ``result.json`` as evaluate's."""
+    from pushgrasp.agents import make_policy
+    from pushgrasp.evaluation.evaluate import run_trial, save_qmap_pictures
+    from pushgrasp.evaluation.protocols import TrialSpec
+    from pushgrasp.evaluation.qmaps import episode_gif
+    from pushgrasp.evaluation.report import build_result
+    from pushgrasp.geometry.workspace import Workspace, resolution_for_shape
+    from pushgrasp.real.arm import ArmError
+    from pushgrasp.real.calibration import CalibrationError
+    from pushgrasp.real.camera import CameraError
+    from pushgrasp.real.cell import RealWorkCell
+    from pushgrasp.real.env import RealPushGraspEnv
+    from pushgrasp.real.robotiq import RobotiqError
+    from pushgrasp.real.safety import UnsafeCommand
+    from pushgrasp.training.loading import load_policy
+
+    if not args.fake_hardware and not args.robot_ip:
+        return _fail("run", "--robot-ip is required (or --fake-hardware)")
+    if not args.fake_hardware and args.calibration is None:
+        return _fail("run", "--calibration is required on hardware (pushgrasp real calibrate writes it)")
+    try:
+        check_writable(args.out, "--out", directory=True)
+        cell_config, limits = _cell_settings(args.cell)
+        if args.checkpoint is not None:
+            policy = load_policy(args.checkpoint)
+            resolution = resolution_for_shape(policy.heightmap_shape)
+        else:
+            resolution = 0.002
+            policy = make_policy(args.agent, resolution=resolution)
+    except ValueError as error:
+        return _fail("run", str(error))
+    confirm = None if args.yes else (lambda prompt: input(prompt).strip().lower() == "yes")
+    errors = (ArmError, CameraError, RobotiqError, CalibrationError, UnsafeCommand)
+    try:
+        devices = _Devices(args, limits, args.dry_run, confirm)
+        devices.calibration.check(devices.arm.serial, devices.camera.serial)
+        devices.gripper.activate()
+        workspace = Workspace(resolution=resolution)
+        cell = RealWorkCell(devices.arm, devices.gripper, devices.camera, devices.calibration,
+                            replace(cell_config, workspace=workspace))  # fmt: skip
+        env = RealPushGraspEnv(
+            cell, args.objects, args.max_actions, int(getattr(policy, "num_rotations", 16))
+        )
+    except errors as error:
+        return _fail("run", str(error))
+    out = Path(args.out)
+    trials = []
+    name = getattr(policy, "name", args.agent)
+    try:
+        for index in range(args.trials):
+            if index and not args.fake_hardware and not args.yes:
+                input(f"trial {index + 1}: put {args.objects} objects on the table, then press Enter ")
+            frames, qmaps = [], []
+            spec = TrialSpec(index, "real", {}, args.seed + index, args.seed + index)
+            trials.append(run_trial(env, policy, spec, frames=frames, qmaps=qmaps, on_step=_said))
+            episode_gif(frames, out / f"trial-{index:03d}.gif")
+            if qmaps:
+                save_qmap_pictures(qmaps, out / f"trial-{index:03d}-qmaps")
+            atomic_write_json(out / "result.json", build_result("real", name, args.checkpoint and str(args.checkpoint),
+                                                                args.seed, trials))  # fmt: skip
+            t = trials[-1]
+            print(f"trial {index + 1}: {t.grasp_successes}/{t.grasp_attempts} grasps, {t.actions} actions, "
+                  f"{'cleared' if t.cleared else 'not cleared'}")  # fmt: skip
+    except KeyboardInterrupt:
+        devices.arm.stop()
+        print(f"pushgrasp real run: interrupted; the arm stopped; {len(trials)} finished trial(s) in {out}",
+              file=sys.stderr)  # fmt: skip
+        return INTERRUPTED
+    except errors as error:
+        devices.arm.stop()
+        print(f"pushgrasp real run: stopped: {error}", file=sys.stderr)
+        return 1
+    finally:
+        devices.close()
+    print(f"wrote {out / 'result.json'}")
+    return 0

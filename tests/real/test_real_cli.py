@@ -1,0 +1,66 @@
+"""``pushgrasp real check`` and ``pushgrasp real run`` as a user runs them, against the fake hardware."""
+
+import json
+import re
+
+import pytest
+
+from cli_helpers import pushgrasp
+
+pytestmark = pytest.mark.slow  # subprocesses driving the simulated UR5
+
+
+def test_check_reports_every_device_ready():
+    result = pushgrasp("real", "check", "--fake-hardware")
+    assert "safety mode normal" in result.stdout and "remote control on" in result.stdout
+    assert (
+        "gripper: active" in result.stdout
+        and "fx 615.0" in result.stdout
+        and result.stdout.endswith("ready\n")
+    )
+
+
+def test_run_clears_the_fake_table_and_writes_what_evaluate_writes(tmp_path):
+    out = tmp_path / "run"
+    result = pushgrasp(
+        "real", "run", "--fake-hardware", "--agent", "heuristic", "--objects", 10, "--out", out, "--yes"
+    )
+    document = json.loads((out / "result.json").read_text())
+    (trial,) = document["trials"]
+    assert trial["cleared"] and trial["grasp_successes"] >= 8 and document["protocol"] == "real"
+    assert (out / "trial-000.gif").stat().st_size > 0
+    assert "trial 1:" in result.stdout and "grasped" in result.stderr  # one line per action
+
+
+def test_a_dry_run_prints_the_motions_and_moves_nothing(tmp_path):
+    result = pushgrasp("real", "run", "--fake-hardware", "--agent", "heuristic", "--objects", 3, "--max-actions", 2,
+                       "--out", tmp_path / "dry", "--dry-run")  # fmt: skip
+    assert "dry run: moveL(" in result.stderr and "dry run: SET POS" in result.stderr
+    (trial,) = json.loads((tmp_path / "dry" / "result.json").read_text())["trials"]
+    assert trial["grasp_successes"] == 0 and trial["actions"] == 2  # nothing moved, so nothing was grasped
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["run", "--agent", "heuristic", "--out", "OUT"], "--robot-ip is required"),
+        (
+            ["run", "--agent", "heuristic", "--robot-ip", "10.0.0.2", "--out", "OUT"],
+            "--calibration is required",
+        ),
+        (["check"], "--robot-ip is required"),
+        (
+            ["run", "--fake-hardware", "--agent", "heuristic", "--out", "OUT", "--cell", "CELL"],
+            "unknown keys \\['speeed'\\]",
+        ),
+    ],
+)
+def test_bad_requests_are_refused_before_anything_moves(tmp_path, args, message):
+    (tmp_path / "cell.json").write_text('{"speeed": 0.1}')
+    args = [
+        str(tmp_path / "out") if a == "OUT" else str(tmp_path / "cell.json") if a == "CELL" else a
+        for a in args
+    ]
+    result = pushgrasp("real", *args, check=False)
+    assert result.returncode == 2
+    assert re.search(message, result.stderr), result.stderr

@@ -25,17 +25,19 @@ def _config(iterations, actors=2, *changes):
 
 
 def test_two_actors_feed_one_learner_at_the_serial_replay_ratio(ray_local, tmp_path):
-    config = _config(12)
+    # long enough that the actor whose process starts second delivers too (chunks go to whoever is ready)
+    n = 60
+    config = _config(n)
     result = train_distributed(config, tmp_path / "run", ray=RayOptions(workers=2), progress=False)
     rows = read_csv_rows(tmp_path / "run" / "log.csv")
-    assert [int(r["iteration"]) for r in rows] == list(range(12))
+    assert [int(r["iteration"]) for r in rows] == list(range(n))
     # actor i plays episodes i, i + 2, …: both actors' episodes are in the log
     assert {int(r["episode"]) % 2 for r in rows} == {0, 1}
     # one gradient step per environment step from learning_starts on, as the serial loop takes
     starts = config.training.learning_starts
-    assert int(rows[-1]["gradient_steps"]) == 12 - starts + 1
-    assert result.iterations == 12 and result.actor_restarts == 0 and result.lost_transitions == 0
-    assert result.last_checkpoint.name == "ckpt-00000012"
+    assert int(rows[-1]["gradient_steps"]) == n - starts + 1
+    assert result.iterations == n and result.actor_restarts == 0 and result.lost_transitions == 0
+    assert result.last_checkpoint.name == f"ckpt-{n:08d}"
     ended = [r for r in rows if r["terminated"] == "1" or r["truncated"] == "1"]
     assert ended and all(r["episode_value_error"] != "" for r in ended)
 

@@ -94,9 +94,9 @@ def truncate_csv(path: str | os.PathLike[str], rows: int, columns: Iterable[str]
     path = Path(path)
     columns = list(columns)
     kept = read_csv_rows(path)
-    # A log written before a column was added keeps its rows, the new column empty in them; any other
-    # header is another file.
-    if kept and not set(kept[0]) <= set(columns):
+    # A log written before a column was added (its header: ours without the columns added since, in our
+    # order) keeps its rows, the new column empty in them; any other header is another file.
+    if kept and list(kept[0]) != [c for c in columns if c in kept[0]]:
         raise ValueError(f"{str(path)!r} has columns {list(kept[0].keys())}, expected {columns}")
     if len(kept) < rows:
         print(

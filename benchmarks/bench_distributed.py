@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shutil
 import statistics
 import subprocess
@@ -44,12 +43,13 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import machine, write_json
+from pushgrasp.distributed.runtime import local_cpus
 from pushgrasp.training.logging import read_csv_rows
 
 WALL = ("wall_seconds", "wall_seconds_per_object", "wall_grasps_per_hour")
 TARGETS = {"profile": None, "evaluate": 1.7, "train": 1.5, "compare": 1.7}
 PARTS = ("act_seconds", "env_seconds", "learn_seconds")
-CPUS = len(os.sched_getaffinity(0))  # what Ray is given (pushgrasp.distributed.runtime)
+CPUS = local_cpus()  # what a local Ray is given
 
 
 def pushgrasp(*args: object) -> float:

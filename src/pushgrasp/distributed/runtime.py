@@ -21,7 +21,7 @@ from types import ModuleType
 
 from pushgrasp.checks import int_at_least
 
-__all__ = ["RayNotInstalledError", "RayOptions", "import_ray", "ray_session"]
+__all__ = ["RayNotInstalledError", "RayOptions", "import_ray", "local_cpus", "ray_session"]
 
 INSTALL_HINT = "pip install -e '.[ray]'"
 
@@ -61,6 +61,11 @@ class RayOptions:
         return self.workers * self.cpus_per_worker
 
 
+def local_cpus() -> int:
+    """The CPUs this process may use (containers, taskset): what a local Ray is started with."""
+    return len(os.sched_getaffinity(0))
+
+
 def import_ray() -> ModuleType:
     """The ``ray`` module; :class:`RayNotInstalledError` saying how to install it."""
     try:
@@ -78,7 +83,7 @@ def ray_session(options: RayOptions) -> Iterator[ModuleType]:
     started = False
     if not ray.is_initialized():
         if options.address is None:
-            local = len(os.sched_getaffinity(0))  # the CPUs this process may use (containers, taskset)
+            local = local_cpus()
             _check_cpus(options, local, "this machine has")  # before a Ray process starts
             ray.init(
                 num_cpus=local,

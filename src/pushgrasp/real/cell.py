@@ -13,7 +13,6 @@ out of the camera's view. Every waypoint of an action is checked before the firs
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -29,7 +28,7 @@ from pushgrasp.real.safety import check_path
 from pushgrasp.sim.primitives import DEFAULT_PRIMITIVES, PrimitiveConfig, plan_grasp, plan_push
 from pushgrasp.sim.robots.base import wrap_half_turn
 from pushgrasp.sim.robots.gripper import GripperSpec
-from pushgrasp.sim.workcell import PrimitiveOutcome
+from pushgrasp.sim.workcell import PrimitiveOutcome, action_target
 
 __all__ = ["RealCellConfig", "RealWorkCell"]
 
@@ -94,18 +93,7 @@ class RealWorkCell:
         """Run one primitive at heightmap cell (row, col), rotation k (angle k·2π/R), as the simulator's cell
         does; the arm ends at home. A refused waypoint (:class:`~pushgrasp.real.safety.UnsafeCommand`) or a
         stop (:class:`~pushgrasp.real.arm.ArmStopped`) propagates: the run stops, it does not guess."""
-        height, width = self.workspace.shape
-        if (
-            primitive not in (0, 1)
-            or not 0 <= rotation < num_rotations
-            or not (0 <= row < height and 0 <= col < width)
-        ):
-            raise ValueError(
-                f"action (primitive {primitive}, rotation {rotation}, row {row}, col {col}) is outside "
-                f"2 × {num_rotations} × {height} × {width}"
-            )
-        x, y = self.workspace.pixel_to_world(row, col)
-        angle = rotation * 2 * math.pi / num_rotations
+        x, y, angle = action_target(self.workspace, primitive, rotation, row, col, num_rotations)
         if primitive == 1:
             outcome = self._grasp(depth, x, y, angle)
         else:

@@ -13,8 +13,7 @@ from typing import Any
 
 from pushgrasp.checks import positive_int_arg
 from pushgrasp.io import atomic_write_json, check_writable
-
-INTERRUPTED = 130
+from pushgrasp.training.cli import INTERRUPTED
 
 
 def add_real_parser(subparsers) -> argparse.ArgumentParser:
@@ -125,9 +124,10 @@ class _Devices:
         self.gripper = RobotiqGripper(ip, dry_run=dry_run, report=_say, **gripper_port)
         self.camera = RealSenseCamera(serial=args.camera_serial, rs=rs)
         path = getattr(args, "calibration", None)
-        self.calibration = self.world.calibration if self.world is not None and path is None else None
         if path is not None:
             self.calibration = Calibration.load(path)
+        else:  # the fake world's exact one; on hardware `run` refuses to start without --calibration
+            self.calibration = self.world.calibration if self.world is not None else None
 
     def close(self) -> None:
         self.camera.close()

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from pushgrasp.real.cell import RealWorkCell
-from pushgrasp.sim.rewards import scene_changed
+from pushgrasp.sim.rewards import RewardContext, VPGReward, scene_changed
 
 __all__ = ["RealPushGraspEnv"]
 
@@ -39,6 +39,9 @@ class RealPushGraspEnv:
         self.cell, self.num_objects, self.max_actions = cell, num_objects, max_actions
         self.num_rotations, self.empty_height = num_rotations, empty_height
         self.workspace = cell.workspace
+        self.reward_fn = (
+            VPGReward()
+        )  # the real table knows no object centres, which the paper's shaping needs
         self._obs: dict[str, np.ndarray] | None = None
         self._left = num_objects
         self._actions = 0
@@ -74,7 +77,16 @@ class RealPushGraspEnv:
         terminated = self._left <= 0 or empty
         truncated = not terminated and self._actions >= self.max_actions
         self._obs = obs
-        reward = 1.0 if outcome.grasp_success else (0.5 if primitive == 0 and changed else 0.0)  # VPG's
+        reward = self.reward_fn(
+            RewardContext(
+                primitive=primitive,
+                grasp_success=outcome.grasp_success,
+                push_changed_scene=bool(changed and primitive == 0),
+                action_xy=self.workspace.pixel_to_world(row, col),
+                object_centers_before=np.empty((0, 3)),
+                objects_left=max(self._left, 0),
+            )
+        )
         info = {
             "grasp_success": bool(outcome.grasp_success),
             "push_changed_scene": bool(changed and primitive == 0),

@@ -81,6 +81,23 @@ class WorkCellConfig:
             raise ValueError(f"settle_steps must be ≥ 0, got {self.settle_steps}")
 
 
+def action_target(
+    workspace: Workspace, primitive: int, rotation: int, row: int, col: int, num_rotations: int = 16
+) -> tuple[float, float, float]:
+    """World ``(x, y)`` of heightmap cell (row, col) and the angle k·2π/R of rotation k: where a primitive
+    acts, on the simulated cell and the real one alike; ``ValueError`` for an action outside the action
+    space."""
+    height, width = workspace.shape
+    if primitive not in (0, 1):
+        raise ValueError(f"primitive must be 0 (push) or 1 (grasp), got {primitive!r}")
+    if not 0 <= rotation < num_rotations:
+        raise ValueError(f"rotation must be in [0, {num_rotations}), got {rotation!r}")
+    if not (0 <= row < height and 0 <= col < width):
+        raise ValueError(f"pixel (row={row}, col={col}) outside the {height}×{width} heightmap")
+    x, y = workspace.pixel_to_world(row, col)
+    return x, y, rotation * 2 * math.pi / num_rotations
+
+
 @dataclass
 class PrimitiveOutcome:
     """What one executed primitive did."""
@@ -215,15 +232,7 @@ class WorkCell:
 
         A successful grasp takes the object out of the scene. Faults restore the scene as it was.
         """
-        height, width = self.workspace.shape
-        if primitive not in (0, 1):
-            raise ValueError(f"primitive must be 0 (push) or 1 (grasp), got {primitive!r}")
-        if not 0 <= rotation < num_rotations:
-            raise ValueError(f"rotation must be in [0, {num_rotations}), got {rotation!r}")
-        if not (0 <= row < height and 0 <= col < width):
-            raise ValueError(f"pixel (row={row}, col={col}) outside the {height}×{width} heightmap")
-        x, y = self.workspace.pixel_to_world(row, col)
-        angle = rotation * 2 * math.pi / num_rotations
+        x, y, angle = action_target(self.workspace, primitive, rotation, row, col, num_rotations)
         ids = self.object_ids()
         snapshot = self.client.saveState()
         try:

@@ -6,6 +6,8 @@ import datetime as _dt
 import os
 import platform
 import statistics
+import subprocess
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -52,3 +54,14 @@ def time_calls(fn: Callable[[], object], repeats: int) -> dict:
 def write_json(path: str | Path, payload: dict) -> Path:
     """Write ``payload`` to ``path`` atomically."""
     return atomic_write_json(path, payload)
+
+
+def pushgrasp(*args: object) -> float:
+    """Run ``python -m pushgrasp ARGS``; its wall seconds (fails loudly, with its stderr, on an error)."""
+    start = time.perf_counter()
+    done = subprocess.run(
+        [sys.executable, "-m", "pushgrasp", *map(str, args)], capture_output=True, text=True, check=False
+    )
+    if done.returncode != 0:
+        raise SystemExit(f"pushgrasp {' '.join(map(str, args))} failed:\n{done.stderr[-3000:]}")
+    return time.perf_counter() - start

@@ -1,12 +1,18 @@
 """Calibration accuracy on synthetic data: how far the fitted camera pose and depth scale land from the truth
 for the noise a RealSense and a checkerboard detector give, over many random draws.
 
-    python benchmarks/bench_calibration.py [--draws 200] [--out benchmarks/results/calibration.json]
+    python benchmarks/bench_calibration.py [--draws 200] [--parts synthetic,fake-cell]
+        [--out benchmarks/results/calibration.json]
 
 A camera 0.55 m over VPG's workspace, tilted 12°, whose depth reads 3 % short; the board's centre at a
 4 × 4 × 3 grid (48 poses); per noise level (pixel σ, depth σ) and draw: the translation error (mm), the
 rotation error (°) and the depth-scale error of :func:`pushgrasp.real.calibration.fit_calibration`. The
 target (issue 13): within 1 mm and 0.1° at the expected noise (0.2 px, 0.5 mm).
+
+``fake-cell``: the whole of ``pushgrasp real calibrate`` on the fake cell — the simulated UR5 carries the
+rendered 4 × 4 board through the default grid past the simulated D435, the corner detector finds it, the fit
+runs — against the simulated camera's true pose: with the board where the plan says, and with the board
+mis-measured by (6, −8) mm, fitted (ours) and taken as measured (VPG's way).
 """
 
 from __future__ import annotations
@@ -14,13 +20,14 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import machine, write_json
-from pushgrasp.real.calibration import fit_calibration, synthetic_observations
+from pushgrasp.real.calibration import Calibration, fit_calibration, synthetic_observations
 
 K = np.array([[615.0, 0.0, 320.0], [0.0, 615.0, 240.0], [0.0, 0.0, 1.0]])  # a D435's colour stream, 640×480
 DEPTH_ERROR = 1.03
@@ -37,24 +44,25 @@ def camera_pose() -> np.ndarray:
     return pose
 
 
-def main() -> int:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument("--draws", type=int, default=200)
-    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/calibration.json"))
-    args = parser.parse_args()
+def pose_error(fit: Calibration, truth: np.ndarray) -> tuple[float, float]:
+    """(translation mm, rotation degrees) of a fitted camera pose from the true one."""
+    cos = (np.trace(fit.pose[:3, :3].T @ truth[:3, :3]) - 1) / 2
+    mm = 1000 * float(np.linalg.norm(fit.pose[:3, 3] - truth[:3, 3]))
+    return mm, math.degrees(math.acos(min(1.0, max(-1.0, cos))))
+
+
+def bench_synthetic(draws: int) -> list[dict]:
     truth = camera_pose()
     rows = []
     for pixel_noise, depth_noise in NOISE:
         rng = np.random.default_rng(0)
         mm, deg, scale = [], [], []
-        for _ in range(args.draws):
+        for _ in range(draws):
             obs = synthetic_observations(truth, K, rng, DEPTH_ERROR, pixel_noise, depth_noise)
             fit = fit_calibration(*obs, K)
-            mm.append(1000 * float(np.linalg.norm(fit.pose[:3, 3] - truth[:3, 3])))
-            cos = (np.trace(fit.pose[:3, :3].T @ truth[:3, :3]) - 1) / 2
-            deg.append(math.degrees(math.acos(min(1.0, max(-1.0, cos)))))
+            t, r = pose_error(fit, truth)
+            mm.append(t)
+            deg.append(r)
             scale.append(abs(fit.depth_scale - DEPTH_ERROR) / DEPTH_ERROR)
         row = {
             "pixel_noise_px": pixel_noise,
@@ -77,8 +85,64 @@ def main() -> int:
             f"/ max {row['translation_mm']['max']:.3f} mm, rotation mean {row['rotation_deg']['mean']:.4f} / max "
             f"{row['rotation_deg']['max']:.4f} °, depth scale max error {100 * row['depth_scale_rel_error']['max']:.3f} %"
         )
-    write_json(args.out, {"machine": machine(), "command": " ".join(sys.argv), "draws": args.draws,
-                          "poses": 48, "depth_error": DEPTH_ERROR, "rows": rows})  # fmt: skip
+    return rows
+
+
+def bench_fake_cell() -> list[dict]:
+    from pushgrasp.real.arm import URArm
+    from pushgrasp.real.calibrate import CalibrationPlan, calibrate
+    from pushgrasp.real.camera import RealSenseCamera
+    from pushgrasp.real.fakes.world import BOARD_OFFSET, FakeWorld
+    from pushgrasp.real.safety import SafetyLimits
+
+    error = np.array([0.006, -0.008, 0.0])
+    cases = [("board where the plan says", np.zeros(3), True),
+             ("board mis-measured by (6, -8) mm, offset fitted", error, True),
+             ("board mis-measured by (6, -8) mm, taken as measured (VPG)", error, False)]  # fmt: skip
+    rows = []
+    for name, shift, fit_offset in cases:
+        world = FakeWorld(num_objects=0, board_offset=np.add(BOARD_OFFSET, shift))
+        try:
+            arm = URArm("127.0.0.1", SafetyLimits(), rtde=world.ur.modules(), report=lambda _: None)
+            skipped: list[str] = []
+            start = time.perf_counter()
+            fit = calibrate(arm, RealSenseCamera(rs=world.realsense), CalibrationPlan(BOARD_OFFSET, fit_offset=fit_offset),
+                            report=skipped.append)  # fmt: skip
+            wall = time.perf_counter() - start
+            mm, deg = pose_error(fit, world.calibration.pose)
+        finally:
+            world.close()
+        offset_mm = 1000 * float(np.linalg.norm(np.subtract(fit.board_offset, np.add(BOARD_OFFSET, shift))))
+        rows.append({"case": name, "poses": fit.points, "skipped": len(skipped), "translation_mm": mm,
+                     "rotation_deg": deg, "depth_scale": fit.depth_scale, "rmse_mm": 1000 * fit.rmse,
+                     "board_offset_error_mm": offset_mm, "wall_s": wall})  # fmt: skip
+        print(f"fake cell, {name}: {fit.points} poses ({len(skipped)} skipped), translation {mm:.2f} mm, rotation "
+              f"{deg:.3f}°, depth scale {fit.depth_scale:.4f}, residual {1000 * fit.rmse:.2f} mm, board offset off "
+              f"by {offset_mm:.2f} mm, {wall:.0f} s")  # fmt: skip
+    return rows
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--draws", type=int, default=200)
+    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/calibration.json"))
+    parser.add_argument(
+        "--parts", default="synthetic,fake-cell", help="synthetic, fake-cell (comma-separated)"
+    )
+    args = parser.parse_args()
+    parts = args.parts.split(",")
+    unknown = sorted(set(parts) - {"synthetic", "fake-cell"})
+    if unknown:
+        parser.error(f"--parts: unknown {unknown}; expected synthetic, fake-cell")
+    report = {"machine": machine(), "command": " ".join(sys.argv), "draws": args.draws, "poses": 48,
+              "depth_error": DEPTH_ERROR}  # fmt: skip
+    if "synthetic" in parts:
+        report["rows"] = bench_synthetic(args.draws)
+    if "fake-cell" in parts:
+        report["fake_cell"] = bench_fake_cell()
+    write_json(args.out, report)
     return 0
 
 

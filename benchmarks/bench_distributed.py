@@ -36,13 +36,11 @@ import argparse
 import json
 import shutil
 import statistics
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine, write_json
+from _common import machine, pushgrasp, write_json
 from pushgrasp.distributed.runtime import local_cpus
 from pushgrasp.training.logging import read_csv_rows
 
@@ -50,17 +48,6 @@ WALL = ("wall_seconds", "wall_seconds_per_object", "wall_grasps_per_hour")
 TARGETS = {"profile": None, "evaluate": 1.7, "train": 1.5, "compare": 1.7}
 PARTS = ("act_seconds", "env_seconds", "learn_seconds")
 CPUS = local_cpus()  # what a local Ray is given
-
-
-def pushgrasp(*args: object) -> float:
-    """Run ``python -m pushgrasp ARGS``; its wall seconds (fails loudly, with its stderr, on an error)."""
-    start = time.perf_counter()
-    done = subprocess.run(
-        [sys.executable, "-m", "pushgrasp", *map(str, args)], capture_output=True, text=True, check=False
-    )
-    if done.returncode != 0:
-        raise SystemExit(f"pushgrasp {' '.join(map(str, args))} failed:\n{done.stderr[-3000:]}")
-    return time.perf_counter() - start
 
 
 def without_wall_times(tree):

@@ -2,6 +2,7 @@
 and depth noise — the pose comes back within 1 mm and 0.1°, and the file round-trips and is checked."""
 
 import datetime as dt
+import json
 import math
 
 import numpy as np
@@ -10,7 +11,9 @@ import pytest
 from pushgrasp.real.calibration import (
     Calibration,
     CalibrationError,
+    board_points,
     deproject,
+    fit_board_offset,
     fit_calibration,
     rigid_transform,
     synthetic_observations,
@@ -102,3 +105,32 @@ def test_the_file_round_trips_and_is_checked_against_the_cell(tmp_path):
     (tmp_path / "other.json").write_text('{"format": "something/1"}')
     with pytest.raises(CalibrationError, match=r"not a pushgrasp\.calibration/1 file"):
         Calibration.load(tmp_path / "other.json")
+
+
+def test_a_mis_measured_board_offset_is_fitted_when_the_tool_turns():
+    """The board sits at (−0.12, 0.01, 0) from the tool; the user measured (−0.11, 0, 0). Taken as measured, the
+    calibration is off by the error (a residual of zero hides it at one yaw); fitted, it is right again."""
+    rng = np.random.default_rng(5)
+    truth, true_offset, measured = _camera_pose(), np.array([-0.12, 0.01, 0.0]), np.array([-0.11, 0.0, 0.0])
+    pixels, depths, boards = _observations(truth, 1.0, rng)
+    yaws = np.resize([-math.pi / 4, 0.0, math.pi / 4, 0.0], len(boards))
+    tools = boards - board_points(np.zeros_like(boards), yaws, true_offset)
+    fitted = fit_board_offset(pixels, depths, tools, yaws, K, measured)
+    assert np.linalg.norm(np.subtract(fitted.board_offset, true_offset)) < 0.0005
+    assert (
+        np.linalg.norm(fitted.pose[:3, 3] - truth[:3, 3]) < 0.001 and _angle_degrees(fitted.pose, truth) < 0.1
+    )
+    as_measured = fit_calibration(pixels, depths, board_points(tools, yaws, measured), K)
+    assert as_measured.rmse > 5 * fitted.rmse  # with the turns, a wrong offset shows in the residual
+    with pytest.raises(CalibrationError, match=r"turned by 0\.0°"):
+        fit_board_offset(pixels, depths, tools, np.zeros(len(tools)), K, measured)
+
+
+def test_a_file_without_a_board_offset_still_loads(tmp_path):
+    """Files written before the offset was recorded (the same format) load with an empty one."""
+    rng = np.random.default_rng(3)
+    path = fit_calibration(*_observations(_camera_pose(), 1.0, rng), K).save(tmp_path / "c.json")
+    data = json.loads(path.read_text())
+    del data["board_offset"]
+    path.write_text(json.dumps(data))
+    assert Calibration.load(path).board_offset == ()

@@ -68,7 +68,7 @@ def test_a_protective_stop_mid_grasp_stops_the_run_with_the_pendants_message(wor
     cell = _cell(world)
     color, depth = cell.observe()
     action = make_policy("heuristic").act({"color": color, "depth": depth}, np.random.default_rng(0))
-    world.ur.protective_stop_in(1)  # the descent onto the object
+    world.ur.protective_stop_in(2)  # over the spot, above it, then the descent onto the object
     with pytest.raises(ArmStopped, match="protective stop"):
         cell.execute(action.primitive, action.rotation, action.row, action.col, depth)
     sent = len(world.ur.calls)

@@ -20,6 +20,19 @@ def test_check_reports_every_device_ready():
     )
 
 
+def test_the_jaka_arm_checks_and_runs_through_the_same_commands(tmp_path):
+    result = pushgrasp("real", "check", "--fake-hardware", "--arm", "jaka")
+    assert "arm: JAKA at 127.0.0.1: emergency stop released" in result.stdout and result.stdout.endswith(
+        "ready\n"
+    )
+    out = tmp_path / "jaka"
+    pushgrasp("real", "run", "--fake-hardware", "--arm", "jaka", "--agent", "heuristic", "--objects", 2, "--trials", 2,
+              "--out", out, "--yes")  # fmt: skip
+    trials = json.loads((out / "result.json").read_text())["trials"]
+    # the fake table is laid again for the second trial, as a person would
+    assert [(t["cleared"], t["grasp_successes"] >= 2) for t in trials] == [(True, True)] * 2
+
+
 def test_run_clears_the_fake_table_and_writes_what_evaluate_writes(tmp_path):
     out = tmp_path / "run"
     result = pushgrasp(
@@ -49,6 +62,7 @@ def test_a_dry_run_prints_the_motions_and_moves_nothing(tmp_path):
             "--calibration is required",
         ),
         (["check"], "--robot-ip is required"),
+        (["check", "--arm", "kuka"], r"unknown arm 'kuka'; expected one of \['jaka', 'ur'\]"),
         (
             ["run", "--fake-hardware", "--agent", "heuristic", "--out", "OUT", "--cell", "CELL"],
             "unknown keys \\['speeed'\\]",

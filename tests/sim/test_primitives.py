@@ -11,7 +11,15 @@ import pytest
 
 from pushgrasp.geometry.workspace import VPG_WORKSPACE, Workspace
 from pushgrasp.sim.client import create_client
-from pushgrasp.sim.primitives import DEFAULT_PRIMITIVES, PrimitiveConfig, grasp, plan_grasp, plan_push, push
+from pushgrasp.sim.primitives import (
+    DEFAULT_PRIMITIVES,
+    PrimitiveConfig,
+    grasp,
+    grasp_floor,
+    plan_grasp,
+    plan_push,
+    push,
+)
 from pushgrasp.sim.robots import ROBOTS, make_robot
 from pushgrasp.sim.robots.gripper import GripperSpec
 from pushgrasp.sim.table import create_table
@@ -297,3 +305,18 @@ def test_plans_come_from_the_heightmap_alone():
     assert p.lift == pytest.approx((*p.end[:2], p.end[2] + cfg.push_lift)) and len(p.poses) == 4
     with pytest.raises(ValueError, match="outside the workspace"):
         plan_grasp(WS, hm, (0.5, 0.0), 0.0, GripperSpec())
+
+
+def test_the_grasp_floor_is_what_the_open_pads_or_the_palm_would_land_on():
+    spec = GripperSpec()
+    hm = np.zeros(WS.shape, np.float32)
+    row, col = WS.world_to_pixel(*CENTRE)
+    hm[row - 5 : row + 6, col - 5 : col + 6] = 0.05  # the block being grasped, between the pads
+    assert grasp_floor(WS, hm, CENTRE, 0.0, spec) == pytest.approx(WS.z_min + 0.003)
+    pad_x = CENTRE[0] + 0.5 * (spec.stroke + spec.finger_thickness)  # a neighbour under the +x pad
+    prow, pcol = WS.world_to_pixel(pad_x, CENTRE[1])
+    hm[prow - 2 : prow + 3, pcol - 2 : pcol + 3] = 0.04
+    assert grasp_floor(WS, hm, CENTRE, 0.0, spec) == pytest.approx(WS.z_min + 0.043)
+    assert grasp_floor(WS, hm, CENTRE, math.pi / 2, spec) == pytest.approx(WS.z_min + 0.003)  # turned: clear
+    hm[row - 5 : row + 6, col - 5 : col + 6] = 0.2  # a tower under the palm
+    assert grasp_floor(WS, hm, CENTRE, math.pi / 2, spec) == pytest.approx(0.2 - spec.finger_length + 0.003)

@@ -1,6 +1,11 @@
-"""A UR arm (UR3/5/10, CB3 or e-Series) through ur-rtde: one ``RTDEControlInterface`` /
-``RTDEReceiveInterface`` pair, and the dashboard client for what the pendant would do (serial number,
-remote control, protective-stop recovery). Never a second URScript channel while the control script runs.
+"""The arm, checked and guarded: :class:`Arm` holds what every arm does the same way (the checks before each
+motion, the dry run, the first motion's confirmation); :class:`URArm` drives a UR arm (UR3/5/10, CB3 or
+e-Series) through ur-rtde: one ``RTDEControlInterface`` / ``RTDEReceiveInterface`` pair, and the dashboard
+client for what the pendant would do (serial number, remote control, protective-stop recovery). Never a
+second URScript channel while the control script runs. (``pushgrasp.real.jaka`` drives a JAKA Zu.)
+
+Poses are UR's ``(x, y, z, rx, ry, rz)`` — metres and an axis-angle rotation in the robot's base frame —
+for every arm; a driver converts to its controller's units.
 
 Every motion is checked first (:mod:`pushgrasp.real.safety`: finite, in the box, above the table, under
 the speed caps, reachable by the controller's own inverse kinematics) and the arm's safety state read; a
@@ -22,7 +27,7 @@ import numpy as np
 
 from pushgrasp.real.safety import SafetyLimits, check_motion, check_path, check_pose
 
-__all__ = ["SAFETY_MODES", "ArmError", "ArmStopped", "RTDEModules", "URArm", "explain", "import_rtde"]
+__all__ = ["SAFETY_MODES", "Arm", "ArmError", "ArmStopped", "RTDEModules", "URArm", "explain", "import_rtde"]
 
 SAFETY_MODES = {
     1: "normal", 2: "reduced", 3: "protective stop", 4: "recovery", 5: "safeguard stop",
@@ -87,8 +92,15 @@ def import_rtde() -> RTDEModules:
     return RTDEModules(control.RTDEControlInterface, receive.RTDEReceiveInterface, dashboard.DashboardClient)
 
 
-class URArm:
-    """The arm, checked and guarded. ``speed`` / ``acceleration`` are the defaults of :meth:`move_l`."""
+class Arm:
+    """What every arm does the same way; a driver (:class:`URArm`, ``JakaArm``) supplies the connection
+    (``serial``, ``check_state``, ``tool_pose``, ``reachable``, ``_send_move``, ``stop``, ``close``).
+    ``speed`` / ``acceleration`` are the defaults of :meth:`move_l`."""
+
+    brand = "arm"
+    """How messages name the arm ("UR at 10.0.0.2: …")."""
+    driver_arg = ""
+    """The constructor's keyword for the SDK (or a fake of it)."""
 
     def __init__(
         self,
@@ -99,60 +111,54 @@ class URArm:
         dry_run: bool = False,
         confirm: Callable[[str], bool] | None = None,
         report: Callable[[str], None] = print,
-        rtde: RTDEModules | None = None,
     ) -> None:
         check_motion(speed, acceleration, limits)  # bad defaults are refused before connecting
         self.robot_ip, self.limits, self.speed, self.acceleration = robot_ip, limits, speed, acceleration
         self.dry_run, self.confirm, self.report = dry_run, confirm, report
         self.confirmed = confirm is None
-        modules = rtde or import_rtde()
-        try:
-            self.dashboard = modules.dashboard(robot_ip)
-            self.dashboard.connect()
-            self.receive = modules.receive(robot_ip)
-            self.control = None if dry_run else modules.control(robot_ip)  # starts the control script
-        except RuntimeError as error:
-            raise explain(error, robot_ip) from error
         self.moves = 0
 
-    # -- state
+    @property
+    def name(self) -> str:
+        return f"{self.brand} at {self.robot_ip}"
+
+    # -- the driver's part
     @property
     def serial(self) -> str:
-        return str(self.dashboard.getSerialNumber()).strip()
-
-    def safety_mode(self) -> str:
-        return SAFETY_MODES.get(int(self.receive.getSafetyMode()), "unknown")
+        raise NotImplementedError
 
     def check_state(self) -> None:
-        """Raise :class:`ArmStopped` unless the arm may move (normal or reduced mode, no stop)."""
-        code = int(self.receive.getSafetyMode())
-        if self.receive.isEmergencyStopped() or code in (6, 7):
-            raise ArmStopped(
-                f"UR at {self.robot_ip}: emergency stop — release it on the pendant and start again"
-            )
-        if self.receive.isProtectiveStopped() or code == 3:
-            raise ArmStopped(
-                f"UR at {self.robot_ip}: protective stop (a collision or a limit) — look at the pendant's "
-                "message, clear the cell, unlock it there (or `pushgrasp real check --unlock`), then start again"
-            )
-        if code not in MOVING_MODES:
-            raise ArmStopped(
-                f"UR at {self.robot_ip}: safety mode {SAFETY_MODES.get(code, code)!r}, not normal"
-            )
+        """Raise :class:`ArmStopped` unless the arm may move."""
+        raise NotImplementedError
+
+    def status(self) -> list[tuple[str, bool]]:
+        """``real check``'s lines about the arm, each with whether it is as a run needs it."""
+        raise NotImplementedError
+
+    def unlock_protective_stop(self) -> None:
+        """What the pendant's "unlock" does — only when a person asks for it (``real check --unlock``)."""
+        raise NotImplementedError
 
     def tool_pose(self) -> np.ndarray:
-        return np.asarray(self.receive.getActualTCPPose(), dtype=float)
+        """Where the tool point is, as a UR pose."""
+        raise NotImplementedError
 
     def reachable(self, pose: np.ndarray) -> bool:
-        """The controller's answer: an inverse-kinematics solution within the joint limits, and the pose within
-        the installation's safety limits (dry runs have no controller: the box checks only)."""
-        if self.control is None:
-            return True
-        p = [float(v) for v in pose]
-        solvable = getattr(self.control, "getInverseKinematicsHasSolution", None)  # PolyScope 5.6+ / 3.15+
-        return (solvable is None or bool(solvable(p))) and bool(self.control.isPoseWithinSafetyLimits(p))
+        """The controller's own inverse kinematics (``True`` on a dry run: the box checks only)."""
+        raise NotImplementedError
 
-    # -- motion
+    def _send_move(self, target: list[float], speed: float, acceleration: float) -> bool:
+        """One straight move, returning when done; ``False`` if the controller refused or stopped it."""
+        raise NotImplementedError
+
+    def stop(self) -> None:
+        """Decelerate to a stop now (Ctrl-C)."""
+        raise NotImplementedError
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    # -- motion, the same for every arm
     def move_l(
         self, pose: Sequence[float], speed: float | None = None, acceleration: float | None = None
     ) -> None:
@@ -173,9 +179,9 @@ class URArm:
             if not self.confirm(prompt):
                 raise ArmError("the first motion was not confirmed; nothing moved")
             self.confirmed = True
-        if not self.control.moveL(target, v, a):
+        if not self._send_move(target, v, a):
             self.check_state()  # a stop is what the pendant says, not a failed move
-            raise ArmError(f"UR at {self.robot_ip}: moveL to {np.round(target, 4).tolist()} failed")
+            raise ArmError(f"{self.name}: moveL to {np.round(target, 4).tolist()} failed")
         self.moves += 1
 
     def move_path(self, poses: Sequence[Sequence[float]], speed: float | None = None) -> None:
@@ -184,13 +190,86 @@ class URArm:
         for pose in poses:
             self.move_l(pose, speed)
 
+    def __enter__(self) -> Arm:
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self.close()
+
+
+class URArm(Arm):
+    """A UR arm over ur-rtde (``rtde``: the three classes, or fakes of them)."""
+
+    brand = "UR"
+    driver_arg = "rtde"
+
+    def __init__(
+        self, robot_ip: str, limits: SafetyLimits, rtde: RTDEModules | None = None, **options: Any
+    ) -> None:
+        """``options``: :class:`Arm`'s (speed, acceleration, dry_run, confirm, report)."""
+        super().__init__(robot_ip, limits, **options)
+        modules = rtde or import_rtde()
+        try:
+            self.dashboard = modules.dashboard(robot_ip)
+            self.dashboard.connect()
+            self.receive = modules.receive(robot_ip)
+            self.control = None if self.dry_run else modules.control(robot_ip)  # starts the control script
+        except RuntimeError as error:
+            raise explain(error, robot_ip) from error
+
+    @property
+    def serial(self) -> str:
+        return str(self.dashboard.getSerialNumber()).strip()
+
+    def safety_mode(self) -> str:
+        return SAFETY_MODES.get(int(self.receive.getSafetyMode()), "unknown")
+
+    def remote_control(self) -> bool:
+        return bool(self.dashboard.isInRemoteControl())
+
+    def status(self) -> list[tuple[str, bool]]:
+        mode, remote = self.safety_mode(), self.remote_control()
+        return [
+            (f"UR {self.serial} at {self.robot_ip}, safety mode {mode}", mode in ("normal", "reduced")),
+            (
+                f"remote control {'on' if remote else 'OFF — Settings › System › Remote Control (e-Series)'}",
+                remote,
+            ),
+        ]
+
+    def check_state(self) -> None:
+        """Raise :class:`ArmStopped` unless the arm may move (normal or reduced mode, no stop)."""
+        code = int(self.receive.getSafetyMode())
+        if self.receive.isEmergencyStopped() or code in (6, 7):
+            raise ArmStopped(f"{self.name}: emergency stop — release it on the pendant and start again")
+        if self.receive.isProtectiveStopped() or code == 3:
+            raise ArmStopped(
+                f"{self.name}: protective stop (a collision or a limit) — look at the pendant's message, clear "
+                "the cell, unlock it there (or `pushgrasp real check --unlock`), then start again"
+            )
+        if code not in MOVING_MODES:
+            raise ArmStopped(f"{self.name}: safety mode {SAFETY_MODES.get(code, code)!r}, not normal")
+
+    def tool_pose(self) -> np.ndarray:
+        return np.asarray(self.receive.getActualTCPPose(), dtype=float)
+
+    def reachable(self, pose: np.ndarray) -> bool:
+        """The controller's answer: an inverse-kinematics solution within the joint limits, and the pose within
+        the installation's safety limits (dry runs have no controller: the box checks only)."""
+        if self.control is None:
+            return True
+        p = [float(v) for v in pose]
+        solvable = getattr(self.control, "getInverseKinematicsHasSolution", None)  # PolyScope 5.6+ / 3.15+
+        return (solvable is None or bool(solvable(p))) and bool(self.control.isPoseWithinSafetyLimits(p))
+
+    def _send_move(self, target: list[float], speed: float, acceleration: float) -> bool:
+        return bool(self.control.moveL(target, speed, acceleration))
+
     def stop(self) -> None:
-        """Decelerate to a stop now (Ctrl-C)."""
         if self.control is not None:
             self.control.stopL(2.0)
 
     def unlock_protective_stop(self) -> None:
-        """What the pendant's "unlock" does — only when a person asks for it (``real check --unlock``)."""
         self.dashboard.closeSafetyPopup()
         self.dashboard.unlockProtectiveStop()
 
@@ -200,9 +279,3 @@ class URArm:
             self.control.disconnect()
         self.receive.disconnect()
         self.dashboard.disconnect()
-
-    def __enter__(self) -> URArm:
-        return self
-
-    def __exit__(self, *_: object) -> None:
-        self.close()

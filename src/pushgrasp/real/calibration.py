@@ -2,7 +2,9 @@
 at a grid of known tool positions; the camera sees the board's centre corner at a pixel and a depth; the
 camera pose is the rigid transform that best maps the deprojected corners onto the tool positions (Kabsch /
 SVD), and the depth scale is the factor on the camera's depth that makes that fit best (a RealSense's
-depth is a few per cent off; VPG optimises the same factor).
+depth is a few per cent off; VPG optimises the same factor). Where the tool turned between poses,
+:func:`fit_board_offset` also fits where the board sits on the tool in x and y (VPG takes it as measured: an
+error in it moves the whole calibration by as much, unseen, since at one yaw it is a constant shift).
 
 The result is one JSON file (:class:`Calibration`) that ``pushgrasp real run`` loads and checks: its age,
 and that the robot and camera it was made with are the ones connected.
@@ -13,11 +15,11 @@ from __future__ import annotations
 import datetime as dt
 import json
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import minimize_scalar
+from scipy.optimize import minimize, minimize_scalar
 
 from pushgrasp.io import atomic_write_json
 
@@ -25,7 +27,9 @@ __all__ = [
     "CALIBRATION_FORMAT",
     "Calibration",
     "CalibrationError",
+    "board_points",
     "deproject",
+    "fit_board_offset",
     "fit_calibration",
     "rigid_transform",
     "synthetic_observations",
@@ -88,6 +92,8 @@ class Calibration:
     camera_serial: str = ""
     created: str = ""
     """UTC, ISO 8601."""
+    board_offset: tuple[float, ...] = ()
+    """The board's centre from the tool point (base axes at yaw 0) that the fit used, if it was fitted."""
     format: str = CALIBRATION_FORMAT
 
     @property
@@ -108,6 +114,7 @@ class Calibration:
             raise CalibrationError(f"{str(path)!r} is not a {CALIBRATION_FORMAT} file (format {got!r})")
         data["camera_pose"] = tuple(tuple(row) for row in data["camera_pose"])
         data["intrinsics"] = tuple(tuple(row) for row in data["intrinsics"])
+        data["board_offset"] = tuple(data.get("board_offset", ()))
         return cls(**data)
 
     def check(
@@ -181,6 +188,51 @@ def fit_calibration(
         camera_serial=camera_serial,
         created=dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
     )
+
+
+def board_points(tool_positions: np.ndarray, yaws: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """Where a board fixed at ``offset`` from the tool point (base axes at yaw 0) is, for the tool at
+    ``tool_positions`` ``(N, 3)`` turned by ``yaws`` ``(N,)`` about the vertical."""
+    c, s = np.cos(yaws), np.sin(yaws)
+    dx, dy, dz = np.asarray(offset, np.float64)
+    return np.asarray(tool_positions, np.float64) + np.column_stack([c * dx - s * dy, s * dx + c * dy,
+                                                                      np.full(len(c), dz)])  # fmt: skip
+
+
+def fit_board_offset(
+    pixels: np.ndarray,
+    depths: np.ndarray,
+    tool_positions: np.ndarray,
+    yaws: np.ndarray,
+    intrinsics: np.ndarray,
+    offset: np.ndarray,
+    robot_serial: str = "",
+    camera_serial: str = "",
+) -> Calibration:
+    """:func:`fit_calibration` with the board's x and y offset from the tool fitted too, starting from the
+    measured ``offset`` (its height is kept: a turn about the vertical cannot reveal it). Needs poses at
+    yaws at least 0.3 rad apart."""
+    yaws = np.asarray(yaws, np.float64).reshape(-1)
+    if np.ptp(yaws) < 0.3:
+        raise CalibrationError(
+            f"the tool turned by {np.degrees(np.ptp(yaws)):.1f}° over the poses; fitting the board's offset needs "
+            "at least 17°"
+        )
+    offset = np.asarray(offset, np.float64)
+
+    def fit(xy: np.ndarray) -> Calibration:
+        points = board_points(tool_positions, yaws, (xy[0], xy[1], offset[2]))
+        return fit_calibration(pixels, depths, points, intrinsics, robot_serial, camera_serial)
+
+    start = offset[:2]
+    best = minimize(
+        lambda xy: fit(xy).rmse, start, method="Nelder-Mead",
+        options={"initial_simplex": [start, np.add(start, (0.01, 0.0)), np.add(start, (0.0, 0.01))], "xatol": 1e-6,
+                 "fatol": 1e-9, "maxiter": 400},
+    )  # fmt: skip
+    result = fit(best.x)
+    fitted = (float(best.x[0]), float(best.x[1]), float(offset[2]))
+    return replace(result, board_offset=fitted)
 
 
 def synthetic_observations(

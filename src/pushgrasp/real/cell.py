@@ -8,7 +8,10 @@ Both cells follow the same plans (:func:`~pushgrasp.sim.primitives.plan_grasp`,
 moves to the plan's waypoints instead of teleporting over them; a grasp holds when the gripper reports an
 object between its pads after the lift (the simulator asks PyBullet who touches both pads); a held object
 is dropped in a bin beside the table instead of being deleted; between actions the arm waits at ``home``,
-out of the camera's view. Every waypoint of an action is checked before the first motion of it.
+out of the camera's view, and it travels to and from a spot at home's height, descending only over it; a
+grasp's descent stops where the open gripper would land on something (``grasp_floor``: the simulated
+descent is blocked there and backs off; a real arm pressing on would raise a protective stop). Every
+waypoint of an action is checked before the first motion of it.
 """
 
 from __future__ import annotations
@@ -19,13 +22,13 @@ import numpy as np
 
 from pushgrasp.geometry.workspace import VPG_WORKSPACE, Workspace
 from pushgrasp.perception.heightmap import rgbd_to_heightmap
-from pushgrasp.real.arm import URArm
+from pushgrasp.real.arm import Arm
 from pushgrasp.real.calibration import Calibration
 from pushgrasp.real.camera import RealSenseCamera
 from pushgrasp.real.poses import top_down_pose
 from pushgrasp.real.robotiq import ObjectStatus, RobotiqGripper
 from pushgrasp.real.safety import check_path
-from pushgrasp.sim.primitives import DEFAULT_PRIMITIVES, PrimitiveConfig, plan_grasp, plan_push
+from pushgrasp.sim.primitives import DEFAULT_PRIMITIVES, PrimitiveConfig, grasp_floor, plan_grasp, plan_push
 from pushgrasp.sim.robots.base import wrap_half_turn
 from pushgrasp.sim.robots.gripper import GripperSpec
 from pushgrasp.sim.workcell import PrimitiveOutcome, action_target
@@ -59,7 +62,7 @@ class RealWorkCell:
 
     def __init__(
         self,
-        arm: URArm,
+        arm: Arm,
         gripper: RobotiqGripper,
         camera: RealSenseCamera,
         calibration: Calibration,
@@ -101,13 +104,24 @@ class RealWorkCell:
         self.go_home()
         return outcome
 
+    def _over(self, x: float, y: float, z: float, angle: float) -> np.ndarray:
+        """Over (x, y) at the home height (or ``z`` if higher): the arm travels up there, never diagonally low
+        across the table (the simulator places the tool over the spot instead)."""
+        return self._pose((x, y, max(self.config.home[2], z)), angle)
+
     def _grasp(self, depth: np.ndarray, x: float, y: float, angle: float) -> PrimitiveOutcome:
         cfg = self.config
         plan = plan_grasp(self.workspace, depth, (x, y), angle, cfg.gripper, cfg.primitives)
-        above, target, lift = (self._pose(p, angle) for p in plan.poses)
-        bin_pose = self._pose(cfg.bin)
-        check_path([above, target, lift, bin_pose], self.arm.limits, self.arm.reachable)
+        z_above, z_grasp = plan.above[2], plan.target[2]
+        # where the simulated descent would be blocked (and back off), the real one stops
+        z_grasp = max(z_grasp, grasp_floor(self.workspace, depth, (x, y), angle, cfg.gripper))
+        z_lift = z_grasp + cfg.primitives.lift_height
+        over = self._over(x, y, z_above, angle)
+        above, target, lift = (self._pose((x, y, z), angle) for z in (z_above, z_grasp, z_lift))
+        rise, bin_pose = self._over(x, y, max(z_lift, cfg.bin[2]), angle), self._pose(cfg.bin)
+        check_path([over, above, target, lift, rise, bin_pose], self.arm.limits, self.arm.reachable)
         self.gripper.open()
+        self.arm.move_l(over, cfg.speed)
         self.arm.move_l(above, cfg.speed)
         self.arm.move_l(target, cfg.descend_speed)
         closed = self.gripper.close()
@@ -115,6 +129,7 @@ class RealWorkCell:
         # still holding after the lift: the pads stopped on something and it did not slip out
         held = closed.holding and self.gripper.get("OBJ") == ObjectStatus.STOPPED_CLOSING
         if held:
+            self.arm.move_l(rise, cfg.lift_speed)
             self.arm.move_l(bin_pose, cfg.speed)
         self.gripper.open()
         return PrimitiveOutcome(
@@ -125,10 +140,14 @@ class RealWorkCell:
         cfg = self.config
         plan = plan_push(self.workspace, depth, (x, y), angle, cfg.gripper, config=cfg.primitives)
         above, start, end, lift = (self._pose(p, angle) for p in plan.poses)
-        check_path([above, start, end, lift], self.arm.limits, self.arm.reachable)
+        over = self._over(x, y, plan.poses[0][2], angle)
+        leave = self._over(*plan.poses[3], angle)
+        check_path([over, above, start, end, lift, leave], self.arm.limits, self.arm.reachable)
         self.gripper.close()  # push with closed fingers
+        self.arm.move_l(over, cfg.speed)
         self.arm.move_l(above, cfg.speed)
         self.arm.move_l(start, cfg.descend_speed)
         self.arm.move_l(end, cfg.push_speed)
         self.arm.move_l(lift, cfg.lift_speed)
+        self.arm.move_l(leave, cfg.lift_speed)
         return PrimitiveOutcome(0, True, reason="ok")

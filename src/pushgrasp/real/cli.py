@@ -1,4 +1,4 @@
-"""``pushgrasp real check`` and ``pushgrasp real run``: the policy on a UR arm, a Robotiq 2F-85 and a RealSense
+"""``pushgrasp real check``, ``calibrate`` and ``run``: the policy on a UR arm, a Robotiq 2F-85 and a RealSense
 (``pip install -e '.[real]'``), or with ``--fake-hardware`` on the fakes of all three over a simulated table
 (the same protocols: a rehearsal, and what CI runs). ``docs/REAL_ROBOT.md`` walks through both."""
 
@@ -24,7 +24,10 @@ def add_real_parser(subparsers) -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="real_command", required=True)
 
     def devices(p: argparse.ArgumentParser) -> None:
-        p.add_argument("--robot-ip", help="the UR controller's address (required unless --fake-hardware)")
+        p.add_argument("--robot-ip", help="the arm controller's address (required unless --fake-hardware)")
+        p.add_argument("--arm", type=_arm_name, default="ur",
+                       help="the arm's driver, by name in pushgrasp.real.arms.ARMS (default ur)")  # fmt: skip
+        p.add_argument("--gripper-host", help="where the Robotiq ASCII socket answers (default: --robot-ip)")
         p.add_argument("--camera-serial", help="the RealSense to use (default: the only one connected)")
         p.add_argument("--cell", type=Path, help="JSON: safety box, table height, home and bin poses, speeds")
         p.add_argument("--fake-hardware", action="store_true",
@@ -34,6 +37,20 @@ def add_real_parser(subparsers) -> argparse.ArgumentParser:
     devices(check)
     check.add_argument("--unlock", action="store_true", help="unlock a protective stop (as the pendant does)")
     check.set_defaults(handler=cmd_check)
+
+    calib = sub.add_parser("calibrate", help="fit the camera's pose from a checkerboard the arm carries")
+    devices(calib)
+    calib.add_argument("--out", type=Path, required=True, help="the calibration file to write (JSON)")
+    calib.add_argument("--board-offset", type=float, nargs=3, metavar=("DX", "DY", "DZ"),
+                       help="the board's centre corner from the tool point, metres, base axes with the tool at "
+                            "yaw 0 (required on hardware; the fake board's by default)")  # fmt: skip
+    calib.add_argument("--grid", type=positive_int_arg, nargs=3, default=[4, 4, 3], metavar=("NX", "NY", "NZ"),
+                       help="board positions along x, y, z (default 4 4 3)")  # fmt: skip
+    calib.add_argument("--max-rmse", type=float, default=0.005,
+                       help="refuse a fit whose residual is over this, metres (default 0.005)")  # fmt: skip
+    calib.add_argument("--dry-run", action="store_true", help="print every arm command; move nothing")
+    calib.add_argument("--yes", action="store_true", help="skip the typed confirmation of the first motion")
+    calib.set_defaults(handler=cmd_calibrate)
 
     run = sub.add_parser("run", help="clear the table with a policy, writing what evaluate writes")
     devices(run)
@@ -60,6 +77,14 @@ def add_real_parser(subparsers) -> argparse.ArgumentParser:
     return parser
 
 
+def _arm_name(value: str) -> str:
+    from pushgrasp.real.arms import ARMS
+
+    if value not in ARMS:
+        raise argparse.ArgumentTypeError(f"unknown arm {value!r}; expected one of {sorted(ARMS)}")
+    return value
+
+
 def _say(text: str) -> None:
     print(text, file=sys.stderr)
 
@@ -69,6 +94,23 @@ def _said(action: Any, obs: Any, reward: float, info: dict[str, Any]) -> None:
     what = "grasp" if action.primitive == 1 else "push"
     _say(f"{what} at row {action.row}, col {action.col}, rotation {action.rotation}: {info['reason']}"
          f"{', grasped' if info['grasp_success'] else ''}; {info['objects_left']} object(s) left")  # fmt: skip
+
+
+def _device_errors() -> tuple[type[Exception], ...]:
+    """What the devices, the calibration and the safety checks raise: each stops a command with its message."""
+    from pushgrasp.real.arm import ArmError
+    from pushgrasp.real.calibration import CalibrationError
+    from pushgrasp.real.camera import CameraError
+    from pushgrasp.real.robotiq import RobotiqError
+    from pushgrasp.real.safety import UnsafeCommand
+
+    return ArmError, CameraError, RobotiqError, CalibrationError, UnsafeCommand
+
+
+def _stopped(devices: _Devices, command: str, why: str) -> None:
+    """Stop the arm where it is (Ctrl-C, a stop, a refused motion) and say why."""
+    devices.arm.stop()
+    print(f"pushgrasp real {command}: {why}", file=sys.stderr)
 
 
 def _fail(command: str, message: str) -> int:
@@ -104,8 +146,16 @@ def _cell_settings(path: Path | None) -> tuple[Any, Any]:
 class _Devices:
     """The arm, gripper, camera and calibration a command uses: the hardware's, or the fake world's."""
 
-    def __init__(self, args: argparse.Namespace, limits: Any, dry_run: bool, confirm: Any) -> None:
-        from pushgrasp.real.arm import URArm
+    def __init__(
+        self,
+        args: argparse.Namespace,
+        limits: Any,
+        dry_run: bool,
+        confirm: Any,
+        objects: int = 10,
+        board_offset: Any = None,
+    ) -> None:
+        from pushgrasp.real.arms import make_arm
         from pushgrasp.real.calibration import Calibration
         from pushgrasp.real.camera import RealSenseCamera
         from pushgrasp.real.robotiq import RobotiqGripper
@@ -114,20 +164,23 @@ class _Devices:
         if args.fake_hardware:
             from pushgrasp.real.fakes.world import FakeWorld
 
-            self.world = FakeWorld(num_objects=getattr(args, "objects", 10), seed=getattr(args, "seed", 0))
-            ip, rtde, rs = "127.0.0.1", self.world.ur.modules(), self.world.realsense
+            self.world = FakeWorld(objects, getattr(args, "seed", 0), board_offset=board_offset)
+            ip, driver, rs = "127.0.0.1", self.world.drivers[args.arm], self.world.realsense
             # the fake's fingers step the simulation before they answer: allow a busy machine time for it
             gripper_port = {"port": self.world.robotiq.port, "poll_seconds": 0.002, "timeout": 30.0}
         else:
-            ip, rtde, rs, gripper_port = args.robot_ip, None, None, {}
-        self.arm = URArm(ip, limits, dry_run=dry_run, confirm=confirm, report=_say, rtde=rtde)
-        self.gripper = RobotiqGripper(ip, dry_run=dry_run, report=_say, **gripper_port)
+            ip, driver, rs, gripper_port = args.robot_ip, None, None, {}
+        self.arm = make_arm(args.arm, ip, limits, driver, dry_run=dry_run, confirm=confirm, report=_say)
+        gripper_host = args.gripper_host or ip
+        self.gripper = RobotiqGripper(gripper_host, dry_run=dry_run, report=_say, **gripper_port)
         self.camera = RealSenseCamera(serial=args.camera_serial, rs=rs)
         path = getattr(args, "calibration", None)
         if path is not None:
             self.calibration = Calibration.load(path)
-        else:  # the fake world's exact one; on hardware `run` refuses to start without --calibration
-            self.calibration = self.world.calibration if self.world is not None else None
+        elif self.world is not None:  # the fake world's exact one, for whichever arm drives it
+            self.calibration = replace(self.world.calibration, robot_serial=self.arm.serial)
+        else:  # on hardware `run` refuses to start without --calibration
+            self.calibration = None
 
     def close(self) -> None:
         self.camera.close()
@@ -139,28 +192,22 @@ class _Devices:
 
 def cmd_check(args: argparse.Namespace) -> int:
     """Each device in turn, with what to fix when it fails."""
-    from pushgrasp.real.arm import ArmError
-    from pushgrasp.real.camera import CameraError
-    from pushgrasp.real.robotiq import RobotiqError
 
     if not args.fake_hardware and not args.robot_ip:
         return _fail("check", "--robot-ip is required (or --fake-hardware)")
     try:
         _, limits = _cell_settings(args.cell)
         devices = _Devices(args, limits, dry_run=True, confirm=None)  # check moves nothing but the gripper
-    except (ArmError, CameraError, RobotiqError, ValueError) as error:
+    except (*_device_errors(), ValueError) as error:
         return _fail("check", str(error))
     ok = True
     try:
         arm = devices.arm
         if args.unlock:
             arm.unlock_protective_stop()
-        print(f"arm: UR {arm.serial} at {arm.robot_ip}, safety mode {arm.safety_mode()}")
-        remote = bool(arm.dashboard.isInRemoteControl())
-        print(
-            f"arm: remote control {'on' if remote else 'OFF — Settings › System › Remote Control (e-Series)'}"
-        )
-        ok &= remote and arm.safety_mode() in ("normal", "reduced")
+        for line, good in arm.status():
+            print(f"arm: {line}")
+            ok &= good
         devices.gripper.dry_run = False  # activation is the one motion check makes
         devices.gripper.activate()
         print(f"gripper: active, fingers at {1000 * devices.gripper.width():.1f} mm")
@@ -169,13 +216,58 @@ def cmd_check(args: argparse.Namespace) -> int:
         print(f"camera: RealSense {devices.camera.serial}, {rgb.shape[1]}×{rgb.shape[0]}, fx {k[0, 0]:.1f} fy "
               f"{k[1, 1]:.1f} cx {k[0, 2]:.1f} cy {k[1, 2]:.1f}, depth unit {devices.camera.depth_scale:g} m, "
               f"{100 * float((depth > 0).mean()):.0f} % of pixels with depth")  # fmt: skip
-    except (ArmError, CameraError, RobotiqError) as error:
+    except _device_errors() as error:
         print(f"pushgrasp real check: {error}", file=sys.stderr)
         ok = False
     finally:
         devices.close()
     print("ready" if ok else "not ready: fix the line above")
     return 0 if ok else 1
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    """The board through the grid, the fit, and the calibration file (only when the fit is good)."""
+    from pushgrasp.real.calibrate import CalibrationPlan, calibrate
+    from pushgrasp.real.fakes.world import BOARD_OFFSET
+    from pushgrasp.real.poses import top_down_pose
+
+    if not args.fake_hardware and not args.robot_ip:
+        return _fail("calibrate", "--robot-ip is required (or --fake-hardware)")
+    if not args.fake_hardware and args.board_offset is None:
+        return _fail("calibrate", "--board-offset DX DY DZ is required on hardware: measure the board's centre "
+                     "from the tool point with the tool pointing down (docs/REAL_ROBOT.md, Calibration)")  # fmt: skip
+    try:
+        check_writable(args.out, "--out")
+        cell_config, limits = _cell_settings(args.cell)
+        plan = CalibrationPlan(
+            tuple(args.board_offset or BOARD_OFFSET), tuple(args.grid), max_rmse=args.max_rmse
+        )
+    except ValueError as error:
+        return _fail("calibrate", str(error))
+    confirm = None if args.yes else (lambda prompt: input(prompt).strip().lower() == "yes")
+    errors = _device_errors()
+    try:
+        devices = _Devices(args, limits, args.dry_run, confirm, objects=0, board_offset=plan.board_offset)
+    except errors as error:
+        return _fail("calibrate", str(error))
+    try:
+        result = calibrate(devices.arm, devices.camera, plan, cell_config.workspace, report=_say)
+        devices.arm.move_l(top_down_pose(cell_config.home, 0.0), cell_config.speed)
+    except KeyboardInterrupt:
+        _stopped(devices, "calibrate", "interrupted; the arm stopped; nothing was written")
+        return INTERRUPTED
+    except errors as error:
+        _stopped(devices, "calibrate", f"stopped: {error}")
+        return 1
+    finally:
+        devices.close()
+    if result is None:
+        return 0
+    result.save(args.out)
+    fitted = ", ".join(f"{v:.4f}" for v in result.board_offset)
+    print(f"calibration: {result.points} poses, residual {1000 * result.rmse:.2f} mm, depth scale "
+          f"{result.depth_scale:.4f}, board offset ({fitted}) m; wrote {args.out}")  # fmt: skip
+    return 0
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -186,13 +278,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     from pushgrasp.evaluation.qmaps import episode_gif
     from pushgrasp.evaluation.report import build_result
     from pushgrasp.geometry.workspace import Workspace, resolution_for_shape
-    from pushgrasp.real.arm import ArmError
-    from pushgrasp.real.calibration import CalibrationError
-    from pushgrasp.real.camera import CameraError
     from pushgrasp.real.cell import RealWorkCell
     from pushgrasp.real.env import RealPushGraspEnv
-    from pushgrasp.real.robotiq import RobotiqError
-    from pushgrasp.real.safety import UnsafeCommand
     from pushgrasp.training.loading import load_policy
 
     if not args.fake_hardware and not args.robot_ip:
@@ -211,7 +298,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     except ValueError as error:
         return _fail("run", str(error))
     confirm = None if args.yes else (lambda prompt: input(prompt).strip().lower() == "yes")
-    errors = (ArmError, CameraError, RobotiqError, CalibrationError, UnsafeCommand)
+    errors = _device_errors()
     try:
         devices = _Devices(args, limits, args.dry_run, confirm)
         devices.calibration.check(devices.arm.serial, devices.camera.serial)
@@ -229,7 +316,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     name = getattr(policy, "name", args.agent)
     try:
         for index in range(args.trials):
-            if index and not args.fake_hardware and not args.yes:
+            if index and devices.world is not None:
+                devices.world.lay_table(args.seed + index)
+            elif index and not args.yes:
                 input(f"trial {index + 1}: put {args.objects} objects on the table, then press Enter ")
             frames, qmaps = [], []
             spec = TrialSpec(index, "real", {}, args.seed + index, args.seed + index)
@@ -243,13 +332,10 @@ def cmd_run(args: argparse.Namespace) -> int:
             print(f"trial {index + 1}: {t.grasp_successes}/{t.grasp_attempts} grasps, {t.actions} actions, "
                   f"{'cleared' if t.cleared else 'not cleared'}")  # fmt: skip
     except KeyboardInterrupt:
-        devices.arm.stop()
-        print(f"pushgrasp real run: interrupted; the arm stopped; {len(trials)} finished trial(s) in {out}",
-              file=sys.stderr)  # fmt: skip
+        _stopped(devices, "run", f"interrupted; the arm stopped; {len(trials)} finished trial(s) in {out}")
         return INTERRUPTED
     except errors as error:
-        devices.arm.stop()
-        print(f"pushgrasp real run: stopped: {error}", file=sys.stderr)
+        _stopped(devices, "run", f"stopped: {error}")
         return 1
     finally:
         devices.close()

@@ -211,6 +211,38 @@ def plan_grasp(
     return GraspPlan((x, y, z_above), (x, y, z_grasp), (x, y, z_grasp + config.lift_height), angle, z_top)
 
 
+def grasp_floor(
+    workspace: Workspace,
+    depth_heightmap: np.ndarray,
+    position_xy: Sequence[float],
+    angle: float,
+    spec: GripperSpec,
+    margin: float = 0.003,
+) -> float:
+    """The lowest fingertip height (world z) at which the open gripper, over (x, y) and closing along
+    ``angle``, touches nothing the heightmap shows: the highest point under either open pad, or under the
+    palm less the fingers' length, plus ``margin``. A simulated descent blocked there backs off (``rest_load``);
+    a real arm pressing on would raise a protective stop, so the real cell descends no lower."""
+    hm, x, y, angle = _check_action(workspace, depth_heightmap, position_xy, angle)
+    c, s = math.cos(angle), math.sin(angle)
+    step = workspace.resolution / 2
+
+    def region_max(centre: float, half_along: float, half_across: float) -> float:
+        along = centre + np.arange(-half_along, half_along + 1e-9, step)
+        across = np.arange(-half_across, half_across + 1e-9, step)
+        u, v = np.meshgrid(along, across)
+        rows, cols = workspace.world_to_pixel(x + u * c - v * s, y + u * s + v * c)
+        inside = (rows >= 0) & (rows < hm.shape[0]) & (cols >= 0) & (cols < hm.shape[1])
+        values = hm[rows[inside], cols[inside]]
+        values = values[np.isfinite(values)]
+        return max(float(values.max()), 0.0) if values.size else 0.0
+
+    pad = 0.5 * (spec.stroke + spec.finger_thickness)
+    pads = max(region_max(side * pad, spec.finger_thickness / 2, spec.finger_width / 2) for side in (-1, 1))
+    palm = region_max(0.0, spec.palm_size[0] / 2, spec.palm_size[1] / 2) - spec.finger_length
+    return workspace.z_min + max(pads, palm, 0.0) + margin
+
+
 def plan_push(
     workspace: Workspace,
     depth_heightmap: np.ndarray,

@@ -18,11 +18,38 @@ import numpy as np
 from pushgrasp.real.arm import RTDEModules
 from pushgrasp.real.poses import position_yaw, top_down_pose
 
-__all__ = ["FakeUR"]
+__all__ = ["FakeUR", "sim_move", "sim_solution"]
 
 _TILT_TOLERANCE = 0.02  # radians: the simulated tool only points down
 _STEPS_PER_METRE = 4000  # simulation budget of a move (240 Hz, ≥ 0.06 m/s)
 _BLOCKED = 0.02  # metres short of the target at which the simulated arm counts as stopped by a collision
+
+
+def sim_solution(robot: Any, pose: Any) -> tuple[np.ndarray, float] | None:
+    """``(position, yaw)`` of a UR pose if the simulated arm can reach it pointing down, else ``None``."""
+    position, yaw, tilt = position_yaw(pose)
+    if tilt > _TILT_TOLERANCE or not robot.reachable(position, yaw):
+        return None
+    return position, yaw
+
+
+def sim_move(robot: Any, position: np.ndarray, yaw: float, speed: float, fraction: float = 1.0) -> bool:
+    """Run the simulated arm ``fraction`` of the way along the line to ``position``; ``False`` if it stopped
+    more than 2 cm short (what it pushes into stopped it: a real arm raises a protective stop).
+
+    A controller turns the tool the shorter way round a full turn, as the poses say; the simulated arm turns
+    the shorter way round a half turn (its gripper is symmetric), which past a quarter turn is the other way
+    round and winds the wrist. A turn of a quarter or more is therefore run in two halves."""
+    here, start_yaw = robot.tool_position(), robot.tool_yaw()
+    goal = here + fraction * (np.asarray(position, dtype=float) - here)
+    turn = fraction * ((yaw - start_yaw + math.pi) % (2 * math.pi) - math.pi)
+    legs = 2 if abs(turn) >= math.pi / 2 - 1e-6 else 1
+    for k in range(1, legs + 1):
+        start = robot.tool_position()
+        target = here + (goal - here) * k / legs
+        budget = 240 + math.ceil(_STEPS_PER_METRE * float(np.linalg.norm(target - start)))
+        robot.move_tool(target, start_yaw + turn * k / legs, speed, budget)
+    return bool(np.linalg.norm(robot.tool_position() - goal) <= _BLOCKED)
 
 
 class FakeUR:
@@ -76,14 +103,8 @@ class _Control:
         self.ur = ur
         ur.script_running = True
 
-    def _solution(self, pose: list[float]) -> tuple[np.ndarray, float] | None:
-        position, yaw, tilt = position_yaw(pose)
-        if tilt > _TILT_TOLERANCE or not self.ur.robot.reachable(position, yaw):
-            return None
-        return position, yaw
-
     def getInverseKinematicsHasSolution(self, pose: list[float], *_: Any) -> bool:
-        return self._solution(pose) is not None
+        return sim_solution(self.ur.robot, pose) is not None
 
     def isPoseWithinSafetyLimits(self, pose: list[float]) -> bool:
         return True
@@ -95,26 +116,19 @@ class _Control:
         ur.calls.append(("moveL", (tuple(pose), speed, acceleration)))
         if ur.safety_mode != 1:
             return False
-        solution = self._solution(pose)
+        solution = sim_solution(ur.robot, pose)
         if solution is None:
             return False
-        position, yaw = solution
         if ur.stop_after is not None:
             if ur.stop_after == 0:  # stopped halfway: the arm stays where it got to
                 ur.stop_after, ur.safety_mode = None, 3
-                here = ur.robot.tool_position()
-                ur.robot.move_tool(0.5 * (here + position), yaw, speed, self._budget(0.5 * (position - here)))
+                sim_move(ur.robot, *solution, speed, fraction=0.5)
                 return False
             ur.stop_after -= 1
-        ur.robot.move_tool(position, yaw, speed, self._budget(position - ur.robot.tool_position()))
-        if np.linalg.norm(ur.robot.tool_position() - position) > _BLOCKED:
-            ur.safety_mode = 3  # a real arm stopped short by what it pushes into raises a protective stop
+        if not sim_move(ur.robot, *solution, speed):
+            ur.safety_mode = 3
             return False
         return True
-
-    @staticmethod
-    def _budget(delta: np.ndarray) -> int:
-        return 240 + math.ceil(_STEPS_PER_METRE * float(np.linalg.norm(delta)))
 
     def stopL(self, acceleration: float = 10.0, asynchronous: bool = False) -> None:
         self.ur.calls.append(("stopL", (acceleration,)))

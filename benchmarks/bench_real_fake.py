@@ -1,0 +1,83 @@
+"""The real path end to end on the fake cell, as a user rehearses it (docs/REAL_ROBOT.md, First run):
+
+    python benchmarks/bench_real_fake.py [--checkpoint default] [--objects 10] [--trials 3] [--seed 0]
+        [--work-dir runs/bench-real-fake] [--out benchmarks/results/real_fake.json]
+
+1. ``pushgrasp real calibrate --fake-hardware`` — the simulated UR5 carries the rendered board through the
+   default grid; the fitted calibration is compared with the simulated camera's true pose;
+2. ``pushgrasp real run --fake-hardware --calibration <that file> --checkpoint default`` — ``--trials`` tables
+   of ``--objects`` blocks: RealSense frames → calibrated heightmap → Q-maps → pixel → UR pose → safety checks
+   → ``moveL`` over the fake RTDE → gripper commands over the fake URCap socket → grasp detected.
+
+Writes the run's ``result.json`` (evaluate's format) with the calibration's errors and the wall times.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import machine, pushgrasp, write_json
+from pushgrasp.real.calibration import Calibration
+from pushgrasp.real.fakes.world import FakeWorld
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--checkpoint", default="default")
+    parser.add_argument("--objects", type=int, default=10)
+    parser.add_argument("--trials", type=int, default=3)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--work-dir", type=Path, default=Path("runs/bench-real-fake"))
+    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/real_fake.json"))
+    args = parser.parse_args()
+    args.work_dir.mkdir(parents=True, exist_ok=True)
+    path = args.work_dir / "calibration.json"
+    calibrate = ["real", "calibrate", "--fake-hardware", "--out", path, "--yes"]
+    calibrate_s = pushgrasp(*calibrate)
+    fitted = Calibration.load(path)
+    world = FakeWorld(num_objects=0)
+    truth = world.calibration.pose
+    world.close()
+    cos = (np.trace(fitted.pose[:3, :3].T @ truth[:3, :3]) - 1) / 2
+    calibration = {
+        "command": " ".join(map(str, calibrate)),
+        "wall_s": calibrate_s,
+        "poses": fitted.points,
+        "rmse_mm": 1000 * fitted.rmse,
+        "translation_error_mm": 1000 * float(np.linalg.norm(fitted.pose[:3, 3] - truth[:3, 3])),
+        "rotation_error_deg": math.degrees(math.acos(min(1.0, max(-1.0, cos)))),
+        "depth_scale": fitted.depth_scale,
+    }
+    print(f"calibration: {calibration['translation_error_mm']:.2f} mm, {calibration['rotation_error_deg']:.3f}° "
+          f"from the true pose; {calibrate_s:.0f} s")  # fmt: skip
+    out = args.work_dir / "run"
+    run = ["real", "run", "--fake-hardware", "--calibration", path, "--checkpoint", args.checkpoint, "--objects",
+           args.objects, "--trials", args.trials, "--seed", args.seed, "--out", out, "--yes"]  # fmt: skip
+    run_s = pushgrasp(*run)
+    result = json.loads((out / "result.json").read_text())
+    trials = result["trials"]
+    summary = {
+        "cleared": sum(t["cleared"] for t in trials),
+        "trials": len(trials),
+        "grasp_successes": sum(t["grasp_successes"] for t in trials),
+        "grasp_attempts": sum(t["grasp_attempts"] for t in trials),
+        "actions": sum(t["actions"] for t in trials),
+    }
+    print(f"run: {summary['cleared']}/{summary['trials']} tables cleared, grasps {summary['grasp_successes']}/"
+          f"{summary['grasp_attempts']}, {summary['actions']} actions; {run_s:.0f} s")  # fmt: skip
+    write_json(args.out, {"machine": machine(), "calibration": calibration,
+                          "run": {"command": " ".join(map(str, run)), "wall_s": run_s, **summary, "result": result}})  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -12,7 +12,7 @@ target (issue 13): within 1 mm and 0.1° at the expected noise (0.2 px, 0.5 mm).
 ``fake-cell``: the whole of ``pushgrasp real calibrate`` on the fake cell — the simulated UR5 carries the
 rendered 4 × 4 board through the default grid past the simulated D435, the corner detector finds it, the fit
 runs — against the simulated camera's true pose: with the board where the plan says, and with the board
-mis-measured by (6, −8) mm, fitted (ours) and taken as measured (VPG's way).
+mis-measured by (6, −8) mm, fitted (ours, the tool turning) and taken as measured at one yaw (VPG's way).
 """
 
 from __future__ import annotations
@@ -96,17 +96,18 @@ def bench_fake_cell() -> list[dict]:
     from pushgrasp.real.safety import SafetyLimits
 
     error = np.array([0.006, -0.008, 0.0])
-    cases = [("board where the plan says", np.zeros(3), True),
-             ("board mis-measured by (6, -8) mm, offset fitted", error, True),
-             ("board mis-measured by (6, -8) mm, taken as measured (VPG)", error, False)]  # fmt: skip
+    turns = CalibrationPlan(BOARD_OFFSET).yaws
+    cases = [("board where the plan says", np.zeros(3), turns, True),
+             ("board mis-measured by (6, -8) mm, offset fitted", error, turns, True),
+             ("board mis-measured by (6, -8) mm, one yaw, offset as measured (VPG)", error, (0.0,), False)]  # fmt: skip
     rows = []
-    for name, shift, fit_offset in cases:
+    for name, shift, yaws, fit_offset in cases:
         world = FakeWorld(num_objects=0, board_offset=np.add(BOARD_OFFSET, shift))
         try:
             arm = URArm("127.0.0.1", SafetyLimits(), rtde=world.ur.modules(), report=lambda _: None)
             skipped: list[str] = []
             start = time.perf_counter()
-            fit = calibrate(arm, RealSenseCamera(rs=world.realsense), CalibrationPlan(BOARD_OFFSET, fit_offset=fit_offset),
+            fit = calibrate(arm, RealSenseCamera(rs=world.realsense), CalibrationPlan(BOARD_OFFSET, yaws=yaws, fit_offset=fit_offset),
                             report=skipped.append)  # fmt: skip
             wall = time.perf_counter() - start
             mm, deg = pose_error(fit, world.calibration.pose)

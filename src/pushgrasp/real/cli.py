@@ -192,7 +192,6 @@ class _Devices:
 
 def cmd_check(args: argparse.Namespace) -> int:
     """Each device in turn, with what to fix when it fails."""
-
     if not args.fake_hardware and not args.robot_ip:
         return _fail("check", "--robot-ip is required (or --fake-hardware)")
     try:

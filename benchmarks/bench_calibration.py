@@ -27,7 +27,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import machine, write_json
-from pushgrasp.real.calibration import Calibration, fit_calibration, synthetic_observations
+from pushgrasp.real.calibration import fit_calibration, pose_error, synthetic_observations
 
 K = np.array([[615.0, 0.0, 320.0], [0.0, 615.0, 240.0], [0.0, 0.0, 1.0]])  # a D435's colour stream, 640×480
 DEPTH_ERROR = 1.03
@@ -44,13 +44,6 @@ def camera_pose() -> np.ndarray:
     return pose
 
 
-def pose_error(fit: Calibration, truth: np.ndarray) -> tuple[float, float]:
-    """(translation mm, rotation degrees) of a fitted camera pose from the true one."""
-    cos = (np.trace(fit.pose[:3, :3].T @ truth[:3, :3]) - 1) / 2
-    mm = 1000 * float(np.linalg.norm(fit.pose[:3, 3] - truth[:3, 3]))
-    return mm, math.degrees(math.acos(min(1.0, max(-1.0, cos))))
-
-
 def bench_synthetic(draws: int) -> list[dict]:
     truth = camera_pose()
     rows = []
@@ -60,8 +53,8 @@ def bench_synthetic(draws: int) -> list[dict]:
         for _ in range(draws):
             obs = synthetic_observations(truth, K, rng, DEPTH_ERROR, pixel_noise, depth_noise)
             fit = fit_calibration(*obs, K)
-            t, r = pose_error(fit, truth)
-            mm.append(t)
+            t, r = pose_error(fit.pose, truth)
+            mm.append(1000 * t)
             deg.append(r)
             scale.append(abs(fit.depth_scale - DEPTH_ERROR) / DEPTH_ERROR)
         row = {
@@ -110,7 +103,8 @@ def bench_fake_cell() -> list[dict]:
             fit = calibrate(arm, RealSenseCamera(rs=world.realsense), CalibrationPlan(BOARD_OFFSET, yaws=yaws, fit_offset=fit_offset),
                             report=skipped.append)  # fmt: skip
             wall = time.perf_counter() - start
-            mm, deg = pose_error(fit, world.calibration.pose)
+            metres, deg = pose_error(fit.pose, world.calibration.pose)
+            mm = 1000 * metres
         finally:
             world.close()
         offset_mm = 1000 * float(np.linalg.norm(np.subtract(fit.board_offset, np.add(BOARD_OFFSET, shift))))

@@ -16,15 +16,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import machine, pushgrasp, write_json
-from pushgrasp.real.calibration import Calibration
+from pushgrasp.real.calibration import Calibration, pose_error
 from pushgrasp.real.fakes.world import FakeWorld
 
 
@@ -47,14 +44,14 @@ def main() -> int:
     world = FakeWorld(num_objects=0)
     truth = world.calibration.pose
     world.close()
-    cos = (np.trace(fitted.pose[:3, :3].T @ truth[:3, :3]) - 1) / 2
+    metres, degrees = pose_error(fitted.pose, truth)
     calibration = {
         "command": " ".join(map(str, calibrate)),
         "wall_s": calibrate_s,
         "poses": fitted.points,
         "rmse_mm": 1000 * fitted.rmse,
-        "translation_error_mm": 1000 * float(np.linalg.norm(fitted.pose[:3, 3] - truth[:3, 3])),
-        "rotation_error_deg": math.degrees(math.acos(min(1.0, max(-1.0, cos)))),
+        "translation_error_mm": 1000 * metres,
+        "rotation_error_deg": degrees,
         "depth_scale": fitted.depth_scale,
     }
     print(f"calibration: {calibration['translation_error_mm']:.2f} mm, {calibration['rotation_error_deg']:.3f}° "

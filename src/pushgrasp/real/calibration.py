@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import math
 import os
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -31,6 +32,7 @@ __all__ = [
     "deproject",
     "fit_board_offset",
     "fit_calibration",
+    "pose_error",
     "rigid_transform",
     "synthetic_observations",
 ]
@@ -142,6 +144,15 @@ class Calibration:
             raise CalibrationError(
                 f"the calibration is {age:.0f} days old (limit {max_age_days:g}): run `pushgrasp real calibrate`"
             )
+
+
+def pose_error(pose: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
+    """How far the 4×4 ``pose`` is from ``truth``: (translation, metres; rotation, degrees)."""
+    pose, truth = np.asarray(pose, np.float64), np.asarray(truth, np.float64)
+    cos = (np.trace(pose[:3, :3].T @ truth[:3, :3]) - 1) / 2
+    return float(np.linalg.norm(pose[:3, 3] - truth[:3, 3])), math.degrees(
+        math.acos(min(1.0, max(-1.0, cos)))
+    )
 
 
 def _fit(points_camera: np.ndarray, robot_points: np.ndarray, scale: float) -> tuple[np.ndarray, float]:

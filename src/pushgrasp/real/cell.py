@@ -140,8 +140,8 @@ class RealWorkCell:
         cfg = self.config
         plan = plan_push(self.workspace, depth, (x, y), angle, cfg.gripper, config=cfg.primitives)
         above, start, end, lift = (self._pose(p, angle) for p in plan.poses)
-        over = self._over(x, y, plan.poses[0][2], angle)
-        leave = self._over(*plan.poses[3], angle)
+        over = self._over(x, y, plan.above[2], angle)
+        leave = self._over(*plan.lift, angle)
         check_path([over, above, start, end, lift, leave], self.arm.limits, self.arm.reachable)
         self.gripper.close()  # push with closed fingers
         self.arm.move_l(over, cfg.speed)

@@ -24,7 +24,7 @@ from pushgrasp.real.fakes.realsense import FakeRealSense
 from pushgrasp.real.fakes.robotiq import FakeRobotiq
 from pushgrasp.real.fakes.rtde import FakeUR
 from pushgrasp.sim.camera_render import render_rgbd
-from pushgrasp.sim.scenes import drop_random
+from pushgrasp.sim.scenes import drop_random, remove_objects
 from pushgrasp.sim.workcell import WorkCell, WorkCellConfig
 
 __all__ = ["BOARD_OFFSET", "BOARD_SQUARE", "FakeWorld"]
@@ -115,8 +115,7 @@ class FakeWorld:
         """What a person does between trials: clear what is left and put ``num_objects`` new objects down
         (dropped at random, scene ``seed``), the arm where it is (a scene reset would rebuild the robot)."""
         cell = self.cell
-        for body in cell.object_ids():
-            cell.client.removeBody(body)
+        remove_objects(cell.client, cell.objects)
         cell.objects = drop_random(cell.client, cell.workspace, cell.object_set, self.num_objects,
                                    np.random.default_rng(seed))  # fmt: skip
         cell.drop_objects_outside()

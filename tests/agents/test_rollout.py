@@ -156,6 +156,7 @@ def test_a_cleared_episode_is_counted_action_by_action():
         "sim_seconds": 7.25,
         "wall_seconds": stats.wall_seconds,
         "outcomes": "PGfpG",
+        "executed": [(a.primitive, a.rotation, a.row, a.col) for a in (PUSH, GRASP, GRASP, PUSH, GRASP)],
     }
     assert stats.wall_seconds > 0
     assert env.resets == [(11, {})]  # options None → {}

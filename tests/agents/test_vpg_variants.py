@@ -34,7 +34,7 @@ R = 4
 NET = QNetworkConfig(
     trunk="fast", rotations=R, trunk_kwargs={"widths": (8, 16, 16, 16)}, head_hidden=8, value_hidden=8
 )
-VPG_FAMILY = ("vpg", "vpg-depth", "grasp-only")
+VPG_FAMILY = ("vpg", "vpg-depth", "dual-view", "grasp-only")
 MEDQN_FAMILY = ("medqn", "medqn-auto", "medqn-noattention", "medqn-noadvantage", "dqn")
 
 
@@ -178,7 +178,7 @@ def test_medqn_family_unchanged(name: str) -> None:
 def test_every_variant_field_has_a_home() -> None:
     agent = {f.name for f in dataclasses.fields(MEDQNConfig)} - {"network"}
     network = {f.name for f in dataclasses.fields(QNetworkConfig)}
-    loop = {"description", "reward", "train_on_current", "replay_mode"}
+    loop = {"description", "reward", "train_on_current", "replay_mode", "heightmap_source"}
     for f in dataclasses.fields(MEDQNVariant):
         homes = [f.name in agent, f.name in network, f.name in loop]
         assert sum(homes) == 1, f.name

@@ -8,9 +8,11 @@ import numpy as np
 import pytest
 
 from cli_helpers import pushgrasp
-from pushgrasp.evaluation.report import RESULT_KEYS, TRIAL_KEYS, validate_result
+from pushgrasp.evaluation.metrics import vpg_trial
+from pushgrasp.evaluation.report import RESULT_KEYS, TRIAL_KEYS, trial_stats, validate_result
 from pushgrasp.sim.objects import BLOCKS_DIR
 from pushgrasp.sim.testcases import VPG_TEST_CASES_DIR
+from pushgrasp.training.vpg_session import read_vpg_session, vpg_session_figures
 
 CASES = VPG_TEST_CASES_DIR  # the package's own copies of VPG's test cases and blocks
 BLOCKS = BLOCKS_DIR
@@ -77,8 +79,8 @@ def assert_figures_match_the_trials(document: dict) -> None:
         assert document["by_group"][group]["completion"]["n"] == len(members)
 
 
-def test_evaluate_clutter_writes_the_json_table_and_gif(tmp_path):
-    out, pictures = tmp_path / "r.json", tmp_path / "pictures"
+def test_evaluate_clutter_writes_the_json_table_gif_and_vpg_logs(tmp_path):
+    out, pictures, vpg = tmp_path / "r.json", tmp_path / "pictures", tmp_path / "vpg"
     result = pushgrasp(
         "evaluate",
         "--agent",
@@ -95,6 +97,8 @@ def test_evaluate_clutter_writes_the_json_table_and_gif(tmp_path):
         out,
         "--save-pictures",
         pictures,
+        "--vpg-logs",
+        vpg,
     )
     document = validate_result(json.loads(out.read_text()))
     assert list(document) == list(RESULT_KEYS)
@@ -108,6 +112,15 @@ def test_evaluate_clutter_writes_the_json_table_and_gif(tmp_path):
     assert "VPG's rules: completion (%)" in result.stdout
     assert "trial" in result.stderr  # the progress bar
     assert [p.name for p in pictures.iterdir()] == ["trial-000-clutter-3.gif"]
+    # VPG's evaluate.py on the logs reports what our result says under VPG's rules
+    session = read_vpg_session(vpg)
+    assert len(session.clearance) == 2 and session.clearance[-1] == len(session.actions)
+    assert len(session.actions) == sum(vpg_trial(trial_stats(t)).actions for t in document["trials"])
+    figures = vpg_session_figures(session, 3)
+    assert figures["completion"] == pytest.approx(document["vpg_completion"])
+    for key in ("grasp_success", "action_efficiency"):
+        assert figures[key] == pytest.approx(document[f"vpg_{key}"])
+    assert "VPG's session logs written to" in result.stdout
 
 
 def test_evaluate_cases_on_two_copied_case_files(tmp_path):

@@ -149,6 +149,20 @@ def test_agent_variant_fixes_only_what_the_ablation_fixes():
         with_agent_variant(base, "ppo")
 
 
+def test_dual_view_is_vpg_on_the_two_camera_rig_and_switching_away_restores_the_preset_heightmap():
+    base = preset("fast")
+    dual, vpg = with_agent_variant(base, "dual-view"), with_agent_variant(base, "vpg")
+    assert dual.env.heightmap_source == "rig" and base.env.heightmap_source == "ortho"
+    assert replace(dual, agent_name="vpg", env=replace(dual.env, heightmap_source="ortho")) == vpg
+    assert with_agent_variant(dual, "medqn").env.heightmap_source == "ortho"
+    # a heightmap the user chose stays with a variant that does not fix one
+    camera = apply_overrides(base, ["env.heightmap_source=camera"])
+    assert with_agent_variant(camera, "vpg").env.heightmap_source == "camera"
+    assert make_config(
+        "fast", agent="dual-view", overrides=["env.heightmap_source=camera"]
+    ).env.heightmap_source == ("camera")
+
+
 def test_unknown_preset_lists_the_valid_ones():
     with pytest.raises(ConfigError, match=r"expected one of \['cpu', 'fast', 'paper'\]"):
         preset("gpu")

@@ -11,6 +11,7 @@ from pushgrasp.cli import main
 from pushgrasp.training.checkpoint import list_checkpoints, verify_checkpoint
 from pushgrasp.training.config import load_config
 from pushgrasp.training.logging import CSV_COLUMNS, read_csv_rows
+from pushgrasp.training.vpg_session import read_vpg_session
 
 
 def test_smoke_run_writes_log_tensorboard_config_and_checkpoints(tmp_path):
@@ -53,6 +54,18 @@ def test_smoke_run_writes_log_tensorboard_config_and_checkpoints(tmp_path):
     assert manifest["metadata"]["config"]["agent"]["lr"] == 3e-4
     assert manifest["metadata"]["csv_rows"] == 30
     assert {"agent.pt", "trainer.json", "replay/replay.json"} <= set(manifest["files"])
+
+    # VPG's session layout, rewritten at each checkpoint from the CSV: one row per iteration, a clearance
+    # entry at each episode's end
+    session = read_vpg_session(run_dir / "vpg")
+    assert session.actions.shape == (30, 4)
+    assert session.actions[:, 0].tolist() == [int(r["primitive"] == "grasp") for r in rows]
+    assert session.rewards.tolist() == [
+        1.0 if r["grasp_success"] == "1" else 0.5 if r["push_changed_scene"] == "1" else 0.0 for r in rows
+    ]
+    ends = [k + 1 for k, r in enumerate(rows) if r["terminated"] == "1" or r["truncated"] == "1"]
+    assert session.clearance.tolist() == ends and ends
+    assert [p.name for p in (run_dir / "vpg" / "models").iterdir()] == ["pushgrasp.reinforcement.json"]
 
     from pushgrasp.training.loading import load_agent
 

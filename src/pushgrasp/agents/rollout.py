@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
@@ -65,6 +65,9 @@ class EpisodeStats:
     wall_seconds: float = 0.0
     outcomes: str = ""
     """One :data:`OUTCOME_CODES` letter per action, in order; ``""`` when not recorded."""
+    executed: list[tuple[int, int, int, int]] = field(default_factory=list)
+    """(primitive, rotation, row, col) of each action, in order (VPG's action log); empty when not recorded.
+    Not a key of the result JSON's trial records."""
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -159,6 +162,7 @@ def run_episode(
         stats.outcomes += outcome_code(
             action.primitive, bool(info["grasp_success"]), bool(info["scene_changed"])
         )
+        stats.executed.append((int(action.primitive), int(action.rotation), int(action.row), int(action.col)))
         stats.sim_faults += int(info["sim_fault"] is not None)
         stats.sim_seconds += float(info["sim_seconds"])
         done = terminated or truncated

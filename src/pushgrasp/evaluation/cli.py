@@ -124,6 +124,13 @@ def add_evaluate_parser(subparsers) -> argparse.ArgumentParser:
         help="a checkpoint's action set: none (every pixel) or occupied (grasps on objects, pushes near "
         "them); default: the one it was trained with",
     )
+    parser.add_argument(
+        "--vpg-logs",
+        type=Path,
+        metavar="DIR",
+        help="also write the trials in VPG's session layout (DIR/transitions/*.log.txt), which VPG's "
+        "evaluate.py and plot.py read",
+    )
     add_ray_arguments(parser, "trials")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.set_defaults(handler=cmd_evaluate)
@@ -136,7 +143,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from pushgrasp.io import atomic_write_json
 
     _check_agent_arguments(args)
-    check_outputs("evaluate", (args.out, "--out", False), (args.save_pictures, "--save-pictures", True))
+    check_outputs(
+        "evaluate",
+        (args.out, "--out", False),
+        (args.save_pictures, "--save-pictures", True),
+        (args.vpg_logs, "--vpg-logs", True),
+    )
     config = EvaluationConfig(
         protocol=args.protocol,
         agent=args.agent,
@@ -156,6 +168,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         repeat_radius=args.repeat_radius,
         action_mask=args.action_mask,
         save_pictures=None if args.save_pictures is None else str(args.save_pictures),
+        vpg_logs=None if args.vpg_logs is None else str(args.vpg_logs),
         progress=not args.no_progress,
     )
     try:
@@ -172,6 +185,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         print(f"\nresult written to {args.out}")
     if args.save_pictures is not None:
         print(f"pictures written to {args.save_pictures}")
+    if args.vpg_logs is not None:
+        print(f"VPG's session logs written to {args.vpg_logs}/transitions")
     return 0
 
 

@@ -38,6 +38,7 @@ from pushgrasp.agents.policy import Action, Policy
 from pushgrasp.agents.rollout import EpisodeStats, completion, grasp_success, run_episode
 from pushgrasp.distributed.pool import map_ordered
 from pushgrasp.distributed.runtime import RayOptions
+from pushgrasp.evaluation.metrics import vpg_session
 from pushgrasp.evaluation.pictures import draw_action
 from pushgrasp.evaluation.protocols import EvalSettings, Plan, TrialSpec, make_plan
 from pushgrasp.evaluation.qmaps import episode_gif, qmap_picture, save_picture
@@ -50,6 +51,7 @@ from pushgrasp.sim.workcell import HEIGHTMAP_SOURCES
 from pushgrasp.training.config import EnvConfig
 from pushgrasp.training.envs import env_from
 from pushgrasp.training.loading import load_policy
+from pushgrasp.training.vpg_session import write_vpg_session
 
 
 @dataclass(frozen=True)
@@ -84,6 +86,9 @@ class EvaluationConfig:
     action_mask: str | None = None
     """A checkpoint's action set (``MEDQNConfig.action_mask``); ``None``: the one it was trained with."""
     save_pictures: str | None = None
+    vpg_logs: str | None = None
+    """Also write the trials in VPG's session layout here (:func:`write_vpg_logs`), so VPG's ``evaluate.py``
+    and ``plot.py`` read them."""
     progress: bool = True
 
     def settings(self) -> EvalSettings:
@@ -379,4 +384,21 @@ def evaluate(
     finally:
         bar.close()
     trials = [output.stats for output in outputs if output is not None]
-    return build_result(plan.protocol, agent_name, config.checkpoint, config.seed, trials, plan.groups)
+    result = build_result(plan.protocol, agent_name, config.checkpoint, config.seed, trials, plan.groups)
+    if config.vpg_logs is not None:
+        write_vpg_logs(config.vpg_logs, trials, result)
+    return result
+
+
+def write_vpg_logs(directory: str | Path, trials: list[EpisodeStats], result: dict[str, Any]) -> Path:
+    """``trials`` in VPG's session layout under ``directory`` (:func:`pushgrasp.evaluation.metrics.vpg_session`:
+    each cut where VPG's no-change rule would have ended it), with what was evaluated as the model note."""
+    objects = sorted({t.objects for t in trials})
+    about = {
+        "what": "pushgrasp evaluate",
+        **{key: result[key] for key in ("protocol", "agent", "checkpoint", "seed")},
+        "objects_per_trial": objects,
+        "vpg_evaluate": "python evaluate.py --session_directory DIR --method reinforcement "
+        f"--num_obj_complete {objects[0] if len(objects) == 1 else 'N'}",
+    }
+    return write_vpg_session(directory, vpg_session(trials), about)

@@ -45,6 +45,7 @@ from pushgrasp.agents.rollout import (
     outcome_code,
     summarize,
 )
+from pushgrasp.training.vpg_session import VPG_GRASP_REWARD, VPG_PUSH_REWARD, VPGSession
 
 VPG_NO_CHANGE_LIMIT = 10
 """VPG's ``main.py`` resets the scene once push + grasp no-change counters exceed this."""
@@ -63,6 +64,7 @@ __all__ = [
     "vpg_action_efficiency",
     "vpg_completion",
     "vpg_grasp_success",
+    "vpg_session",
     "vpg_trial",
     "vpg_trials",
 ]
@@ -162,3 +164,27 @@ def summarize_vpg(episodes: Sequence[EpisodeStats]) -> dict[str, float | None]:
         "vpg_grasp_success": vpg_grasp_success(episodes),
         "vpg_action_efficiency": vpg_action_efficiency(episodes),
     }
+
+
+_VPG_REWARD_OF_CODE = {"G": VPG_GRASP_REWARD, "F": 0.0, "f": 0.0, "P": VPG_PUSH_REWARD, "p": 0.0}
+
+
+def vpg_session(episodes: Sequence[EpisodeStats]) -> VPGSession:
+    """``episodes`` as the session VPG's ``main.py`` would have logged (:mod:`pushgrasp.training.vpg_session`):
+    each trial cut where its no-change rule would have reset the scene (:func:`vpg_trial`), so VPG's
+    ``evaluate.py`` on the logs prints :func:`summarize_vpg`'s figures. Every episode must carry its
+    ``executed`` actions and ``outcomes``."""
+    actions: list[tuple[int, int, int, int]] = []
+    rewards: list[float] = []
+    clearance: list[int] = []
+    for episode in episodes:
+        if len(episode.executed) != episode.actions or len(episode.outcomes) != episode.actions:
+            raise ValueError(
+                f"trial {episode.scene!r}: VPG's logs need each of its {episode.actions} actions and outcomes, "
+                f"got {len(episode.executed)} actions and {len(episode.outcomes)} outcomes"
+            )
+        kept = vpg_trial(episode).actions
+        actions += episode.executed[:kept]
+        rewards += [_VPG_REWARD_OF_CODE[code] for code in episode.outcomes[:kept]]
+        clearance.append(len(actions))
+    return VPGSession(np.array(actions).reshape(-1, 4), np.array(rewards), np.array(clearance))

@@ -43,9 +43,8 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
     )
     train.add_argument(
         "--agent",
-        help="agent by name (pushgrasp compare --list-agents): medqn (default), medqn-auto, "
-        "medqn-noattention, medqn-noadvantage, dqn, vpg, vpg-depth, grasp-only; or a rule agent that "
-        "runs without learning: heuristic, random",
+        help="agent by name, default medqn: a learned variant, or a rule agent that runs without learning "
+        "(pushgrasp compare --list-agents prints every one)",
     )
     train.add_argument(
         "--iterations", type=positive_int_arg, help="total iterations (environment steps) to reach"

@@ -66,9 +66,8 @@ class TrainConfig:
     preset: str = "custom"
     """The preset this config started from (informational)."""
     agent_name: str = "medqn"
-    """Agent variant (``pushgrasp.agents.medqn.MEDQN_VARIANTS``): medqn, medqn-noattention,
-    medqn-noadvantage, dqn, medqn-auto, vpg, vpg-depth, grasp-only. Set with ``--agent``, which also sets
-    what the variant fixes (:func:`with_agent_variant`)."""
+    """Agent variant, a name of ``pushgrasp.agents.medqn.MEDQN_VARIANTS``. Set with ``--agent``, which also
+    sets what the variant fixes (:func:`with_agent_variant`)."""
     env: EnvConfig = field(default_factory=EnvConfig)
     network: QNetworkConfig = field(default_factory=QNetworkConfig)
     agent: MEDQNConfig = field(default_factory=MEDQNConfig)

@@ -68,6 +68,7 @@ from pushgrasp.training.run import (
     resume_point,
     run_lock,
 )
+from pushgrasp.training.vpg_session import session_from_training_log, write_vpg_session
 
 __all__ = ["RunLogs", "learner_hooks", "open_run", "train", "train_rule_agent"]
 
@@ -314,6 +315,13 @@ class RunLogs:
             self.checkpoint_seconds.append(saved_in)
             if self.tb is not None:
                 self.tb.scalars({"seconds": saved_in}, state.iteration, "checkpoint/")
+            # From the synced CSV, so a resumed run's VPG logs are its CSV's, cut at the checkpoint too.
+            about = {
+                "what": "pushgrasp train",
+                "agent": self.config.agent_name,
+                "iterations": state.iteration,
+            }
+            write_vpg_session(self.paths.vpg, session_from_training_log(self.paths.csv), about)
 
     def close(self) -> None:
         close_run(self.bar, self.csv, self.tb, None)

@@ -137,9 +137,9 @@ def with_agent_variant(config: TrainConfig, name: str) -> TrainConfig:
     """``config`` with agent variant ``name``: every field the variant fixes comes from
     ``MEDQN_VARIANTS[name]``, each group to its part — ``network_overrides`` (attention, dueling, …) to the
     network and ``agent_overrides`` (η, γ, optimizer, …) to the agent (both through ``medqn_config``), the
-    loop fields ``reward``, ``replay_mode`` and ``train_on_current`` to ``env.reward``, ``replay.mode`` and
-    ``training.train_on_current``; everything else (trunk, rotations, precision, ε decay steps, capacity,
-    …) is kept."""
+    loop fields ``reward``, ``replay_mode``, ``train_on_current`` and ``heightmap_source`` (where given) to
+    ``env.reward``, ``replay.mode``, ``training.train_on_current`` and ``env.heightmap_source``; everything
+    else (trunk, rotations, precision, ε decay steps, capacity, …) is kept."""
     if name not in MEDQN_VARIANTS:
         raise ConfigError(f"unknown agent {name!r}; expected one of {sorted(MEDQN_VARIANTS)}")
     variant = MEDQN_VARIANTS[name]
@@ -153,12 +153,18 @@ def with_agent_variant(config: TrainConfig, name: str) -> TrainConfig:
             base = base or preset(config.preset).agent
             kept[key] = getattr(base, key)
     agent = medqn_config(name, network=config.network, **kept)
+    heightmap = variant.heightmap_source
+    if heightmap is None:  # the preset's, unless the config's is the previous variant's own
+        fixed_before = previous is not None and previous.heightmap_source is not None
+        heightmap = (
+            preset(config.preset).env.heightmap_source if fixed_before else config.env.heightmap_source
+        )
     return replace(
         config,
         agent_name=name,
         network=agent.network,
         agent=agent,
-        env=replace(config.env, reward=variant.reward),
+        env=replace(config.env, reward=variant.reward, heightmap_source=heightmap),
         replay=replace(config.replay, mode=variant.replay_mode),
         training=replace(config.training, train_on_current=variant.train_on_current),
     )

@@ -85,6 +85,11 @@ class RunPaths:
     def lock(self) -> Path:
         return self.root / ".lock"
 
+    @property
+    def vpg(self) -> Path:
+        """The run's log in VPG's session layout (:mod:`pushgrasp.training.vpg_session`)."""
+        return self.root / "vpg"
+
     def replay(self, config: TrainConfig) -> Path:
         return Path(config.replay.directory) if config.replay.directory else self.root / "replay"
 

@@ -33,6 +33,8 @@ preset's learning rate and ε (tuned per preset: the ``fast`` CPU preset learns 
 family fixes its own."""
 _LOOP = {"group": "loop"}
 """Field metadata: read by the training loop (env reward, replay mode, training on the current step)."""
+_LOOP_OR_PRESET = {"group": "loop", "preset_if_none": True}
+"""Field metadata: as ``_LOOP``, but ``None`` leaves the field to the preset."""
 
 
 def _fixes(variant: MEDQNVariant, f: Field[Any]) -> bool:
@@ -101,6 +103,9 @@ class MEDQNVariant:
     replay_mode: str = field(default="proportional", metadata=_LOOP)
     """Prioritized replay mode (``PriorityConfig.mode``): ``"proportional"`` or ``"rank"``; the trainer's
     ``replay.mode``."""
+    heightmap_source: str | None = field(default=None, metadata=_LOOP_OR_PRESET)
+    """Where the heightmaps come from (``sim.workcell.HEIGHTMAP_SOURCES``: ``"rig"`` fuses two cameras);
+    the trainer's ``env.heightmap_source``. ``None``: the preset's."""
 
     def __post_init__(self) -> None:
         if self.replay_mode not in PRIORITY_MODES:
@@ -176,6 +181,10 @@ MEDQN_VARIANTS: dict[str, MEDQNVariant] = {
     "dqn": MEDQNVariant(False, False, 0.0, description="double DQN, hard max (η = 0), ε-greedy only"),
     "vpg": MEDQNVariant(**_VPG, description="VPG (Zeng et al. 2018) as its code trains: colour + depth"),
     "vpg-depth": MEDQNVariant(**{**_VPG, "inputs": "depth"}, description="VPG on depth alone"),
+    "dual-view": MEDQNVariant(
+        **{**_VPG, "heightmap_source": "rig"},
+        description="Peng et al. 2022's dual viewpoints: VPG's learning on heightmaps fused from two cameras",
+    ),
     "grasp-only": MEDQNVariant(
         **{
             **_VPG,

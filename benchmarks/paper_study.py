@@ -1,0 +1,240 @@
+"""Issue 12's study: every method trained on one budget and seeds, evaluated on the same scenes, kept small.
+
+    python benchmarks/paper_study.py --agents vpg,medqn,heuristic --seeds 1,2,3 [--jobs 2]
+        [--iterations 2500] [--work-dir runs/paper] [--store docs/results/study]
+    python benchmarks/paper_study.py --tables-only      # rebuild docs/results/*.md from the store
+
+A *unit* is one learned agent and seed (train, then evaluate its final checkpoint under every evaluation of
+:data:`EVALUATIONS`), or one rule agent (evaluated once: its scenes and random streams come from the
+evaluation seed alone). Each unit runs as ``pushgrasp train`` / ``pushgrasp evaluate`` subprocesses on one
+torch thread, ``--jobs`` units at a time. Training happens in ``--work-dir`` (checkpoints with the replay:
+large, so not kept); a finished unit is *stored* in ``--store/<unit>/`` — its config, its training log
+(gzip), every result JSON and the VPG session logs of its training and of each evaluation — so the tables can
+be rebuilt, and more seeds added, in later sessions. Resumable: a stored unit is skipped, a killed training is
+resumed from its newest checkpoint, a result already written is reused. The final checkpoint is evaluated
+(no choice of iteration), on evaluation seed 0, which training never draws.
+
+At the end :mod:`paper_tables` writes the tables and plots from everything stored.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gzip
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import machine
+from paper_tables import DEFAULT_STORE, write_tables
+from pushgrasp.agents.registry import RULE, get_agent, parse_agent_list
+from pushgrasp.io import atomic_write_json
+from pushgrasp.training.checkpoint import latest_checkpoint
+from pushgrasp.training.vpg_session import session_from_training_log, write_vpg_session
+
+PRESET = "fast"
+ITERATIONS = 2500
+"""The study's training budget: the paper trains 4,000; two runs of 2,500 fit a 3-hour session on 2 cores."""
+OVERRIDES = ("training.torch_threads=1", "training.eval_every=0")
+
+EVALUATIONS: dict[str, tuple[str, ...]] = {
+    # VPG's simulated random arrangements: 30 of its blocks dropped at random. VPG's test had no action
+    # budget (its no-change rule ends a trial); ours stops at 3 actions per object.
+    "vpg-random-30": ("--protocol", "clutter", "--objects", "30", "--object-set", "blocks", "--trials", "10",
+                      "--max-actions", "90"),
+    # VPG's 11 hard cases (the package's copies), each three times.
+    "vpg-cases": ("--protocol", "cases", "--trials", "3"),
+    # Table 4: 20 trials of 10 unknown objects, at most 30 actions (the paper's protocol).
+    "clutter": ("--protocol", "clutter"),
+    # Generated arranged scenes (packs, grids, rows against the edge, ...), never drawn in training.
+    "arranged": ("--protocol", "arranged"),
+    # Table 3: 10 blocks of one shape / of mixed shapes, alternating, 20 trials, at most 30 actions.
+    "structure": ("--protocol", "structure"),
+}  # fmt: skip
+"""Evaluations of every unit by name → ``pushgrasp evaluate`` arguments (evaluation seed 0)."""
+
+
+@dataclass(frozen=True)
+class Unit:
+    agent: str
+    seed: int | None
+    """``None`` for a rule agent."""
+
+    @property
+    def name(self) -> str:
+        return self.agent if self.seed is None else f"{self.agent}-s{self.seed}"
+
+
+def _say(message: str) -> None:
+    print(f"[{time.strftime('%H:%M:%S')}] {message}", file=sys.stderr, flush=True)
+
+
+def _run(command: list[str], log: Path) -> None:
+    log.parent.mkdir(parents=True, exist_ok=True)
+    with open(log, "a") as handle:
+        handle.write(f"$ {' '.join(command)}\n")
+        handle.flush()
+        done = subprocess.run(command, stdout=handle, stderr=subprocess.STDOUT, check=False)
+    if done.returncode != 0:
+        raise RuntimeError(f"{' '.join(command)} failed ({done.returncode}); see {log}")
+
+
+def _pushgrasp() -> list[str]:
+    return [sys.executable, "-m", "pushgrasp"]
+
+
+def train_unit(unit: Unit, iterations: int, work: Path, log: Path) -> Path:
+    """Train (or resume) the unit's run up to ``iterations``; its run directory."""
+    run_dir = work / "runs" / unit.name
+    newest = latest_checkpoint(run_dir / "checkpoints", report=_say) if run_dir.exists() else None
+    if newest is not None and newest.iteration >= iterations:
+        return run_dir
+    if (run_dir / "config.json").exists():
+        command = [*_pushgrasp(), "train", "--run-dir", str(run_dir), "--resume", "--from-scratch"]
+    else:
+        command = [*_pushgrasp(), "train", "--preset", PRESET, "--agent", unit.agent, "--seed", str(unit.seed),
+                   "--run-dir", str(run_dir), "--set", *OVERRIDES]  # fmt: skip
+    _say(f"{unit.name}: training to {iterations} iterations in {run_dir}")
+    _run([*command, "--iterations", str(iterations), "--no-progress"], log)
+    return run_dir
+
+
+def evaluate_unit(unit: Unit, run_dir: Path | None, work: Path, log: Path) -> dict[str, Path]:
+    """Every evaluation of the unit (reusing results already written); result path by evaluation."""
+    results = {}
+    for name, arguments in EVALUATIONS.items():
+        out = work / "results" / name / f"{unit.name}.json"
+        if not out.exists():
+            who = ["--agent", unit.agent] if run_dir is None else ["--checkpoint", str(run_dir)]
+            _say(f"{unit.name}: evaluating {name}")
+            vpg = work / "vpg" / name / unit.name
+            _run([*_pushgrasp(), "evaluate", *who, *arguments, "--torch-threads", "1", "--no-progress",
+                  "--out", str(out), "--vpg-logs", str(vpg)], log)  # fmt: skip
+        results[name] = out
+    return results
+
+
+def store_unit(unit: Unit, run_dir: Path | None, results: dict[str, Path], work: Path, store: Path) -> None:
+    """Copy what the tables need into ``store/<unit>/`` (a temporary directory renamed at the end, so a
+    unit is stored whole or not at all)."""
+    final = store / unit.name
+    tmp = store / f".{unit.name}.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    (tmp / "results").mkdir(parents=True)
+    about = {"agent": unit.agent, "seed": unit.seed, "evaluations": {k: list(v) for k, v in EVALUATIONS.items()},
+             "machine": machine()}  # fmt: skip
+    if run_dir is not None:
+        newest = latest_checkpoint(run_dir / "checkpoints", report=_say)
+        shutil.copy(run_dir / "config.json", tmp / "config.json")
+        with (
+            open(run_dir / "log.csv", "rb") as source,
+            gzip.open(tmp / "log.csv.gz", "wb", mtime=0) as target,
+        ):
+            shutil.copyfileobj(source, target)
+        session = session_from_training_log(run_dir / "log.csv")
+        write_vpg_session(tmp / "vpg" / "train", session, {"what": "pushgrasp train", "agent": unit.agent})
+        about.update(iterations=newest.iteration, preset=PRESET, overrides=list(OVERRIDES))
+    for name, path in results.items():
+        shutil.copy(path, tmp / "results" / f"{name}.json")
+        vpg = work / "vpg" / name / unit.name
+        if vpg.exists():
+            shutil.copytree(vpg, tmp / "vpg" / name)
+    atomic_write_json(tmp / "unit.json", about)
+    if final.exists():
+        shutil.rmtree(final)
+    os.replace(tmp, final)
+
+
+def complete_stored(unit: Unit, work: Path, store: Path) -> str:
+    """A stored unit that lacks an evaluation of :data:`EVALUATIONS` (added to the study later) gets it when
+    its policy is still at hand: a rule agent always, a learned one while its run directory is."""
+    root = store / unit.name
+    missing = [name for name in EVALUATIONS if not (root / "results" / f"{name}.json").exists()]
+    if not missing:
+        return f"{unit.name}: stored already"
+    run_dir = None if unit.seed is None else work / "runs" / unit.name
+    if run_dir is not None and latest_checkpoint(run_dir / "checkpoints", report=_say) is None:
+        return (
+            f"{unit.name}: stored without {', '.join(missing)}, and its checkpoints are gone: train it again"
+        )
+    results = evaluate_unit(unit, run_dir, work, work / "logs" / f"{unit.name}.log")
+    for name in missing:
+        shutil.copy(results[name], root / "results" / f"{name}.json")
+        vpg = work / "vpg" / name / unit.name
+        if vpg.exists():
+            shutil.copytree(vpg, root / "vpg" / name, dirs_exist_ok=True)
+    about = json.loads((root / "unit.json").read_text())
+    about["evaluations"] = {**about["evaluations"], **{name: list(EVALUATIONS[name]) for name in missing}}
+    atomic_write_json(root / "unit.json", about)
+    return f"{unit.name}: added {', '.join(missing)} to {root}"
+
+
+def do_unit(unit: Unit, iterations: int, work: Path, store: Path) -> str:
+    if (store / unit.name / "unit.json").exists():
+        return complete_stored(unit, work, store)
+    log = work / "logs" / f"{unit.name}.log"
+    run_dir = None if unit.seed is None else train_unit(unit, iterations, work, log)
+    results = evaluate_unit(unit, run_dir, work, log)
+    store_unit(unit, run_dir, results, work, store)
+    return f"{unit.name}: stored in {store / unit.name}"
+
+
+def plan_units(agents: tuple[str, ...], seeds: tuple[int, ...]) -> list[Unit]:
+    units = []
+    for agent in agents:
+        if get_agent(agent).kind == RULE:
+            units.append(Unit(agent, None))
+        else:
+            units += [Unit(agent, seed) for seed in seeds]
+    return units
+
+
+def _seeds(text: str) -> tuple[int, ...]:
+    seeds = tuple(int(part) for part in text.split(",") if part.strip())
+    if not seeds or any(s < 0 for s in seeds) or len(set(seeds)) != len(seeds):
+        raise argparse.ArgumentTypeError(f"expected distinct seeds >= 0 like 1,2,3, got {text!r}")
+    return seeds
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--agents", type=parse_agent_list, help="comma-separated agents of the registry")
+    parser.add_argument("--seeds", type=_seeds, default=(1, 2, 3))
+    parser.add_argument("--iterations", type=int, default=ITERATIONS)
+    parser.add_argument("--jobs", type=int, default=2, help="units at a time (one CPU each)")
+    parser.add_argument("--work-dir", type=Path, default=Path("runs/paper"))
+    parser.add_argument("--store", type=Path, default=DEFAULT_STORE)
+    parser.add_argument("--tables-only", action="store_true", help="only rebuild the tables from --store")
+    args = parser.parse_args(argv)
+    if not args.tables_only:
+        if args.agents is None:
+            parser.error("give --agents (or --tables-only)")
+        if args.iterations < 1 or args.jobs < 1:
+            parser.error(f"--iterations and --jobs must be >= 1, got {args.iterations} and {args.jobs}")
+        units = plan_units(args.agents, args.seeds)
+        _say(f"{len(units)} units: {', '.join(u.name for u in units)}")
+        with ThreadPoolExecutor(max_workers=args.jobs) as pool:
+            futures = [pool.submit(do_unit, u, args.iterations, args.work_dir, args.store) for u in units]
+            failed = 0
+            for future in futures:
+                try:
+                    _say(future.result())
+                except RuntimeError as error:
+                    failed += 1
+                    _say(str(error))
+        if failed:
+            _say(f"{failed} unit(s) failed; the others are stored")
+    for path in write_tables(args.store):
+        print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

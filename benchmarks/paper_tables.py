@@ -1,0 +1,451 @@
+"""Issue 12's tables from the stored units of :mod:`paper_study`: VPG against its own paper, the paper's
+Tables 4 and 5 forms, the verdict per claim, and the plots.
+
+    python benchmarks/paper_tables.py [--store docs/results/study] [--out docs/results]
+
+Writes ``OUT/tables.md``, ``OUT/tables.json`` and ``OUT/plots/`` from every unit stored in ``--store``.
+Across seeds: mean ± standard deviation (n − 1) with the per-seed range in brackets; a rule agent has one
+evaluation. Every figure is computed here from the stored result JSONs and training logs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gzip
+import json
+import shutil
+import sys
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from pushgrasp.agents.registry import AGENTS, RULE
+from pushgrasp.evaluation.plots import (
+    THRESHOLDS,
+    grasps_seen,
+    iterations_to_reach,
+    read_training_log,
+    rolling_grasp_success,
+)
+from pushgrasp.evaluation.report import load_result
+from pushgrasp.io import atomic_write_json, atomic_write_text
+
+DEFAULT_STORE = Path("docs/results/study")
+DEFAULT_OUT = Path("docs/results")
+WINDOW = 200
+"""Rolling window in grasps (VPG's ``plot.py``)."""
+
+VPG_PAPER = {
+    # Zeng et al. 2018, simulation: Table I (random arrangements, 30 objects) and Table II (11 hard cases).
+    "vpg-random-30": {"vpg_completion": 100.0, "vpg_grasp_success": 67.7, "vpg_action_efficiency": 60.9},
+    "vpg-cases": {"vpg_completion": 82.7, "vpg_grasp_success": 77.2, "vpg_action_efficiency": 60.1},
+}
+PAPER_TABLE5 = {
+    # Zhang & Mo 2024, Table 5 (iterations to 60/70/80/90 % grasp success); noAF = without the advantage.
+    "dqn": (185, 525, None, None),
+    "medqn-noadvantage": (269, 337, 402, None),
+    "medqn-noattention": (213, 286, 592, None),
+    "medqn": (287, 368, 435, 711),
+}
+PAPER_TABLE3 = {
+    # Zhang & Mo 2024, Table 3 (ME-DQN): grasp success %, grasps per hour, seconds per grasp.
+    "same": (93.1, 702, 7.9),
+    "different": (92.4, 519, 10.8),
+}
+PAPER_TABLE4_MEDQN = {"completion": 98.0, "grasp_success": 92.4}
+"""The paper's ME-DQN row of Table 4; its baselines' rows are garbled in our copy of the text."""
+TABLE4_EVALUATIONS = ("clutter", "vpg-cases", "arranged")
+FIGURES = (("completion", "Completion"), ("grasp_success", "GS"), ("action_efficiency", "Action efficiency"))
+VPG_FIGURES = (("vpg_completion", "Completion"), ("vpg_grasp_success", "GS"),
+               ("vpg_action_efficiency", "Action efficiency"))  # fmt: skip
+
+
+# ------------------------------------------------------------------------------------------ loading
+
+
+def load_units(store: Path) -> list[dict[str, Any]]:
+    """Every stored unit: its ``unit.json``, results by evaluation, and training log (learned units)."""
+    units = []
+    for path in sorted(store.glob("*/unit.json")):
+        about = json.loads(path.read_text())
+        root = path.parent
+        results = {p.stem: load_result(p) for p in sorted((root / "results").glob("*.json"))}
+        log = None
+        if (root / "log.csv.gz").exists():
+            with tempfile.TemporaryDirectory() as tmp:
+                csv_path = Path(tmp) / "log.csv"
+                with gzip.open(root / "log.csv.gz", "rb") as source, open(csv_path, "wb") as target:
+                    shutil.copyfileobj(source, target)
+                log = read_training_log(csv_path, label=root.name)
+        units.append({"name": root.name, **about, "results": results, "log": log})
+    return units
+
+
+def by_agent(units: Sequence[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
+    """Units grouped by agent, in registry order."""
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for name in AGENTS:
+        found = sorted((u for u in units if u["agent"] == name), key=lambda u: u["seed"] or 0)
+        if found:
+            groups[name] = found
+    return groups
+
+
+# ------------------------------------------------------------------------------------------ statistics
+
+
+def spread(values: Sequence[float | None]) -> dict[str, Any]:
+    """Mean, standard deviation (n − 1; ``None`` for one value), range and count of the known values."""
+    known = [float(v) for v in values if v is not None]
+    if not known:
+        return {"mean": None, "sd": None, "min": None, "max": None, "n": 0, "values": list(values)}
+    return {
+        "mean": float(np.mean(known)),
+        "sd": float(np.std(known, ddof=1)) if len(known) > 1 else None,
+        "min": min(known),
+        "max": max(known),
+        "n": len(known),
+        "values": list(values),
+    }
+
+
+def cell(stat: dict[str, Any], digits: int = 1) -> str:
+    if stat["mean"] is None:
+        return "–"
+    text = f"{stat['mean']:.{digits}f}"
+    if stat["sd"] is not None:
+        text += f" ± {stat['sd']:.{digits}f} ({stat['min']:.{digits}f}–{stat['max']:.{digits}f})"
+    missing = len(stat["values"]) - stat["n"]
+    return text + (f" [{missing} none]" if missing else "")
+
+
+def figure_over_seeds(units: Sequence[dict[str, Any]], evaluation: str, key: str) -> dict[str, Any]:
+    return spread([u["results"][evaluation][key] for u in units if evaluation in u["results"]])
+
+
+def rolling_at(log, iteration: int) -> float | None:
+    """Rolling grasp success after ``iteration`` iterations (``None`` before the window is full)."""
+    if log is None or len(log) < iteration:
+        return None
+    curve = rolling_grasp_success(log.primitive, log.grasp_success, WINDOW)
+    full = grasps_seen(log.primitive, log.grasp_success) >= WINDOW
+    return float(curve[iteration - 1]) if full[iteration - 1] else None
+
+
+# ------------------------------------------------------------------------------------------ tables
+
+
+def vpg_reproduction(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[str, Any]]:
+    lines = ["## VPG against its own paper (VPG's rules)", ""]
+    data: dict[str, Any] = {}
+    units = groups.get("vpg", [])
+    if not units:
+        return [*lines, "No `vpg` unit stored yet.", ""], data
+    seeds = ", ".join(str(u["seed"]) for u in units)
+    lines += [
+        f"`vpg` trained {units[0].get('iterations')} iterations, seeds {seeds}; its final checkpoints, greedy. "
+        "VPG's rules: complete = at least N objects grasped before VPG's no-change rule (> 10) ends the trial; "
+        "GS and action efficiency averaged over complete trials.",
+        "",
+        "| Test | Figure | VPG's paper | Ours: mean ± sd (per-seed range) | Gap (points) |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for evaluation, paper in VPG_PAPER.items():
+        for key, label in VPG_FIGURES:
+            stat = figure_over_seeds(units, evaluation, key)
+            gap = None if stat["mean"] is None else stat["mean"] - paper[key]
+            data[f"{evaluation}/{key}"] = {**stat, "paper": paper[key], "gap": gap}
+            flag = "" if gap is None or abs(gap) <= 10 else " **>10**"
+            gap_text = "–" if gap is None else f"{gap:+.1f}{flag}"
+            lines.append(f"| {evaluation} | {label} | {paper[key]:.1f} | {cell(stat)} | {gap_text} |")
+    lines += ["", "Training curve (rolling grasp success over the last 200 grasps, mean over seeds):", ""]
+    marks = [
+        m
+        for m in (500, 1000, 1500, 2000, 2500, 3000, 4000)
+        if all(u["log"] and len(u["log"]) >= m for u in units)
+    ]
+    lines += ["| Iteration | " + " | ".join(str(m) for m in marks) + " |", "| --- |" + " --- |" * len(marks)]
+    curve = {m: spread([rolling_at(u["log"], m) for u in units]) for m in marks}
+    lines.append("| vpg | " + " | ".join(cell(curve[m]) for m in marks) + " |")
+    data["curve"] = {str(m): s for m, s in curve.items()}
+    return [*lines, ""], data
+
+
+def table4(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[str, Any]]:
+    lines = ["## Table 4 form: the final checkpoints on the same scenes (our definitions)", ""]
+    data: dict[str, Any] = {}
+    titles = {
+        "clutter": "20 trials of 10 unknown objects, ≤ 30 actions (the paper's protocol)",
+        "vpg-cases": "VPG's 11 hard cases × 3 runs, ≤ 30 actions",
+        "arranged": "20 generated arranged scenes of 10 blocks, never drawn in training, ≤ 30 actions",
+    }
+    for evaluation in TABLE4_EVALUATIONS:
+        lines += [f"**{titles[evaluation]}**", "", "| Agent | Seeds | " + " | ".join(f"{t} (%)" for _, t in FIGURES)
+                  + " | Pushes / trial |", "| --- | --- |" + " --- |" * (len(FIGURES) + 1)]  # fmt: skip
+        for agent, units in groups.items():
+            if not any(evaluation in u["results"] for u in units):
+                continue
+            stats = {key: figure_over_seeds(units, evaluation, key) for key, _ in FIGURES}
+            pushes = spread([
+                float(np.mean([t["pushes"] for t in u["results"][evaluation]["trials"]]))
+                for u in units if evaluation in u["results"]
+            ])  # fmt: skip
+            data[f"{evaluation}/{agent}"] = {**stats, "pushes_per_trial": pushes}
+            seeds = "rule" if AGENTS[agent].kind == RULE else str(len(units))
+            lines.append(f"| {agent} | {seeds} | " + " | ".join(cell(stats[k]) for k, _ in FIGURES)
+                         + f" | {cell(pushes)} |")  # fmt: skip
+        if evaluation == "clutter":
+            lines += ["", f"The paper's ME-DQN (V-REP, 4,000 iterations): completion {PAPER_TABLE4_MEDQN['completion']:.0f} %, "
+                      f"GS {PAPER_TABLE4_MEDQN['grasp_success']:.1f} %."]  # fmt: skip
+        lines.append("")
+    return lines, data
+
+
+def table3(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[str, Any]]:
+    lines = [
+        "## Table 3 form: same-structure and different-structure scenes (`structure` evaluation)",
+        "",
+        "10 blocks of one shape (`same`) or of mixed shapes (`different`), 10 trials each, ≤ 30 actions. GE: "
+        "successful grasps per hour and GT: seconds per grasped object, in *simulated* robot time (the "
+        "primitives' simulated durations) and, in brackets, wall time on this CPU (decisions + primitives + "
+        "heightmaps).",
+        "",
+        "| Agent | Seeds | Scenes | GS (%) | GE (/h) [wall] | GT (s) [wall] | Paper (ME-DQN): GS / GE / GT |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    data: dict[str, Any] = {}
+    for agent, units in groups.items():
+        done = [u for u in units if "structure" in u["results"]]
+        if not done:
+            continue
+        seeds = "rule" if AGENTS[agent].kind == RULE else str(len(done))
+        for group, paper in PAPER_TABLE3.items():
+            rows = [u["results"]["structure"]["by_group"].get(group, {}) for u in done]
+            row = {
+                key: spread([(r.get(key) or {}).get("value") for r in rows])
+                for key in ("grasp_success", "grasps_per_hour", "seconds_per_object", "wall_grasps_per_hour",
+                            "wall_seconds_per_object")
+            }  # fmt: skip
+            data[f"{agent}/{group}"] = row
+            lines.append(
+                f"| {agent} | {seeds} | {group} | {cell(row['grasp_success'])} | {cell(row['grasps_per_hour'], 0)} "
+                f"[{cell(row['wall_grasps_per_hour'], 0)}] | {cell(row['seconds_per_object'])} "
+                f"[{cell(row['wall_seconds_per_object'])}] | {paper[0]} / {paper[1]} / {paper[2]} |"
+            )
+    return [*lines, ""], data
+
+
+def table5(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[str, Any]]:
+    lines = [
+        "## Table 5 form: iterations to reach a rolling grasp success (last 200 grasps, once 200 exist)",
+        "",
+        "Mean over the seeds that reach the level, the per-seed values in brackets (– never); the paper's beside.",
+        "",
+        "| Agent | " + " | ".join(f"{t:g} %" for t in THRESHOLDS) + " | Paper |",
+        "| --- |" + " --- |" * (len(THRESHOLDS) + 1),
+    ]
+    data: dict[str, Any] = {}
+    for agent, units in groups.items():
+        logs = [u["log"] for u in units if u["log"] is not None]
+        if not logs:
+            continue
+        reached = [iterations_to_reach(log, THRESHOLDS, WINDOW) for log in logs]
+        cells = []
+        for level in THRESHOLDS:
+            values = [r[level] for r in reached]
+            known = [v for v in values if v is not None]
+            mean = f"{np.mean(known):.0f}" if known else "–"
+            cells.append(f"{mean} ({', '.join('–' if v is None else str(v) for v in values)})")
+            data[f"{agent}/{level:g}"] = values
+        paper = PAPER_TABLE5.get(agent)
+        paper_text = " / ".join("–" if v is None else str(v) for v in paper) if paper else ""
+        lines.append(f"| {agent} | " + " | ".join(cells) + f" | {paper_text} |")
+    return [*lines, ""], data
+
+
+# ------------------------------------------------------------------------------------------ verdicts
+
+
+def separable(a: Sequence[float], b: Sequence[float], a_rule: bool = False, b_rule: bool = False) -> str:
+    """ "yes" when every seed of ``a`` is above every seed of ``b``, "no" when every one is below, otherwise
+    "not separable at n seeds" (n: the fewest seeds of a learned side); a learned side needs >= 3 seeds for a
+    "yes" or "no". A rule side is one evaluation."""
+    if not a or not b:
+        return "not measured yet"
+    learned = [len(x) for x, rule in ((a, a_rule), (b, b_rule)) if not rule]
+    n = min(learned) if learned else 1
+    if n >= 3 and min(a) > max(b):
+        return "yes"
+    if n >= 3 and max(a) < min(b):
+        return "no"
+    return f"not separable at {n} seed{'s' if n != 1 else ''}"
+
+
+def verdicts(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], list[dict[str, Any]]]:
+    lines = [
+        "## The paper's claims, here",
+        "",
+        'A claim holds ("yes") when every seed of ME-DQN is above every seed of the other method (a rule agent: '
+        'its one evaluation); "no" when every seed is below; otherwise, or with fewer than 3 seeds of a learned '
+        'method, "not separable at n seeds". Figure: grasp success on the `clutter` evaluation (Table 4).',
+        "",
+        "| Claim | Verdict | ME-DQN per seed | Other per seed |",
+        "| --- | --- | --- | --- |",
+    ]
+    rows = []
+
+    def values(agent: str) -> list[float]:
+        return [
+            u["results"]["clutter"]["grasp_success"]
+            for u in groups.get(agent, [])
+            if "clutter" in u["results"]
+        ]
+
+    ours = values("medqn")
+    for other in groups:
+        if other == "medqn":
+            continue
+        theirs = values(other)
+        verdict = separable(ours, theirs, b_rule=AGENTS[other].kind == RULE)
+        rows.append({"claim": f"ME-DQN above {other}", "verdict": verdict, "medqn": ours, "other": theirs})
+    for agent in PAPER_TABLE5:
+        if agent == "medqn" or agent not in groups or "medqn" not in groups:
+            continue
+
+        # sooner = fewer iterations: compare the negated counts; never reaching counts as the run's length + 1
+        def to90(name: str) -> list[float]:
+            out = []
+            for u in groups[name]:
+                if u["log"] is not None:
+                    hit = iterations_to_reach(u["log"], (90.0,), WINDOW)[90.0]
+                    out.append(-(hit if hit is not None else len(u["log"]) + 1))
+            return out
+
+        verdict = separable(to90("medqn"), to90(agent))
+        rows.append({"claim": f"ME-DQN reaches 90 % sooner than {agent}", "verdict": verdict,
+                     "medqn": [-v for v in to90("medqn")], "other": [-v for v in to90(agent)]})  # fmt: skip
+    if not rows:
+        lines.append("| – | not measured yet | | |")
+    for row in rows:
+        fmt = ", ".join(f"{v:.1f}" if isinstance(v, float) else str(v) for v in row["medqn"]) or "–"
+        other = ", ".join(f"{v:.1f}" if isinstance(v, float) else str(v) for v in row["other"]) or "–"
+        lines.append(f"| {row['claim']} | {row['verdict']} | {fmt} | {other} |")
+    return [*lines, ""], rows
+
+
+# ------------------------------------------------------------------------------------------ plots
+
+
+def plot_curves(groups: dict[str, list[dict[str, Any]]], path: Path) -> Path | None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    learned = {a: [u["log"] for u in us if u["log"] is not None] for a, us in groups.items()}
+    learned = {a: logs for a, logs in learned.items() if logs}
+    if not learned:
+        return None
+    figure, axes = plt.subplots(figsize=(8, 5))
+    for agent, logs in learned.items():
+        length = min(len(log) for log in logs)
+        curves = []
+        for log in logs:
+            curve = rolling_grasp_success(log.primitive, log.grasp_success, WINDOW)[:length]
+            full = (grasps_seen(log.primitive, log.grasp_success) >= WINDOW)[:length]
+            curves.append(np.where(full, curve, np.nan))
+        stack = np.array(curves)
+        with np.errstate(invalid="ignore"), np.testing.suppress_warnings() as quiet:
+            quiet.filter(RuntimeWarning)
+            mean, low, high = np.nanmean(stack, 0), np.nanmin(stack, 0), np.nanmax(stack, 0)
+        x = np.arange(1, length + 1)
+        (line,) = axes.plot(x, mean, linewidth=2, label=f"{agent} (n={len(logs)})")
+        axes.fill_between(x, low, high, color=line.get_color(), alpha=0.2, linewidth=0)
+    axes.set_ylim(0, 100)
+    axes.set_xlabel("Training iterations")
+    axes.set_ylabel(f"Grasp success (%, last {WINDOW} grasps)")
+    axes.set_title("Mean over seeds; band: per-seed range")
+    axes.grid(True, color=(0.85, 0.85, 0.85))
+    axes.legend(loc="lower right")
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+    return path
+
+
+def plot_bars(data: dict[str, Any], path: Path) -> Path | None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    agents = [key.split("/", 1)[1] for key in data if key.startswith("clutter/")]
+    if not agents:
+        return None
+    figure, axes = plt.subplots(figsize=(8, 4.5))
+    width = 0.8 / len(FIGURES)
+    for k, (key, label) in enumerate(FIGURES):
+        stats = [data[f"clutter/{a}"][key] for a in agents]
+        means = [s["mean"] or 0.0 for s in stats]
+        errors = [s["sd"] or 0.0 for s in stats]
+        axes.bar(np.arange(len(agents)) + k * width, means, width, yerr=errors, capsize=3, label=label)
+    axes.set_xticks(np.arange(len(agents)) + width * (len(FIGURES) - 1) / 2, agents, rotation=20)
+    axes.set_ylim(0, 105)
+    axes.set_ylabel("% (mean over seeds ± sd)")
+    axes.set_title("Table 4 form: 20 clutter trials of 10 unknown objects")
+    axes.legend(loc="lower right")
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+    return path
+
+
+# ------------------------------------------------------------------------------------------ all
+
+
+def write_tables(store: Path = DEFAULT_STORE, out: Path = DEFAULT_OUT) -> list[Path]:
+    """``out/tables.md``, ``out/tables.json`` and the plots, from every unit in ``store``."""
+    groups = by_agent(load_units(store))
+    units_text = ", ".join(f"{a} × {len(us)}" for a, us in groups.items()) or "none"
+    lines = [
+        "# Issue 12: the paper's tables, side by side",
+        "",
+        "Generated by `python benchmarks/paper_tables.py` from the units `python benchmarks/paper_study.py` "
+        f"stored in `{store}` (units: {units_text}). Do not edit by hand.",
+        "",
+    ]
+    document: dict[str, Any] = {"units": {a: [u["name"] for u in us] for a, us in groups.items()}}
+    for part, build in (("vpg_reproduction", vpg_reproduction), ("table4", table4), ("table3", table3),
+                        ("table5", table5), ("verdicts", verdicts)):  # fmt: skip
+        text, data = build(groups)
+        lines += text
+        document[part] = data
+    written = []
+    for path in (plot_curves(groups, out / "plots" / "learning-curves.png"),
+                 plot_bars(document["table4"], out / "plots" / "table4-clutter.png")):  # fmt: skip
+        if path is not None:
+            written.append(path)
+            lines.append(f"![{path.stem}](plots/{path.name})")
+    written.append(atomic_write_text(out / "tables.md", "\n".join(lines) + "\n"))
+    written.append(atomic_write_json(out / "tables.json", document))
+    return written
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--store", type=Path, default=DEFAULT_STORE)
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    args = parser.parse_args(argv)
+    for path in write_tables(args.store, args.out):
+        print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

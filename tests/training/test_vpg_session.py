@@ -1,0 +1,136 @@
+"""VPG's session layout: read as VPG writes it, figures as VPG's evaluate.py defines them, our trials in it."""
+
+import numpy as np
+import pytest
+
+from pushgrasp.agents.rollout import EpisodeStats
+from pushgrasp.evaluation.metrics import summarize_vpg, vpg_session, vpg_trial
+from pushgrasp.training.vpg_session import (
+    VPGSession,
+    read_vpg_session,
+    session_from_training_log,
+    vpg_session_figures,
+    write_vpg_session,
+)
+
+# Three trials as VPG's main.py logs them (np.savetxt: floats, space-delimited). N = 2 objects.
+#   trial 1: push (changed), grasp ok, grasp failed, grasp ok      -> complete: GS 2/3, efficiency 2/4
+#   trial 2: grasp failed, push (changed), grasp ok                -> 1 object: not complete
+#   trial 3: grasp ok, grasp ok                                    -> complete: GS 1, efficiency 1
+ACTIONS = [(0, 3, 10, 20), (1, 0, 11, 21), (1, 5, 40, 41), (1, 8, 12, 13),
+           (1, 2, 5, 6), (0, 15, 7, 7), (1, 1, 8, 9),
+           (1, 4, 30, 31), (1, 6, 32, 33)]  # fmt: skip
+REWARDS = [0.5, 1.0, 0.0, 1.0, 0.0, 0.5, 1.0, 1.0, 1.0]
+CLEARANCE = [4, 7, 9]
+
+
+def _vpg_written(directory):
+    transitions = directory / "transitions"
+    transitions.mkdir(parents=True)
+    for name, rows in (
+        ("executed-action.log.txt", ACTIONS),
+        ("reward-value.log.txt", [(r,) for r in REWARDS]),
+        ("clearance.log.txt", [(c,) for c in CLEARANCE]),
+    ):
+        (transitions / name).write_text("".join(" ".join(f"{v:.18e}" for v in row) + "\n" for row in rows))
+    return directory
+
+
+def test_figures_of_a_hand_made_vpg_log_are_evaluate_pys(tmp_path):
+    session = read_vpg_session(_vpg_written(tmp_path / "session"))
+    assert session.actions.tolist() == [list(a) for a in ACTIONS] and session.clearance.tolist() == CLEARANCE
+    figures = vpg_session_figures(session, num_obj_complete=2)
+    assert figures["trials"] == 3 and figures["complete"] == 2
+    assert figures["completion"] == pytest.approx(100 * 2 / 3)
+    assert figures["grasp_success"] == pytest.approx(100 * (2 / 3 + 1) / 2)  # a push's 0.5 is not a grasp
+    assert figures["action_efficiency"] == pytest.approx(100 * (2 / 4 + 2 / 2) / 2)
+    assert figures["grasp_to_push_ratio"] == pytest.approx(100 * (3 / 4 + 1) / 2)
+    none = vpg_session_figures(session, num_obj_complete=3)
+    assert none["completion"] == 0 and none["grasp_success"] is None and none["action_efficiency"] is None
+
+
+def test_write_then_read_gives_the_session_back_with_plot_pys_mode_file(tmp_path):
+    session = VPGSession(np.array(ACTIONS), np.array(REWARDS), np.array(CLEARANCE))
+    root = write_vpg_session(tmp_path / "ours", session, {"agent": "vpg"})
+    again = read_vpg_session(root)
+    assert np.array_equal(again.actions, session.actions) and np.array_equal(again.rewards, session.rewards)
+    assert np.array_equal(again.clearance, session.clearance)
+    # VPG's plot.py takes the learning mode from the name of the first file in models/
+    assert [p.name for p in (root / "models").iterdir()] == ["pushgrasp.reinforcement.json"]
+
+
+@pytest.mark.parametrize(
+    "actions, rewards, clearance, message",
+    [
+        (ACTIONS, REWARDS[:-1], CLEARANCE, "9 actions but 8 reward values"),
+        ([(2, 0, 0, 0)], [0.0], [1], "primitives must be 0"),
+        (ACTIONS, REWARDS, [4, 3], "non-decreasing"),
+        (ACTIONS, REWARDS, [4, 10], r"in \[0, 9\]"),
+    ],
+)
+def test_a_bad_session_is_refused_naming_what_is_wrong(actions, rewards, clearance, message):
+    with pytest.raises(ValueError, match=message):
+        VPGSession(np.array(actions), np.array(rewards), np.array(clearance))
+
+
+def test_a_missing_log_is_named(tmp_path):
+    (tmp_path / "transitions").mkdir()
+    with pytest.raises(FileNotFoundError, match=r"executed-action\.log\.txt"):
+        read_vpg_session(tmp_path)
+    with pytest.raises(ValueError, match="num_obj_complete"):
+        vpg_session_figures(VPGSession(np.array(ACTIONS), np.array(REWARDS), np.array(CLEARANCE)), 0)
+
+
+def test_a_training_log_becomes_one_trial_per_episode(tmp_path):
+    header = "iteration,primitive,rotation,row,col,grasp_success,push_changed_scene,terminated,truncated\n"
+    rows = [
+        "0,push,3,10,20,0,1,0,0",
+        "1,grasp,0,11,21,1,1,1,0",
+        "2,grasp,5,40,41,0,0,0,1",
+        "3,push,1,2,3,0,0,0,0",
+    ]
+    path = tmp_path / "log.csv"
+    path.write_text(header + "\n".join(rows) + "\n")
+    session = session_from_training_log(path)
+    assert session.actions.tolist() == [[0, 3, 10, 20], [1, 0, 11, 21], [1, 5, 40, 41], [0, 1, 2, 3]]
+    assert session.rewards.tolist() == [0.5, 1.0, 0.0, 0.0]
+    assert session.clearance.tolist() == [2, 3]  # the unfinished last episode is no trial yet
+
+
+def _trial(outcomes, objects, scene="t"):
+    executed = [(int(c in "GFf"), k % 16, k, k) for k, c in enumerate(outcomes)]
+    return EpisodeStats(
+        scene=scene,
+        objects=objects,
+        actions=len(outcomes),
+        grasp_attempts=sum(c in "GFf" for c in outcomes),
+        grasp_successes=outcomes.count("G"),
+        pushes=sum(c in "Pp" for c in outcomes),
+        cleared=outcomes.count("G") >= objects,
+        outcomes=outcomes,
+        executed=executed,
+    )
+
+
+def test_our_trials_logged_as_vpg_would_give_summarize_vpgs_figures():
+    trials = [
+        _trial("PGFG", 2),
+        _trial("f" * 12 + "GG", 2),  # VPG's no-change rule ends it after 12 actions: not complete
+        _trial("GpG", 2),
+        _trial("FfG", 2),
+    ]
+    session = vpg_session(trials)
+    assert session.clearance.tolist() == np.cumsum([vpg_trial(t).actions for t in trials]).tolist()
+    assert session.clearance.tolist() == [4, 16, 19, 22]
+    assert session.actions[:4].tolist() == [list(a) for a in trials[0].executed]
+    figures, ours = vpg_session_figures(session, 2), summarize_vpg(trials)
+    assert figures["completion"] == pytest.approx(ours["vpg_completion"]) == pytest.approx(50.0)
+    assert figures["grasp_success"] == pytest.approx(ours["vpg_grasp_success"])
+    assert figures["action_efficiency"] == pytest.approx(ours["vpg_action_efficiency"])
+
+
+def test_trials_without_their_actions_cannot_be_logged():
+    trial = _trial("GG", 2)
+    trial.executed = []
+    with pytest.raises(ValueError, match="need each of its 2 actions"):
+        vpg_session([trial])

@@ -90,38 +90,63 @@ def _pushgrasp() -> list[str]:
     return [sys.executable, "-m", "pushgrasp"]
 
 
+def checkpoint_of(run_dir: Path, iterations: int) -> Path:
+    """The run's checkpoint after ``iterations`` (``pushgrasp.training.checkpoint`` names them so)."""
+    return run_dir / "checkpoints" / f"ckpt-{iterations:08d}"
+
+
 def train_unit(unit: Unit, iterations: int, work: Path, log: Path) -> Path:
-    """Train (or resume) the unit's run up to ``iterations``; its run directory."""
+    """Train (or resume) the unit's run up to ``iterations``; its final checkpoint. A run already past the
+    budget is refused: its checkpoint at the budget is gone (only the newest few are kept)."""
     run_dir = work / "runs" / unit.name
     newest = latest_checkpoint(run_dir / "checkpoints", report=_say) if run_dir.exists() else None
-    if newest is not None and newest.iteration >= iterations:
-        return run_dir
-    if (run_dir / "config.json").exists():
-        command = [*_pushgrasp(), "train", "--run-dir", str(run_dir), "--resume", "--from-scratch"]
-    else:
-        command = [*_pushgrasp(), "train", "--preset", PRESET, "--agent", unit.agent, "--seed", str(unit.seed),
-                   "--run-dir", str(run_dir), "--set", *OVERRIDES]  # fmt: skip
-    _say(f"{unit.name}: training to {iterations} iterations in {run_dir}")
-    _run([*command, "--iterations", str(iterations), "--no-progress"], log)
-    return run_dir
+    if newest is not None and newest.iteration > iterations:
+        raise RuntimeError(
+            f"{unit.name}: {run_dir} has {newest.iteration} iterations, the study's budget is {iterations}: "
+            "use another --work-dir"
+        )
+    if newest is None or newest.iteration < iterations:
+        if (run_dir / "config.json").exists():
+            command = [*_pushgrasp(), "train", "--run-dir", str(run_dir), "--resume", "--from-scratch"]
+        else:
+            command = [*_pushgrasp(), "train", "--preset", PRESET, "--agent", unit.agent, "--seed",
+                       str(unit.seed), "--run-dir", str(run_dir), "--set", *OVERRIDES]  # fmt: skip
+        _say(f"{unit.name}: training to {iterations} iterations in {run_dir}")
+        _run([*command, "--iterations", str(iterations), "--no-progress"], log)
+    return checkpoint_of(run_dir, iterations)
 
 
-def evaluate_unit(unit: Unit, run_dir: Path | None, work: Path, log: Path) -> dict[str, Path]:
-    """Every evaluation of the unit (reusing results already written); result path by evaluation."""
+def _reusable(out: Path, checkpoint: Path | None, arguments: tuple[str, ...]) -> bool:
+    """Whether the result at ``out`` was made from ``checkpoint`` (or from its run directory, whose newest
+    checkpoint it is: how results were asked for before 2026-12-20) under ``arguments``' protocol."""
+    if not out.exists():
+        return False
+    document = json.loads(out.read_text())
+    made_from = {None} if checkpoint is None else {str(checkpoint), str(checkpoint.parent.parent)}
+    protocol = arguments[arguments.index("--protocol") + 1]
+    return document.get("checkpoint") in made_from and document.get("protocol") == protocol
+
+
+def evaluate_unit(unit: Unit, checkpoint: Path | None, work: Path, log: Path) -> dict[str, Path]:
+    """Every evaluation of the unit (a rule agent's when ``checkpoint`` is ``None``), reusing the results
+    already made from the same checkpoint and protocol; result path by evaluation."""
     results = {}
     for name, arguments in EVALUATIONS.items():
         out = work / "results" / name / f"{unit.name}.json"
-        if not out.exists():
-            who = ["--agent", unit.agent] if run_dir is None else ["--checkpoint", str(run_dir)]
+        if not _reusable(out, checkpoint, arguments):
+            who = ["--agent", unit.agent] if checkpoint is None else ["--checkpoint", str(checkpoint)]
             _say(f"{unit.name}: evaluating {name}")
             vpg = work / "vpg" / name / unit.name
+            shutil.rmtree(vpg, ignore_errors=True)  # the logs of an older evaluation are not this one's
             _run([*_pushgrasp(), "evaluate", *who, *arguments, "--torch-threads", "1", "--no-progress",
                   "--out", str(out), "--vpg-logs", str(vpg)], log)  # fmt: skip
         results[name] = out
     return results
 
 
-def store_unit(unit: Unit, run_dir: Path | None, results: dict[str, Path], work: Path, store: Path) -> None:
+def store_unit(
+    unit: Unit, checkpoint: Path | None, results: dict[str, Path], work: Path, store: Path
+) -> None:
     """Copy what the tables need into ``store/<unit>/`` (a temporary directory renamed at the end, so a
     unit is stored whole or not at all)."""
     final = store / unit.name
@@ -130,17 +155,20 @@ def store_unit(unit: Unit, run_dir: Path | None, results: dict[str, Path], work:
     (tmp / "results").mkdir(parents=True)
     about = {"agent": unit.agent, "seed": unit.seed, "evaluations": {k: list(v) for k, v in EVALUATIONS.items()},
              "machine": machine()}  # fmt: skip
-    if run_dir is not None:
-        newest = latest_checkpoint(run_dir / "checkpoints", report=_say)
+    if checkpoint is not None:
+        run_dir = checkpoint.parent.parent
         shutil.copy(run_dir / "config.json", tmp / "config.json")
         with (
             open(run_dir / "log.csv", "rb") as source,
-            gzip.open(tmp / "log.csv.gz", "wb", mtime=0) as target,
+            gzip.GzipFile(tmp / "log.csv.gz", "wb", mtime=0) as target,  # mtime 0: same log, same bytes
         ):
             shutil.copyfileobj(source, target)
         session = session_from_training_log(run_dir / "log.csv")
         write_vpg_session(tmp / "vpg" / "train", session, {"what": "pushgrasp train", "agent": unit.agent})
-        about.update(iterations=newest.iteration, preset=PRESET, overrides=list(OVERRIDES))
+        iterations = int(checkpoint.name.split("-")[1])
+        about.update(
+            iterations=iterations, checkpoint=str(checkpoint), preset=PRESET, overrides=list(OVERRIDES)
+        )
     for name, path in results.items():
         shutil.copy(path, tmp / "results" / f"{name}.json")
         vpg = work / "vpg" / name / unit.name
@@ -154,23 +182,21 @@ def store_unit(unit: Unit, run_dir: Path | None, results: dict[str, Path], work:
 
 def complete_stored(unit: Unit, work: Path, store: Path) -> str:
     """A stored unit that lacks an evaluation of :data:`EVALUATIONS` (added to the study later) gets it when
-    its policy is still at hand: a rule agent always, a learned one while its run directory is."""
+    its policy is still at hand: a rule agent always, a learned one while its stored checkpoint is."""
     root = store / unit.name
     missing = [name for name in EVALUATIONS if not (root / "results" / f"{name}.json").exists()]
     if not missing:
         return f"{unit.name}: stored already"
-    run_dir = None if unit.seed is None else work / "runs" / unit.name
-    if run_dir is not None and latest_checkpoint(run_dir / "checkpoints", report=_say) is None:
-        return (
-            f"{unit.name}: stored without {', '.join(missing)}, and its checkpoints are gone: train it again"
-        )
-    results = evaluate_unit(unit, run_dir, work, work / "logs" / f"{unit.name}.log")
+    about = json.loads((root / "unit.json").read_text())
+    checkpoint = None if unit.seed is None else checkpoint_of(work / "runs" / unit.name, about["iterations"])
+    if checkpoint is not None and not checkpoint.exists():
+        return f"{unit.name}: stored without {', '.join(missing)}, and {checkpoint} is gone: train it again"
+    results = evaluate_unit(unit, checkpoint, work, work / "logs" / f"{unit.name}.log")
     for name in missing:
         shutil.copy(results[name], root / "results" / f"{name}.json")
         vpg = work / "vpg" / name / unit.name
         if vpg.exists():
             shutil.copytree(vpg, root / "vpg" / name, dirs_exist_ok=True)
-    about = json.loads((root / "unit.json").read_text())
     about["evaluations"] = {**about["evaluations"], **{name: list(EVALUATIONS[name]) for name in missing}}
     atomic_write_json(root / "unit.json", about)
     return f"{unit.name}: added {', '.join(missing)} to {root}"
@@ -180,9 +206,9 @@ def do_unit(unit: Unit, iterations: int, work: Path, store: Path) -> str:
     if (store / unit.name / "unit.json").exists():
         return complete_stored(unit, work, store)
     log = work / "logs" / f"{unit.name}.log"
-    run_dir = None if unit.seed is None else train_unit(unit, iterations, work, log)
-    results = evaluate_unit(unit, run_dir, work, log)
-    store_unit(unit, run_dir, results, work, store)
+    checkpoint = None if unit.seed is None else train_unit(unit, iterations, work, log)
+    results = evaluate_unit(unit, checkpoint, work, log)
+    store_unit(unit, checkpoint, results, work, store)
     return f"{unit.name}: stored in {store / unit.name}"
 
 
@@ -213,6 +239,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--store", type=Path, default=DEFAULT_STORE)
     parser.add_argument("--tables-only", action="store_true", help="only rebuild the tables from --store")
     args = parser.parse_args(argv)
+    failed = 0
     if not args.tables_only:
         if args.agents is None:
             parser.error("give --agents (or --tables-only)")
@@ -222,18 +249,17 @@ def main(argv: list[str] | None = None) -> int:
         _say(f"{len(units)} units: {', '.join(u.name for u in units)}")
         with ThreadPoolExecutor(max_workers=args.jobs) as pool:
             futures = [pool.submit(do_unit, u, args.iterations, args.work_dir, args.store) for u in units]
-            failed = 0
-            for future in futures:
+            for unit, future in zip(units, futures, strict=True):
                 try:
                     _say(future.result())
-                except RuntimeError as error:
+                except Exception as error:  # one unit's failure must not lose the others' tables
                     failed += 1
-                    _say(str(error))
+                    _say(f"{unit.name} failed: {type(error).__name__}: {error}")
         if failed:
             _say(f"{failed} unit(s) failed; the others are stored")
     for path in write_tables(args.store):
         print(path)
-    return 0
+    return 1 if not args.tables_only and failed else 0
 
 
 if __name__ == "__main__":

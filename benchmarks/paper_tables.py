@@ -16,6 +16,7 @@ import json
 import shutil
 import sys
 import tempfile
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -26,6 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from pushgrasp.agents.registry import AGENTS, RULE
 from pushgrasp.evaluation.plots import (
     THRESHOLDS,
+    TrainingLog,
     grasps_seen,
     iterations_to_reach,
     read_training_log,
@@ -71,6 +73,8 @@ def load_units(store: Path) -> list[dict[str, Any]]:
     """Every stored unit: its ``unit.json``, results by evaluation, and training log (learned units)."""
     units = []
     for path in sorted(store.glob("*/unit.json")):
+        if path.parent.name.startswith("."):  # a unit being stored (paper_study's temporary directory)
+            continue
         about = json.loads(path.read_text())
         root = path.parent
         results = {p.stem: load_result(p) for p in sorted((root / "results").glob("*.json"))}
@@ -127,7 +131,7 @@ def figure_over_seeds(units: Sequence[dict[str, Any]], evaluation: str, key: str
     return spread([u["results"][evaluation][key] for u in units if evaluation in u["results"]])
 
 
-def rolling_at(log, iteration: int) -> float | None:
+def rolling_at(log: TrainingLog | None, iteration: int) -> float | None:
     """Rolling grasp success after ``iteration`` iterations (``None`` before the window is full)."""
     if log is None or len(log) < iteration:
         return None
@@ -243,7 +247,8 @@ def table5(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[str
     lines = [
         "## Table 5 form: iterations to reach a rolling grasp success (last 200 grasps, once 200 exist)",
         "",
-        "Mean over the seeds that reach the level, the per-seed values in brackets (– never); the paper's beside.",
+        "Mean over the seeds that reach the level, how many of them do (k/n), and the per-seed values in brackets "
+        "(– never); the paper's beside.",
         "",
         "| Agent | " + " | ".join(f"{t:g} %" for t in THRESHOLDS) + " | Paper |",
         "| --- |" + " --- |" * (len(THRESHOLDS) + 1),
@@ -259,7 +264,8 @@ def table5(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[str
             values = [r[level] for r in reached]
             known = [v for v in values if v is not None]
             mean = f"{np.mean(known):.0f}" if known else "–"
-            cells.append(f"{mean} ({', '.join('–' if v is None else str(v) for v in values)})")
+            per_seed = ", ".join("–" if v is None else str(v) for v in values)
+            cells.append(f"{mean} {len(known)}/{len(values)} ({per_seed})")
             data[f"{agent}/{level:g}"] = values
         paper = PAPER_TABLE5.get(agent)
         paper_text = " / ".join("–" if v is None else str(v) for v in paper) if paper else ""
@@ -291,7 +297,10 @@ def verdicts(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], list[d
         "",
         'A claim holds ("yes") when every seed of ME-DQN is above every seed of the other method (a rule agent: '
         'its one evaluation); "no" when every seed is below; otherwise, or with fewer than 3 seeds of a learned '
-        'method, "not separable at n seeds". Figure: grasp success on the `clutter` evaluation (Table 4).',
+        'method, "not separable at n seeds". Figure: grasp success on the `clutter` evaluation (Table 4). A rule '
+        "agent has one evaluation and no spread of its own: three seeds all above it can happen by chance, so such "
+        'a "yes" is weaker than one between two learned methods. "Sooner": iterations to 90 % (Table 5), a seed '
+        "that never reaches it counted as its run's length + 1 (every unit trains the same budget).",
         "",
         "| Claim | Verdict | ME-DQN per seed | Other per seed |",
         "| --- | --- | --- | --- |",
@@ -325,7 +334,14 @@ def verdicts(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], list[d
                     out.append(-(hit if hit is not None else len(u["log"]) + 1))
             return out
 
-        verdict = separable(to90("medqn"), to90(agent))
+        ours_90, theirs_90 = to90("medqn"), to90(agent)
+        never = [
+            -(len(u["log"]) + 1) for name in ("medqn", agent) for u in groups[name] if u["log"] is not None
+        ]
+        if ours_90 + theirs_90 == never:
+            verdict = "neither reaches 90 % in any seed"
+        else:
+            verdict = separable(ours_90, theirs_90)
         rows.append({"claim": f"ME-DQN reaches 90 % sooner than {agent}", "verdict": verdict,
                      "medqn": [-v for v in to90("medqn")], "other": [-v for v in to90(agent)]})  # fmt: skip
     if not rows:
@@ -340,12 +356,26 @@ def verdicts(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], list[d
 # ------------------------------------------------------------------------------------------ plots
 
 
-def plot_curves(groups: dict[str, list[dict[str, Any]]], path: Path) -> Path | None:
+def _pyplot():
+    """matplotlib's pyplot on the file-only backend (no display on a benchmark machine)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    return plt
+
+
+def _save(figure, path: Path) -> Path:
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=110)
+    _pyplot().close(figure)
+    return path
+
+
+def plot_curves(groups: dict[str, list[dict[str, Any]]], path: Path) -> Path | None:
+    plt = _pyplot()
     learned = {a: [u["log"] for u in us if u["log"] is not None] for a, us in groups.items()}
     learned = {a: logs for a, logs in learned.items() if logs}
     if not learned:
@@ -359,8 +389,8 @@ def plot_curves(groups: dict[str, list[dict[str, Any]]], path: Path) -> Path | N
             full = (grasps_seen(log.primitive, log.grasp_success) >= WINDOW)[:length]
             curves.append(np.where(full, curve, np.nan))
         stack = np.array(curves)
-        with np.errstate(invalid="ignore"), np.testing.suppress_warnings() as quiet:
-            quiet.filter(RuntimeWarning)
+        with warnings.catch_warnings():  # all-NaN columns before any seed's window is full
+            warnings.simplefilter("ignore", RuntimeWarning)
             mean, low, high = np.nanmean(stack, 0), np.nanmin(stack, 0), np.nanmax(stack, 0)
         x = np.arange(1, length + 1)
         (line,) = axes.plot(x, mean, linewidth=2, label=f"{agent} (n={len(logs)})")
@@ -371,19 +401,11 @@ def plot_curves(groups: dict[str, list[dict[str, Any]]], path: Path) -> Path | N
     axes.set_title("Mean over seeds; band: per-seed range")
     axes.grid(True, color=(0.85, 0.85, 0.85))
     axes.legend(loc="lower right")
-    figure.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, dpi=110)
-    plt.close(figure)
-    return path
+    return _save(figure, path)
 
 
 def plot_bars(data: dict[str, Any], path: Path) -> Path | None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     agents = [key.split("/", 1)[1] for key in data if key.startswith("clutter/")]
     if not agents:
         return None
@@ -399,11 +421,7 @@ def plot_bars(data: dict[str, Any], path: Path) -> Path | None:
     axes.set_ylabel("% (mean over seeds ± sd)")
     axes.set_title("Table 4 form: 20 clutter trials of 10 unknown objects")
     axes.legend(loc="lower right")
-    figure.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, dpi=110)
-    plt.close(figure)
-    return path
+    return _save(figure, path)
 
 
 # ------------------------------------------------------------------------------------------ all

@@ -226,6 +226,11 @@ def test_bad_new_fields_raise(field: str, value) -> None:
         MEDQNConfig(network=NET, **{field: value})
 
 
+def test_a_variant_with_an_unknown_heightmap_source_is_refused() -> None:
+    with pytest.raises(ValueError, match=r"heightmap_source must be None or one of .*'bogus'"):
+        MEDQNVariant(True, True, 0.1, heightmap_source="bogus")
+
+
 def test_primitives_normalised_and_round_trip() -> None:
     assert MEDQNConfig(network=NET, primitives=[1, 0]).primitives == (0, 1)
     cfg = MEDQNConfig(network=NET, primitives=(GRASP,), optimizer="sgd", target_network=False)

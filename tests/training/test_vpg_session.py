@@ -1,9 +1,12 @@
 """VPG's session layout: read as VPG writes it, figures as VPG's evaluate.py defines them, our trials in it."""
 
+import json
+
 import numpy as np
 import pytest
 
 from pushgrasp.agents.rollout import EpisodeStats
+from pushgrasp.evaluation.evaluate import write_vpg_logs
 from pushgrasp.evaluation.metrics import summarize_vpg, vpg_session, vpg_trial
 from pushgrasp.training.vpg_session import (
     VPGSession,
@@ -47,6 +50,25 @@ def test_figures_of_a_hand_made_vpg_log_are_evaluate_pys(tmp_path):
     assert figures["grasp_to_push_ratio"] == pytest.approx(100 * (3 / 4 + 1) / 2)
     none = vpg_session_figures(session, num_obj_complete=3)
     assert none["completion"] == 0 and none["grasp_success"] is None and none["action_efficiency"] is None
+
+
+def test_vpgs_own_session_with_one_reward_fewer_reads_as_its_evaluate_py_reads_it(tmp_path):
+    # VPG logs an action's reward at the next iteration: a session it stopped has one reward fewer
+    root = _vpg_written(tmp_path / "session")
+    rewards = root / "transitions" / "reward-value.log.txt"
+    rewards.write_text("".join(rewards.read_text().splitlines(keepends=True)[:-1]))
+    session = read_vpg_session(root)
+    assert len(session.actions) == len(session.rewards) == 8 and session.clearance.tolist() == [4, 7, 8]
+
+
+def test_a_malformed_log_line_is_named(tmp_path):
+    root = _vpg_written(tmp_path / "session")
+    (root / "transitions" / "clearance.log.txt").write_text("4\nseven\n")
+    with pytest.raises(ValueError, match=r"clearance\.log\.txt' line 2: expected numbers, got 'seven'"):
+        read_vpg_session(root)
+    (root / "transitions" / "executed-action.log.txt").write_text("0 1 2\n")
+    with pytest.raises(ValueError, match=r"line 1: expected 4 values"):
+        read_vpg_session(root)
 
 
 def test_write_then_read_gives_the_session_back_with_plot_pys_mode_file(tmp_path):
@@ -97,6 +119,24 @@ def test_a_training_log_becomes_one_trial_per_episode(tmp_path):
     assert session.clearance.tolist() == [2, 3]  # the unfinished last episode is no trial yet
 
 
+def test_interleaved_episodes_of_ape_x_actors_come_out_whole(tmp_path):
+    header = (
+        "iteration,episode,primitive,rotation,row,col,grasp_success,push_changed_scene,terminated,truncated\n"
+    )
+    rows = [
+        "0,0,grasp,0,1,1,1,1,0,0",
+        "1,1,grasp,0,2,2,0,0,0,0",  # actor 2's episode 1 starts before episode 0 ends
+        "2,0,grasp,0,3,3,1,1,1,0",
+        "3,1,push,0,4,4,0,1,0,0",  # episode 1's end was never logged (a lost chunk)
+        "4,2,grasp,0,5,5,1,1,1,0",
+    ]
+    path = tmp_path / "log.csv"
+    path.write_text(header + "\n".join(rows) + "\n")
+    session = session_from_training_log(path)
+    assert session.actions[:, 1:3].tolist() == [[0, 1], [0, 3], [0, 2], [0, 4], [0, 5]]
+    assert session.clearance.tolist() == [2, 4, 5]
+
+
 def _trial(outcomes, objects, scene="t"):
     executed = [(int(c in "GFf"), k % 16, k, k) for k, c in enumerate(outcomes)]
     return EpisodeStats(
@@ -127,6 +167,23 @@ def test_our_trials_logged_as_vpg_would_give_summarize_vpgs_figures():
     assert figures["completion"] == pytest.approx(ours["vpg_completion"]) == pytest.approx(50.0)
     assert figures["grasp_success"] == pytest.approx(ours["vpg_grasp_success"])
     assert figures["action_efficiency"] == pytest.approx(ours["vpg_action_efficiency"])
+
+
+def test_trials_of_different_object_counts_go_one_session_per_group(tmp_path):
+    trials = [
+        _trial("GG", 2, scene="case-a"),
+        _trial("GFG", 2, scene="case-a"),
+        _trial("GpGG", 3, scene="case-b"),
+    ]
+    result = {"protocol": "cases", "agent": "heuristic", "checkpoint": None, "seed": 0}
+    write_vpg_logs(tmp_path / "vpg", trials, result)
+    assert sorted(p.name for p in (tmp_path / "vpg").iterdir()) == ["case-a", "case-b"]
+    a, b = read_vpg_session(tmp_path / "vpg" / "case-a"), read_vpg_session(tmp_path / "vpg" / "case-b")
+    assert a.clearance.tolist() == [2, 5] and b.clearance.tolist() == [4]
+    assert vpg_session_figures(a, 2)["grasp_success"] == pytest.approx(100 * (1 + 2 / 3) / 2)
+    assert vpg_session_figures(b, 3)["action_efficiency"] == pytest.approx(75.0)
+    note = json.loads((tmp_path / "vpg" / "case-b" / "models" / "pushgrasp.reinforcement.json").read_text())
+    assert note["objects_per_trial"] == [3] and note["vpg_evaluate"].endswith("--num_obj_complete 3")
 
 
 def test_trials_without_their_actions_cannot_be_logged():

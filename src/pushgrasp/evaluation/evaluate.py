@@ -42,7 +42,7 @@ from pushgrasp.evaluation.metrics import vpg_session
 from pushgrasp.evaluation.pictures import draw_action
 from pushgrasp.evaluation.protocols import EvalSettings, Plan, TrialSpec, make_plan
 from pushgrasp.evaluation.qmaps import episode_gif, qmap_picture, save_picture
-from pushgrasp.evaluation.report import build_result
+from pushgrasp.evaluation.report import build_result, group_of
 from pushgrasp.geometry.workspace import Workspace, resolution_for_shape
 from pushgrasp.perception.action_masks import check_action_mask
 from pushgrasp.sim.env import PushGraspEnv
@@ -392,13 +392,23 @@ def evaluate(
 
 def write_vpg_logs(directory: str | Path, trials: list[EpisodeStats], result: dict[str, Any]) -> Path:
     """``trials`` in VPG's session layout under ``directory`` (:func:`pushgrasp.evaluation.metrics.vpg_session`:
-    each cut where VPG's no-change rule would have ended it), with what was evaluated as the model note."""
-    objects = sorted({t.objects for t in trials})
-    about = {
-        "what": "pushgrasp evaluate",
-        **{key: result[key] for key in ("protocol", "agent", "checkpoint", "seed")},
-        "objects_per_trial": objects,
-        "vpg_evaluate": "python evaluate.py --session_directory DIR --method reinforcement "
-        f"--num_obj_complete {objects[0] if len(objects) == 1 else 'N'}",
-    }
-    return write_vpg_session(directory, vpg_session(trials), about)
+    each cut where VPG's no-change rule would have ended it), with what was evaluated as the model note.
+    VPG's ``evaluate.py`` takes one ``--num_obj_complete`` per session, so trials of different object counts
+    (VPG's test cases) go one session per group, ``directory/<group>/``, as VPG ran one session per case."""
+    by_objects = {t.objects for t in trials}
+    parts = {"": trials} if len(by_objects) <= 1 else {}
+    if not parts:
+        for trial in trials:
+            parts.setdefault(_safe(group_of(trial.scene)), []).append(trial)
+    for name, part in parts.items():
+        objects = sorted({t.objects for t in part})
+        about = {
+            "what": "pushgrasp evaluate",
+            **{key: result[key] for key in ("protocol", "agent", "checkpoint", "seed")},
+            "group": name or None,
+            "objects_per_trial": objects,
+            "vpg_evaluate": "python evaluate.py --session_directory DIR --method reinforcement "
+            f"--num_obj_complete {objects[0] if len(objects) == 1 else 'N'}",
+        }
+        write_vpg_session(Path(directory) / name, vpg_session(part), about)
+    return Path(directory)

@@ -45,7 +45,7 @@ from pushgrasp.agents.rollout import (
     outcome_code,
     summarize,
 )
-from pushgrasp.training.vpg_session import VPG_GRASP_REWARD, VPG_PUSH_REWARD, VPGSession
+from pushgrasp.training.vpg_session import VPGSession, vpg_reward
 
 VPG_NO_CHANGE_LIMIT = 10
 """VPG's ``main.py`` resets the scene once push + grasp no-change counters exceed this."""
@@ -166,9 +166,6 @@ def summarize_vpg(episodes: Sequence[EpisodeStats]) -> dict[str, float | None]:
     }
 
 
-_VPG_REWARD_OF_CODE = {"G": VPG_GRASP_REWARD, "F": 0.0, "f": 0.0, "P": VPG_PUSH_REWARD, "p": 0.0}
-
-
 def vpg_session(episodes: Sequence[EpisodeStats]) -> VPGSession:
     """``episodes`` as the session VPG's ``main.py`` would have logged (:mod:`pushgrasp.training.vpg_session`):
     each trial cut where its no-change rule would have reset the scene (:func:`vpg_trial`), so VPG's
@@ -184,7 +181,13 @@ def vpg_session(episodes: Sequence[EpisodeStats]) -> VPGSession:
                 f"got {len(episode.executed)} actions and {len(episode.outcomes)} outcomes"
             )
         kept = vpg_trial(episode).actions
-        actions += episode.executed[:kept]
-        rewards += [_VPG_REWARD_OF_CODE[code] for code in episode.outcomes[:kept]]
+        for action, code in zip(episode.executed[:kept], episode.outcomes[:kept], strict=True):
+            if (code in "GFf") != (action[0] == 1):
+                raise ValueError(
+                    f"trial {episode.scene!r}: action {action} does not match its outcome {code!r}"
+                )
+            # the outcome letter is upper case where VPG's change detector fires (outcome_code)
+            rewards.append(vpg_reward(action[0], code == "G", code.isupper()))
+            actions.append(action)
         clearance.append(len(actions))
     return VPGSession(np.array(actions).reshape(-1, 4), np.array(rewards), np.array(clearance))

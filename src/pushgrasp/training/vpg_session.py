@@ -124,34 +124,50 @@ def write_vpg_session(directory: str | os.PathLike[str], session: VPGSession, ab
 def _load(path: Path, columns: int | None) -> np.ndarray:
     if not path.exists():
         raise FileNotFoundError(f"{str(path)!r} is missing; a VPG session has transitions/{path.name}")
-    text = path.read_text()
-    values = np.array([[float(v) for v in line.split()] for line in text.splitlines() if line.strip()])
-    if columns is None:
-        return values.reshape(-1)
-    if values.size and values.shape[1] != columns:
-        raise ValueError(f"{str(path)!r}: expected {columns} values per row, got {values.shape[1]}")
-    return values.reshape(-1, columns)
+    rows = []
+    for number, line in enumerate(path.read_text().splitlines(), start=1):
+        if not line.strip():
+            continue
+        try:
+            rows.append([float(v) for v in line.split()])
+        except ValueError:
+            raise ValueError(f"{str(path)!r} line {number}: expected numbers, got {line!r}") from None
+        if len(rows[-1]) != (columns or 1):
+            raise ValueError(f"{str(path)!r} line {number}: expected {columns or 1} values, got {line!r}")
+    return np.array(rows, dtype=np.float64).reshape(-1, columns) if columns else np.array(rows).reshape(-1)
 
 
 def read_vpg_session(directory: str | os.PathLike[str]) -> VPGSession:
-    """The session under ``directory`` (ours or VPG's own)."""
+    """The session under ``directory`` (ours or VPG's own). VPG logs an action's reward one iteration later,
+    so its own sessions may hold one reward fewer than actions: the last action is then left out, as VPG's
+    ``evaluate.py`` leaves it out."""
     transitions = Path(directory) / "transitions"
-    return VPGSession(
-        _load(transitions / ACTION_LOG, 4).astype(np.int64),
-        _load(transitions / REWARD_LOG, None),
-        _load(transitions / CLEARANCE_LOG, None).astype(np.int64),
-    )
+    actions = _load(transitions / ACTION_LOG, 4).astype(np.int64)
+    rewards = _load(transitions / REWARD_LOG, None)
+    if len(rewards) == len(actions) - 1:
+        actions = actions[: len(rewards)]
+    clearance = _load(transitions / CLEARANCE_LOG, None).astype(np.int64)
+    return VPGSession(actions, rewards, np.minimum(clearance, len(actions)))
 
 
 def session_from_training_log(csv_path: str | os.PathLike[str]) -> VPGSession:
     """A training run's ``log.csv`` as a VPG session: one trial per training episode (VPG resets its scene
-    when the table is empty or nothing changed for a while; ours when the episode ends)."""
+    when the table is empty or nothing changed for a while; ours when the episode ends). Rows are grouped by
+    episode (stable), so an Ape-X run's interleaved actors give whole episodes; an episode whose end was not
+    logged (an actor's lost chunk, a resume that skipped it) still ends where the next one starts."""
+    rows = read_csv_rows(csv_path)
+    rows = sorted(rows, key=lambda row: int(row["episode"])) if rows and "episode" in rows[0] else rows
     actions, rewards, clearance = [], [], []
-    for k, row in enumerate(read_csv_rows(csv_path)):
-        primitive = VPG_GRASP if row["primitive"] == "grasp" else VPG_PUSH
-        actions.append((primitive, int(row["rotation"]), int(row["row"]), int(row["col"])))
+    for k, row in enumerate(rows):
+        try:
+            primitive = VPG_GRASP if row["primitive"] == "grasp" else VPG_PUSH
+            actions.append((primitive, int(row["rotation"]), int(row["row"]), int(row["col"])))
+        except (KeyError, ValueError) as error:
+            raise ValueError(f"{str(csv_path)!r} row {k + 1}: not a training log row ({error})") from None
         rewards.append(vpg_reward(primitive, row["grasp_success"] == "1", row["push_changed_scene"] == "1"))
-        if row["terminated"] == "1" or row["truncated"] == "1":
+        ended = row["terminated"] == "1" or row["truncated"] == "1"
+        next_episode = rows[k + 1].get("episode") if k + 1 < len(rows) else None
+        if ended or (next_episode is not None and next_episode != row.get("episode")):
             clearance.append(k + 1)
     return VPGSession(np.array(actions).reshape(-1, 4), np.array(rewards), np.array(clearance))
 

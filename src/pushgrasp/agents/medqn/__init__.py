@@ -11,7 +11,7 @@ Modules:
 
 * :mod:`~pushgrasp.agents.medqn.config` — :class:`MEDQNConfig`, the hyper-parameters and their checks;
 * :mod:`~pushgrasp.agents.medqn.variants` — :class:`MEDQNVariant`, :data:`MEDQN_VARIANTS` (medqn, its
-  ablations, medqn-auto, dqn, vpg, vpg-depth, grasp-only) and :func:`medqn_config`; a variant holds
+  ablations, medqn-auto, dqn, and VPG's family with the dual-viewpoint one) and :func:`medqn_config`; a variant holds
   network, agent and training-loop overrides as explicit groups;
 * :mod:`~pushgrasp.agents.medqn.targets` — the target maths: :func:`soft_value`, :func:`soft_target`,
   :func:`boltzmann_entropy`, :func:`sample_boltzmann`, :func:`weighted_td_loss` and the clamp of values

@@ -19,6 +19,7 @@ from pushgrasp.agents.medqn.config import MEDQNConfig, check_primitives
 from pushgrasp.agents.policy import GRASP, PUSH
 from pushgrasp.models.qnetwork import QNetworkConfig
 from pushgrasp.replay import PRIORITY_MODES
+from pushgrasp.sim.workcell import HEIGHTMAP_SOURCES
 
 __all__ = ["MEDQN_VARIANTS", "MEDQNVariant", "medqn_config", "variant_fixed_fields"]
 
@@ -114,6 +115,10 @@ class MEDQNVariant:
             raise ValueError(f"reward must be a reward function's name, got {self.reward!r}")
         if not isinstance(self.train_on_current, bool):
             raise ValueError(f"train_on_current must be a bool, got {self.train_on_current!r}")
+        if self.heightmap_source is not None and self.heightmap_source not in HEIGHTMAP_SOURCES:
+            raise ValueError(
+                f"heightmap_source must be None or one of {HEIGHTMAP_SOURCES}, got {self.heightmap_source!r}"
+            )
         object.__setattr__(self, "primitives", check_primitives(self.primitives))
 
     def _group(self, group: str) -> Mapping[str, Any]:

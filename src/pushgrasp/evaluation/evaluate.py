@@ -395,9 +395,10 @@ def write_vpg_logs(directory: str | Path, trials: list[EpisodeStats], result: di
     each cut where VPG's no-change rule would have ended it), with what was evaluated as the model note.
     VPG's ``evaluate.py`` takes one ``--num_obj_complete`` per session, so trials of different object counts
     (VPG's test cases) go one session per group, ``directory/<group>/``, as VPG ran one session per case."""
-    by_objects = {t.objects for t in trials}
-    parts = {"": trials} if len(by_objects) <= 1 else {}
-    if not parts:
+    parts: dict[str, list[EpisodeStats]] = {}
+    if len({t.objects for t in trials}) <= 1:
+        parts[""] = trials
+    else:
         for trial in trials:
             parts.setdefault(_safe(group_of(trial.scene)), []).append(trial)
     for name, part in parts.items():

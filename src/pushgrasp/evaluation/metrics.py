@@ -182,12 +182,13 @@ def vpg_session(episodes: Sequence[EpisodeStats]) -> VPGSession:
             )
         kept = vpg_trial(episode).actions
         for action, code in zip(episode.executed[:kept], episode.outcomes[:kept], strict=True):
-            if (code in "GFf") != (action[0] == 1):
+            # the letter is outcome_code's: upper case where VPG's change detector fires, G a held grasp
+            grasped, changed = code == "G", code.isupper()
+            if outcome_code(action[0], grasped, changed) != code:
                 raise ValueError(
                     f"trial {episode.scene!r}: action {action} does not match its outcome {code!r}"
                 )
-            # the outcome letter is upper case where VPG's change detector fires (outcome_code)
-            rewards.append(vpg_reward(action[0], code == "G", code.isupper()))
+            rewards.append(vpg_reward(action[0], grasped, changed))
             actions.append(action)
         clearance.append(len(actions))
     return VPGSession(np.array(actions).reshape(-1, 4), np.array(rewards), np.array(clearance))

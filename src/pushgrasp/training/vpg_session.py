@@ -48,6 +48,8 @@ VPG_PUSH, VPG_GRASP = 0, 1
 VPG_GRASP_REWARD = 1.0
 VPG_PUSH_REWARD = 0.5
 """VPG's rewards (``trainer.get_label_value``): a grasp that held, a push that changed the scene."""
+VPG_GRASP_SUCCESS_AT = 0.5
+"""VPG's ``evaluate.py`` and ``plot.py`` count a grasp as successful when its reward value is at least this."""
 
 ACTION_LOG = "executed-action.log.txt"
 REWARD_LOG = "reward-value.log.txt"
@@ -84,7 +86,8 @@ class VPGSession:
             )
         if not np.isin(actions[:, 0], (VPG_PUSH, VPG_GRASP)).all():
             raise ValueError(
-                f"primitives must be {VPG_PUSH} (push) or {VPG_GRASP} (grasp), got {set(actions[:, 0])}"
+                f"primitives must be {VPG_PUSH} (push) or {VPG_GRASP} (grasp), "
+                f"got {sorted(set(actions[:, 0].tolist()))}"
             )
         if len(clearance) and (
             np.any(np.diff(clearance) < 0) or clearance[0] < 0 or clearance[-1] > len(actions)
@@ -181,7 +184,7 @@ def vpg_session_figures(session: VPGSession, num_obj_complete: int) -> dict[str,
     trials = session.trials()
     for part in trials:
         grasps = session.actions[part, 0] == VPG_GRASP
-        successes = int(np.sum(session.rewards[part][grasps] >= VPG_PUSH_REWARD))
+        successes = int(np.sum(session.rewards[part][grasps] >= VPG_GRASP_SUCCESS_AT))
         actions = part.stop - part.start
         if successes >= num_obj_complete:
             complete.append(

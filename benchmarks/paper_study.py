@@ -9,8 +9,9 @@ A *unit* is one learned agent and seed (train, then evaluate its final checkpoin
 evaluation seed alone). Each unit runs as ``pushgrasp train`` / ``pushgrasp evaluate`` subprocesses on one
 torch thread, ``--jobs`` units at a time. Training happens in ``--work-dir`` (checkpoints with the replay:
 large, so not kept); a finished unit is *stored* in ``--store/<unit>/`` — its config, its training log
-(gzip), every result JSON and the VPG session logs of its training and of each evaluation — so the tables can
-be rebuilt, and more seeds added, in later sessions. Resumable: a stored unit is skipped, a killed training is
+(gzip), every result JSON, the VPG session logs of its training and of each evaluation, and the value probe of
+its final checkpoint (``values.json``, ``pushgrasp diagnose``: greedy max Q against the return then achieved,
+by objects on the table) — so the tables can be rebuilt, and more seeds added, in later sessions. Resumable: a stored unit is skipped, a killed training is
 resumed from its newest checkpoint, a result already written is reused. The final checkpoint is evaluated
 (no choice of iteration), on evaluation seed 0, which training never draws.
 
@@ -49,8 +50,9 @@ EVALUATIONS: dict[str, tuple[str, ...]] = {
     # budget (its no-change rule ends a trial); ours stops at 3 actions per object.
     "vpg-random-30": ("--protocol", "clutter", "--objects", "30", "--object-set", "blocks", "--trials", "10",
                       "--max-actions", "90"),
-    # VPG's 11 hard cases (the package's copies), each three times.
-    "vpg-cases": ("--protocol", "cases", "--trials", "3"),
+    # VPG's 11 hard cases (the package's copies), once each: VPG ran each three times, but here the simulator
+    # and a greedy policy are deterministic, so a second and third run only repeat the first.
+    "vpg-cases": ("--protocol", "cases", "--trials", "1"),
     # Table 4: 20 trials of 10 unknown objects, at most 30 actions (the paper's protocol).
     "clutter": ("--protocol", "clutter"),
     # Generated arranged scenes (packs, grids, rows against the edge, ...), never drawn in training.
@@ -59,6 +61,8 @@ EVALUATIONS: dict[str, tuple[str, ...]] = {
     "structure": ("--protocol", "structure"),
 }  # fmt: skip
 """Evaluations of every unit by name → ``pushgrasp evaluate`` arguments (evaluation seed 0)."""
+VALUES = "values.json"
+"""A learned unit's value probe, as ``pushgrasp diagnose --out`` writes it."""
 
 
 @dataclass(frozen=True)
@@ -144,8 +148,23 @@ def evaluate_unit(unit: Unit, checkpoint: Path | None, work: Path, log: Path) ->
     return results
 
 
+def probe_unit(unit: Unit, checkpoint: Path, work: Path, log: Path) -> Path:
+    """The value probe of the unit's final checkpoint (reused when made from it already)."""
+    out = work / "values" / f"{unit.name}.json"
+    if not out.exists() or json.loads(out.read_text()).get("checkpoint") != str(checkpoint):
+        _say(f"{unit.name}: probing its values")
+        _run([*_pushgrasp(), "diagnose", "--checkpoint", str(checkpoint), "--torch-threads", "1",
+              "--out", str(out)], log)  # fmt: skip
+    return out
+
+
 def store_unit(
-    unit: Unit, checkpoint: Path | None, results: dict[str, Path], work: Path, store: Path
+    unit: Unit,
+    checkpoint: Path | None,
+    results: dict[str, Path],
+    values: Path | None,
+    work: Path,
+    store: Path,
 ) -> None:
     """Copy what the tables need into ``store/<unit>/`` (a temporary directory renamed at the end, so a
     unit is stored whole or not at all)."""
@@ -169,6 +188,8 @@ def store_unit(
         about.update(
             iterations=iterations, checkpoint=str(checkpoint), preset=PRESET, overrides=list(OVERRIDES)
         )
+    if values is not None:
+        shutil.copy(values, tmp / VALUES)
     for name, path in results.items():
         shutil.copy(path, tmp / "results" / f"{name}.json")
         vpg = work / "vpg" / name / unit.name
@@ -181,17 +202,26 @@ def store_unit(
 
 
 def complete_stored(unit: Unit, work: Path, store: Path) -> str:
-    """A stored unit that lacks an evaluation of :data:`EVALUATIONS` (added to the study later) gets it when
-    its policy is still at hand: a rule agent always, a learned one while its stored checkpoint is."""
+    """A stored unit that lacks an evaluation of :data:`EVALUATIONS` or (learned) its value probe, both added
+    to the study later, gets them when its policy is still at hand: a rule agent always, a learned one while
+    its stored checkpoint is."""
     root = store / unit.name
     missing = [name for name in EVALUATIONS if not (root / "results" / f"{name}.json").exists()]
+    if unit.seed is not None and not (root / VALUES).exists():
+        missing.append(VALUES)
     if not missing:
         return f"{unit.name}: stored already"
     about = json.loads((root / "unit.json").read_text())
     checkpoint = None if unit.seed is None else checkpoint_of(work / "runs" / unit.name, about["iterations"])
     if checkpoint is not None and not checkpoint.exists():
         return f"{unit.name}: stored without {', '.join(missing)}, and {checkpoint} is gone: train it again"
-    results = evaluate_unit(unit, checkpoint, work, work / "logs" / f"{unit.name}.log")
+    log, added = work / "logs" / f"{unit.name}.log", list(missing)
+    if VALUES in missing:
+        shutil.copy(probe_unit(unit, checkpoint, work, log), root / VALUES)
+        missing.remove(VALUES)
+        if not missing:
+            return f"{unit.name}: added its value probe to {root}"
+    results = evaluate_unit(unit, checkpoint, work, log)
     for name in missing:
         shutil.copy(results[name], root / "results" / f"{name}.json")
         vpg = work / "vpg" / name / unit.name
@@ -199,7 +229,7 @@ def complete_stored(unit: Unit, work: Path, store: Path) -> str:
             shutil.copytree(vpg, root / "vpg" / name, dirs_exist_ok=True)
     about["evaluations"] = {**about["evaluations"], **{name: list(EVALUATIONS[name]) for name in missing}}
     atomic_write_json(root / "unit.json", about)
-    return f"{unit.name}: added {', '.join(missing)} to {root}"
+    return f"{unit.name}: added {', '.join(added)} to {root}"
 
 
 def do_unit(unit: Unit, iterations: int, work: Path, store: Path) -> str:
@@ -208,7 +238,8 @@ def do_unit(unit: Unit, iterations: int, work: Path, store: Path) -> str:
     log = work / "logs" / f"{unit.name}.log"
     checkpoint = None if unit.seed is None else train_unit(unit, iterations, work, log)
     results = evaluate_unit(unit, checkpoint, work, log)
-    store_unit(unit, checkpoint, results, work, store)
+    values = None if checkpoint is None else probe_unit(unit, checkpoint, work, log)
+    store_unit(unit, checkpoint, results, values, work, store)
     return f"{unit.name}: stored in {store / unit.name}"
 
 

@@ -1,5 +1,5 @@
 """Issue 12's tables from the stored units of :mod:`paper_study`: VPG against its own paper, the paper's
-Tables 4 and 5 forms, the verdict per claim, and the plots.
+Tables 3, 4 and 5 forms, the learned units' value probes, the verdict per claim, and the plots.
 
     python benchmarks/paper_tables.py [--store docs/results/study] [--out docs/results]
 
@@ -70,7 +70,8 @@ VPG_FIGURES = (("vpg_completion", "Completion"), ("vpg_grasp_success", "GS"),
 
 
 def load_units(store: Path) -> list[dict[str, Any]]:
-    """Every stored unit: its ``unit.json``, results by evaluation, and training log (learned units)."""
+    """Every stored unit: its ``unit.json``, results by evaluation, and training log and value probe (learned
+    units; the probe ``None`` where it was not stored)."""
     units = []
     for path in sorted(store.glob("*/unit.json")):
         if path.parent.name.startswith("."):  # a unit being stored (paper_study's temporary directory)
@@ -85,7 +86,8 @@ def load_units(store: Path) -> list[dict[str, Any]]:
                 with gzip.open(root / "log.csv.gz", "rb") as source, open(csv_path, "wb") as target:
                     shutil.copyfileobj(source, target)
                 log = read_training_log(csv_path, label=root.name)
-        units.append({"name": root.name, **about, "results": results, "log": log})
+        probe = json.loads((root / "values.json").read_text()) if (root / "values.json").exists() else None
+        units.append({"name": root.name, **about, "results": results, "log": log, "values": probe})
     return units
 
 
@@ -184,24 +186,29 @@ def table4(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[str
     data: dict[str, Any] = {}
     titles = {
         "clutter": "20 trials of 10 unknown objects, ≤ 30 actions (the paper's protocol)",
-        "vpg-cases": "VPG's 11 hard cases × 3 runs, ≤ 30 actions",
+        "vpg-cases": "VPG's 11 hard cases, ≤ 30 actions",
         "arranged": "20 generated arranged scenes of 10 blocks, never drawn in training, ≤ 30 actions",
     }
     for evaluation in TABLE4_EVALUATIONS:
         lines += [f"**{titles[evaluation]}**", "", "| Agent | Seeds | " + " | ".join(f"{t} (%)" for _, t in FIGURES)
-                  + " | Pushes / trial |", "| --- | --- |" + " --- |" * (len(FIGURES) + 1)]  # fmt: skip
+                  + " | Pushes / trial | Pushed out / trial |",
+                  "| --- | --- |" + " --- |" * (len(FIGURES) + 2)]  # fmt: skip
         for agent, units in groups.items():
             if not any(evaluation in u["results"] for u in units):
                 continue
             stats = {key: figure_over_seeds(units, evaluation, key) for key, _ in FIGURES}
-            pushes = spread([
-                float(np.mean([t["pushes"] for t in u["results"][evaluation]["trials"]]))
+            pushes, pushed_out = (spread([
+                float(np.mean([t[count] for t in u["results"][evaluation]["trials"]]))
                 for u in units if evaluation in u["results"]
-            ])  # fmt: skip
-            data[f"{evaluation}/{agent}"] = {**stats, "pushes_per_trial": pushes}
+            ]) for count in ("pushes", "pushed_out"))  # fmt: skip
+            data[f"{evaluation}/{agent}"] = {
+                **stats,
+                "pushes_per_trial": pushes,
+                "pushed_out_per_trial": pushed_out,
+            }
             seeds = "rule" if AGENTS[agent].kind == RULE else str(len(units))
             lines.append(f"| {agent} | {seeds} | " + " | ".join(cell(stats[k]) for k, _ in FIGURES)
-                         + f" | {cell(pushes)} |")  # fmt: skip
+                         + f" | {cell(pushes)} | {cell(pushed_out)} |")  # fmt: skip
         if evaluation == "clutter":
             lines += ["", f"The paper's ME-DQN (V-REP, 4,000 iterations): completion {PAPER_TABLE4_MEDQN['completion']:.0f} %, "
                       f"GS {PAPER_TABLE4_MEDQN['grasp_success']:.1f} %."]  # fmt: skip
@@ -356,6 +363,41 @@ def verdicts(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], list[d
 # ------------------------------------------------------------------------------------------ plots
 
 
+def values_check(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[str, Any]]:
+    lines = [
+        "## Are the values honest? (value probe of each final checkpoint)",
+        "",
+        "`pushgrasp diagnose` on each learned unit's final checkpoint: greedy episodes on fixed scenes of 1, 2, 3, "
+        "5 and 10 objects (two each); at every step the greedy max Q against the discounted return the episode "
+        "then achieved (G), and how often max Q exceeded the largest return any policy could collect from there "
+        "(the bound the reward and γ allow). Mean over seeds ± sd (per-seed range).",
+        "",
+        "| Agent | Seeds | max Q − G | \\|max Q − G\\| | Steps above the bound | max Q − G by objects on the table |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    data: dict[str, Any] = {}
+    for agent, units in groups.items():
+        probes = [u["values"] for u in units if u.get("values") is not None]
+        if not probes:
+            continue
+        error = spread([p["mean_error"] for p in probes])
+        absolute = spread([p["mean_abs_error"] for p in probes])
+        above, steps = sum(p["above_bound"] for p in probes), sum(p["steps"] for p in probes)
+        sizes = sorted({row["objects"] for p in probes for row in p["rows"]})
+        by_size = {
+            n: spread([next((r["mean_error"] for r in p["rows"] if r["objects"] == n), None) for p in probes])
+            for n in sizes
+        }
+        data[agent] = {"mean_error": error, "mean_abs_error": absolute, "above_bound": above, "steps": steps,
+                       "by_objects": {str(n): stat for n, stat in by_size.items()}}  # fmt: skip
+        sized = ", ".join(f"{n}: {by_size[n]['mean']:+.2f}" for n in sizes if by_size[n]["mean"] is not None)
+        lines.append(f"| {agent} | {len(probes)} | {cell(error, 2)} | {cell(absolute, 2)} | {above} / {steps} "
+                     f"| {sized} |")  # fmt: skip
+    if not data:
+        lines.append("| – | – | no value probe stored yet | | | |")
+    return [*lines, ""], data
+
+
 def _pyplot():
     """matplotlib's pyplot on the file-only backend (no display on a benchmark machine)."""
     import matplotlib
@@ -440,7 +482,7 @@ def write_tables(store: Path = DEFAULT_STORE, out: Path = DEFAULT_OUT) -> list[P
     ]
     document: dict[str, Any] = {"units": {a: [u["name"] for u in us] for a, us in groups.items()}}
     for part, build in (("vpg_reproduction", vpg_reproduction), ("table4", table4), ("table3", table3),
-                        ("table5", table5), ("verdicts", verdicts)):  # fmt: skip
+                        ("table5", table5), ("values", values_check), ("verdicts", verdicts)):  # fmt: skip
         text, data = build(groups)
         lines += text
         document[part] = data

@@ -33,6 +33,7 @@ class Beat:
     grasped: bool = False
     changed: bool = True
     fault: str | None = None
+    pushed_out: int = 0
     seconds: float = 1.0
     reward: float = 0.0
     terminated: bool = False
@@ -85,6 +86,7 @@ class ScriptedEnv:
             "sim_fault": beat.fault,
             "sim_seconds": beat.seconds,
             "objects_left": beat.left,
+            "pushed_out": beat.pushed_out,
         }
         self.infos.append(info)
         return self._observation(), beat.reward, beat.terminated, beat.truncated, info
@@ -151,6 +153,7 @@ def test_a_cleared_episode_is_counted_action_by_action():
         "grasp_attempts": 3,
         "grasp_successes": 2,
         "pushes": 2,
+        "pushed_out": 0,
         "cleared": True,
         "sim_faults": 1,
         "sim_seconds": 7.25,
@@ -192,6 +195,13 @@ def test_a_truncated_episode_stops_and_is_not_cleared():
     assert env.position == 2  # truncated ends it before the budget
     assert (stats.actions, stats.grasp_attempts, stats.grasp_successes, stats.pushes) == (2, 2, 0, 0)
     assert stats.outcomes == "ff" and stats.cleared is False
+
+
+def test_a_table_emptied_by_pushing_an_object_out_is_not_cleared():
+    script = [Beat(1, grasped=True), Beat(0, pushed_out=1, terminated=True)]
+    stats, _, env, _ = episode(2, script, [GRASP, PUSH])
+    assert env.position == 2 and (stats.grasp_successes, stats.pushes, stats.pushed_out) == (1, 1, 1)
+    assert stats.outcomes == "GP" and stats.cleared is False
 
 
 def test_an_empty_table_is_cleared_without_acting():

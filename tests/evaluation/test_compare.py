@@ -24,13 +24,14 @@ def pushgrasp_compare(out: Path, iterations: int, *extra: str):
 
 def _in_old_format(document: dict) -> dict:
     """A result as ``pushgrasp.result/1`` wrote it: each aggregate a ``"value"`` object, the wall-clock
-    figures under ``"wall"``."""
+    figures under ``"wall"``, trials without ``pushed_out``."""
 
     def entry(key: str) -> dict:
         rows = {group: row[key] for group, row in document["by_group"].items()}
         return {"value": document[key], **document["intervals"][key], "by_group": rows}
 
-    old = {k: document[k] for k in ("protocol", "agent", "checkpoint", "seed", "trials")}
+    old = {k: document[k] for k in ("protocol", "agent", "checkpoint", "seed")}
+    old["trials"] = [{k: v for k, v in t.items() if k != "pushed_out"} for t in document["trials"]]
     old.update({key: entry(key) for key in AGGREGATE_KEYS})
     for key in TIME_KEYS:
         old[key]["wall"] = entry(f"wall_{key}")

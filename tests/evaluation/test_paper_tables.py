@@ -71,3 +71,48 @@ def test_spread_of_one_value_has_no_sd_and_unknowns_are_counted_apart():
     assert spread([4.0])["sd"] is None
     stat = spread([1.0, None, 3.0])
     assert (stat["mean"], stat["n"], stat["values"]) == (2.0, 2, [1.0, None, 3.0])
+
+
+def _probe(errors: dict[int, float], above: int = 0) -> dict:
+    """A value probe as ``pushgrasp diagnose --out`` writes it (only the keys the table reads)."""
+    rows = [{"objects": n, "steps": 4, "mean_error": e, "above_bound": above} for n, e in errors.items()]
+    return {"rows": rows, "steps": 4 * len(rows), "above_bound": above * len(rows),
+            "mean_error": sum(errors.values()) / len(errors),
+            "mean_abs_error": sum(abs(e) for e in errors.values()) / len(errors)}  # fmt: skip
+
+
+def test_the_value_probes_are_tabulated_over_seeds(tmp_path):
+    store, out = tmp_path / "store", tmp_path / "out"
+    for seed, probe in ((1, _probe({1: 0.5, 10: -1.5})), (2, _probe({1: 1.5, 10: 0.5}, above=1))):
+        _unit(store, "medqn", seed, [10, 10])
+        (store / f"medqn-s{seed}" / "values.json").write_text(json.dumps(probe))
+    _unit(store, "vpg", 1, [9, 9])  # stored without a probe: no row
+    write_tables(store, out)
+    text = (out / "tables.md").read_text()
+    # mean error over steps: seed 1 −0.5, seed 2 +1.0; |error| 1.0, 1.0; above the bound: 0 + 2 of 16 steps
+    assert (
+        "| medqn | 2 | 0.25 ± 1.06 (-0.50–1.00) | 1.00 ± 0.00 (1.00–1.00) | 2 / 16 | 1: +1.00, 10: -0.50 |"
+        in text
+    )
+    assert "| vpg | 1 |" not in text.split("## Are the values honest?")[1].split("##")[0]
+    document = json.loads((out / "tables.json").read_text())
+    assert document["values"]["medqn"]["by_objects"]["10"]["values"] == [-1.5, 0.5]
+
+
+def test_the_study_reuses_a_probe_of_the_same_checkpoint_and_names_what_it_cannot_add(tmp_path, monkeypatch):
+    import paper_study
+
+    def no_subprocess(command, log):
+        raise AssertionError(f"ran {command}")
+
+    monkeypatch.setattr(paper_study, "_run", no_subprocess)
+    unit, work = paper_study.Unit("medqn", 1), tmp_path / "work"
+    checkpoint = paper_study.checkpoint_of(work / "runs" / unit.name, 2500)
+    made = work / "values" / "medqn-s1.json"
+    made.parent.mkdir(parents=True)
+    made.write_text(json.dumps({"checkpoint": str(checkpoint), **_probe({1: 0.0})}))
+    assert paper_study.probe_unit(unit, checkpoint, work, tmp_path / "log") == made  # reused, nothing run
+    store = tmp_path / "store"
+    _unit(store, "medqn", 1, [10, 10])  # stored before probes existed; its checkpoint is gone
+    message = paper_study.complete_stored(unit, work, store)
+    assert "values.json" in message and "train it again" in message

@@ -134,7 +134,7 @@ def test_every_interval_contains_its_value():
 def test_result_has_exactly_the_specified_keys(tmp_path):
     result = build_result("single", "heuristic", None, 3, _trials(), groups=["cube", "cylinder", "other"])
     assert list(result) == list(RESULT_KEYS)
-    assert result["format"] == "pushgrasp.result/2"
+    assert result["format"] == "pushgrasp.result/3"
     assert set(RESULT_KEYS) == {
         "format",
         "protocol",
@@ -162,6 +162,7 @@ def test_result_has_exactly_the_specified_keys(tmp_path):
         "grasp_attempts",
         "grasp_successes",
         "pushes",
+        "pushed_out",
         "cleared",
         "sim_seconds",
         "wall_seconds",
@@ -275,6 +276,7 @@ def _old_document() -> dict:
         "seed": 4,
         "trials": [trial_record(EpisodeStats("cube/a", 1, 1, 1, 1, 0, True, sim_seconds=2.0, outcomes="G"))],
     }
+    del document["trials"][0]["pushed_out"]  # not a trial key before pushgrasp.result/3
     for i, key in enumerate(("completion", "grasp_success", "action_efficiency")):
         document[key] = stat(10.0 + i, [1.0 + i, 20.0 + i], 3, rows)
     for i, key in enumerate(("vpg_completion", "vpg_grasp_success", "vpg_action_efficiency")):
@@ -291,9 +293,10 @@ def test_upgrade_result_moves_the_figures_of_an_old_document():
     kept = json.loads(json.dumps(old))
     new = upgrade_result(old)
     assert old == kept  # the old document is left as it was
-    assert list(new) == list(RESULT_KEYS) and new["format"] == "pushgrasp.result/2"
+    assert list(new) == list(RESULT_KEYS) and new["format"] == "pushgrasp.result/3"
     assert (new["protocol"], new["agent"], new["checkpoint"], new["seed"]) == ("single", "heuristic", None, 4)
-    assert new["trials"] == old["trials"]
+    assert new["trials"] == [{**t, "pushed_out": 0} for t in old["trials"]]
+    assert list(new["trials"][0]) == list(TRIAL_KEYS)
     assert (new["completion"], new["grasp_success"], new["action_efficiency"]) == (10.0, 11.0, 12.0)
     assert (new["vpg_completion"], new["vpg_grasp_success"], new["vpg_action_efficiency"]) == (
         30.0,
@@ -335,6 +338,18 @@ def test_committed_old_result_files_load_as_their_trials_aggregated_now():
         )
         assert loaded == json.loads(json.dumps(again)), path.name
         assert loaded["grasp_success"] == raw["grasp_success"]["value"]
+
+
+def test_a_result_2_document_loads_with_nothing_pushed_out():
+    current = build_result("clutter", "random", None, 0, _trials())
+    old = {**current, "format": "pushgrasp.result/2"}
+    old["trials"] = [{k: v for k, v in t.items() if k != "pushed_out"} for t in current["trials"]]
+    kept = json.loads(json.dumps(old))
+    assert validate_result(old) == current and old == kept  # converted, the input left as it was
+    with pytest.raises(ValueError, match="trial 0 keys"):
+        validate_result({**old, "trials": current["trials"]})  # /2 trials have no pushed_out
+    with pytest.raises(ValueError, match="trial 0 keys"):
+        validate_result({**current, "trials": old["trials"]})  # /3 trials must have it
 
 
 def test_validate_rejects_another_format_and_boxed_figures():

@@ -6,9 +6,10 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import pushgrasp  # noqa: F401 - registers the ids
+from pushgrasp.sim import primitives
 from pushgrasp.sim.env import PushGraspEnv
 
-INFO_KEYS = {"grasp_success", "push_changed_scene", "objects_left", "sim_fault"}
+INFO_KEYS = {"grasp_success", "push_changed_scene", "objects_left", "pushed_out", "sim_fault"}
 
 
 @pytest.fixture(scope="module")
@@ -49,6 +50,26 @@ def test_observation_and_step_contract(env):
     assert INFO_KEYS <= set(info)
     assert isinstance(reward, float) and not terminated
     assert info["objects_left"] in (3, 4)
+
+
+def test_pushing_the_last_object_out_of_the_workspace_ends_the_episode(env, monkeypatch):
+    """Out of the heightmap is out of the task: the episode ends, counted as pushed out, not grasped."""
+    env.reset(seed=3, options={"num_objects": 1})
+    (body,) = env.cell.object_ids()
+    real_push = primitives.push
+    ws, margin = env.cell.workspace, env.cell.config.off_table_margin
+
+    def push_past_the_edge(client, *args, **kwargs):
+        result = real_push(client, *args, **kwargs)
+        client.resetBasePositionAndOrientation(body, [ws.x_min - margin / 2, 0.0, 0.05], [0, 0, 0, 1])
+        client.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0])
+        return result
+
+    monkeypatch.setattr(primitives, "push", push_past_the_edge)
+    _, _, terminated, truncated, info = env.step(np.array([0, 0, 50, 50]))
+    assert (terminated, truncated, info["objects_left"], info["pushed_out"]) == (True, False, 0, 1)
+    assert info["sim_fault"] is None and not info["grasp_success"]
+    assert info["success"] is False  # the table is empty, but not cleared by grasping
 
 
 def test_truncated_after_max_actions(env):

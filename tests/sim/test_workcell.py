@@ -39,6 +39,33 @@ def test_object_pushed_off_the_table_is_restored(cell, monkeypatch):
     assert cell.check_health() is None
 
 
+def test_object_pushed_just_past_the_edge_is_taken_away_not_a_fault(cell, monkeypatch):
+    """Outside the workspace (off the heightmap) but within ``off_table_margin``: no fault, yet no longer
+    "left" — an episode must not stall on objects the policy cannot see."""
+    cell.reset_scene(np.random.default_rng(0), num_objects=3)
+    victim, *others = cell.object_ids()
+    ws = cell.workspace
+    x_out = ws.x_max + cell.config.off_table_margin / 2
+    assert not ws.contains(x_out, 0.0) and ws.contains(x_out, 0.0, margin=cell.config.off_table_margin)
+
+    real_push = primitives.push
+
+    def push_past_the_edge(client, *args, **kwargs):
+        result = real_push(client, *args, **kwargs)  # the tool moves as a push's does
+        client.resetBasePositionAndOrientation(victim, [x_out, (ws.y_min + ws.y_max) / 2, 0.02], [0, 0, 0, 1])
+        return result
+
+    monkeypatch.setattr(primitives, "push", push_past_the_edge)
+    _, depth = cell.observe()
+    outcome = cell.execute(0, 0, 10, 10, depth)
+    assert outcome.sim_fault is None and outcome.pushed_out == 1 and not outcome.grasp_success
+    assert cell.object_ids() == others and cell.objects_left == 2
+    assert cell.check_health() is None
+    monkeypatch.undo()
+    _, depth = cell.observe()
+    assert cell.execute(0, 0, 10, 10, depth).pushed_out == 0  # nothing else is outside
+
+
 def test_object_through_the_table_and_nan_are_faults(cell, monkeypatch):
     cell.reset_scene(np.random.default_rng(1), num_objects=2)
     victim = cell.object_ids()[1]

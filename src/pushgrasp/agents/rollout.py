@@ -9,7 +9,8 @@ computed (:mod:`pushgrasp.evaluation.metrics`).
 
 **Ours** (the headline ``completion``, ``grasp_success``, ``action_efficiency``), means over *all* trials:
 
-* completion = trials that cleared the table / trials;
+* completion = trials that cleared the table by grasping / trials (a trial that pushed an object out of
+  the workspace, ``info["pushed_out"]``, did not clear it, though its episode may end with nothing left);
 * grasp success = mean over trials of (successful grasps / grasp attempts); a trial with no grasp attempt
   counts 0 %;
 * action efficiency = mean over trials of min(objects, actions) / actions.
@@ -60,7 +61,10 @@ class EpisodeStats:
     grasp_successes: int = 0
     pushes: int = 0
     cleared: bool = False
+    """The table ended empty with every object grasped (none pushed out)."""
     sim_faults: int = 0
+    pushed_out: int = 0
+    """Objects pushed out of the workspace (taken away, not grasped)."""
     sim_seconds: float = 0.0
     wall_seconds: float = 0.0
     outcomes: str = ""
@@ -163,11 +167,12 @@ def run_episode(
             action.primitive, bool(info["grasp_success"]), bool(info["scene_changed"])
         )
         stats.executed.append((int(action.primitive), int(action.rotation), int(action.row), int(action.col)))
+        stats.pushed_out += int(info["pushed_out"])
         stats.sim_faults += int(info["sim_fault"] is not None)
         stats.sim_seconds += float(info["sim_seconds"])
         done = terminated or truncated
         if on_step is not None:
             on_step(action, obs, float(reward), info)
-    stats.cleared = bool(terminated)
+    stats.cleared = bool(terminated) and stats.pushed_out == 0
     stats.wall_seconds = wall
     return stats, obs

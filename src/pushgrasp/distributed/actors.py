@@ -42,8 +42,10 @@ INFO_KEYS = (
     "push_changed_scene",
     "scene_changed",
     "objects_left",
+    "pushed_out",
     "sim_fault",
     "sim_seconds",
+    "success",
 )
 """What of the environment's ``info`` a step carries to the learner (its replay extras and CSV columns)."""
 
@@ -184,7 +186,7 @@ class ApexActor:
             summary = {
                 "return": float(sum(self._rewards)),
                 "length": float(len(self._rewards)),
-                "cleared": float(terminated),
+                "cleared": float(bool(info["success"])),  # empty with every object grasped
                 "grasp_success": self._successes / max(self._grasps, 1),
             }
             self.obs = None

@@ -1,6 +1,6 @@
 """Evaluation results: the JSON document, its aggregates with 95 % confidence intervals, Markdown tables.
 
-**The JSON** (:func:`build_result`, format :data:`RESULT_FORMAT` ``pushgrasp.result/2``) has exactly the keys
+**The JSON** (:func:`build_result`, format :data:`RESULT_FORMAT` ``pushgrasp.result/3``) has exactly the keys
 of :data:`RESULT_KEYS`: ``format``, ``protocol``, ``agent``, ``checkpoint`` (path or ``null``), ``seed``,
 ``trials``, the ten figures of :data:`FIGURE_KEYS` as plain numbers (percent, grasps per hour, seconds;
 ``null`` when undefined), then ``intervals`` and ``by_group``. Each trial has exactly the keys of
@@ -21,15 +21,17 @@ the trials complete under VPG's rules). ``by_group`` has, per group, every figur
 ``wall_grasps_per_hour`` and ``wall_seconds_per_object`` are the same figures in wall-clock time (decisions +
 primitives + heightmaps, resets excluded).
 
-**Older files** (``pushgrasp.result/1``, no ``format`` key: each of the eight aggregates an object
-``{"value", "ci95", "n", "by_group"}``, the two time ones with their wall-clock figures under ``"wall"``)
-still load: :func:`validate_result` (and so :func:`load_result`) converts one in memory with
-:func:`upgrade_result` (the same figures, moved), so every reader sees the one shape above.
+**Older files** still load: :func:`validate_result` (and so :func:`load_result`) converts one in memory, so
+every reader sees the one shape above. ``pushgrasp.result/2`` trials lack ``pushed_out`` (they were played
+before objects pushed out of the workspace were taken away, so none was: 0); ``pushgrasp.result/1`` (no
+``format`` key: each of the eight aggregates an object ``{"value", "ci95", "n", "by_group"}``, the two time
+ones with their wall-clock figures under ``"wall"``) also has its figures moved (:func:`upgrade_result`).
 
 **Formulas** (percentages 0–100; see :mod:`pushgrasp.evaluation.metrics`; the intervals'
 maths: :mod:`pushgrasp.evaluation.intervals`). Ours, over all trials:
 
-* ``completion``: trials that cleared the table / trials; interval: Wilson score (n ≥ 1);
+* ``completion``: trials that cleared the table by grasping (none pushed out) / trials; interval: Wilson
+  score (n ≥ 1);
 * ``grasp_success``: mean over trials of successful grasps / grasp attempts (a trial without a grasp
   counts 0); interval: Student t on the per-trial rates (n ≥ 2), clipped to [0, 100];
 * ``action_efficiency``: mean over trials of min(objects, actions) / actions; interval as above.
@@ -77,14 +79,19 @@ TRIAL_KEYS = (
     "grasp_attempts",
     "grasp_successes",
     "pushes",
+    "pushed_out",
     "cleared",
     "sim_seconds",
     "wall_seconds",
     "outcomes",
 )
 """The keys of every trial record, exactly."""
-RESULT_FORMAT = "pushgrasp.result/2"
+OLD_TRIAL_KEYS = tuple(k for k in TRIAL_KEYS if k != "pushed_out")
+"""The keys of a trial record before ``pushgrasp.result/3``."""
+RESULT_FORMAT = "pushgrasp.result/3"
 """The ``format`` of a result document."""
+OLD_FORMATS = ("pushgrasp.result/2",)
+"""Formats read and converted (trials without ``pushed_out``); ``pushgrasp.result/1`` has no ``format``."""
 RESULT_KEYS = (
     "format",
     "protocol",
@@ -160,6 +167,7 @@ def trial_record(stats: EpisodeStats) -> dict[str, Any]:
         "grasp_attempts": int(stats.grasp_attempts),
         "grasp_successes": int(stats.grasp_successes),
         "pushes": int(stats.pushes),
+        "pushed_out": int(stats.pushed_out),
         "cleared": bool(stats.cleared),
         "sim_seconds": float(stats.sim_seconds),
         "wall_seconds": float(stats.wall_seconds),
@@ -226,9 +234,14 @@ def upgrade_result(document: dict[str, Any], source: str = "result") -> dict[str
     return {
         "format": RESULT_FORMAT,
         **{k: document[k] for k in ("protocol", "agent", "checkpoint", "seed")},
-        "trials": [dict(t) for t in document["trials"]],
+        "trials": [_upgrade_trial(t) for t in document["trials"]],
         **_shaped({key: {k: entries[key][k] for k in STAT_KEYS} for key in FIGURE_KEYS}, by_group),
     }
+
+
+def _upgrade_trial(trial: dict[str, Any]) -> dict[str, Any]:
+    """A trial record of an older format in the current form: nothing was pushed out then."""
+    return {k: trial.get(k, 0) for k in TRIAL_KEYS}
 
 
 def _is_number(value: Any) -> bool:
@@ -258,13 +271,18 @@ def validate_result(document: Any, source: str = "result") -> dict[str, Any]:
         raise ValueError(f"{source}: keys {sorted(document)} differ from the expected {sorted(RESULT_KEYS)}")
     if not isinstance(document["trials"], list):
         raise ValueError(f"{source}: 'trials' must be a list")
+    formats = (RESULT_FORMAT, *OLD_FORMATS)
+    if not old and document["format"] not in formats:
+        raise ValueError(f"{source}: format {document['format']!r} is not one of {list(formats)}")
+    keys = TRIAL_KEYS if not old and document["format"] == RESULT_FORMAT else OLD_TRIAL_KEYS
     for i, trial in enumerate(document["trials"]):
-        if not isinstance(trial, dict) or set(trial) != set(TRIAL_KEYS):
-            raise ValueError(f"{source}: trial {i} keys differ from the expected {sorted(TRIAL_KEYS)}")
+        if not isinstance(trial, dict) or set(trial) != set(keys):
+            raise ValueError(f"{source}: trial {i} keys differ from the expected {sorted(keys)}")
     if old:
         document = upgrade_result(document, source)
     elif document["format"] != RESULT_FORMAT:
-        raise ValueError(f"{source}: format {document['format']!r} is not {RESULT_FORMAT!r}")
+        document = {**document, "format": RESULT_FORMAT}
+        document["trials"] = [_upgrade_trial(t) for t in document["trials"]]
     for key in FIGURE_KEYS:
         if document[key] is not None and not _is_number(document[key]):
             raise ValueError(f"{source}: {key!r} must be a number or null, got {document[key]!r}")

@@ -4,7 +4,8 @@ trial loop (``run_trial``: per-trial counts, GIFs, Q-map pictures) runs a policy
 
 A real table is not laid out by ``reset``: a person puts ``num_objects`` objects on it, and ``reset``
 looks. An episode ends when the gripper has taken that many out, or the heightmap shows nothing above
-``empty_height`` (VPG's real robot ends a trial on an empty table too), or after ``max_actions``.
+``empty_height`` (VPG's real robot ends a trial on an empty table too; objects still counted then were pushed
+out of view: ``info["pushed_out"]``, and the table is not cleared), or after ``max_actions``.
 """
 
 from __future__ import annotations
@@ -74,6 +75,9 @@ class RealPushGraspEnv:
             depth_before, obs["depth"], self.workspace.resolution
         )
         empty = not bool((obs["depth"] > self.empty_height).any())
+        # an empty view with objects still counted: they were pushed out of it, not grasped
+        pushed_out = max(self._left, 0) if empty else 0
+        self._left -= pushed_out
         terminated = self._left <= 0 or empty
         truncated = not terminated and self._actions >= self.max_actions
         self._obs = obs
@@ -92,12 +96,13 @@ class RealPushGraspEnv:
             "push_changed_scene": bool(changed and primitive == 0),
             "scene_changed": bool(changed),
             "objects_left": max(self._left, 0),
+            "pushed_out": pushed_out,
             "sim_fault": None,
             "primitive": "grasp" if primitive == 1 else "push",
             "executed": outcome.executed,
             "reason": outcome.reason,
             "sim_seconds": seconds,
-            "success": terminated,
+            "success": terminated and pushed_out == 0,
         }
         return obs, reward, terminated, truncated, info
 

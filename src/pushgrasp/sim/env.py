@@ -3,7 +3,10 @@
 Observation: ``{"color": uint8 H×W×3, "depth": float32 H×W}`` orthographic heightmaps (depth in metres
 above the table). Action: ``MultiDiscrete([2, R, H, W])`` = (primitive 0 push | 1 grasp, rotation k,
 row, col); rotation k means the angle k·360°/R along which the push moves and the fingers close.
-An episode terminates when the table is clear and is truncated after ``max_actions`` actions.
+An episode terminates when the table is clear and is truncated after ``max_actions`` actions. An object a
+primitive leaves outside the workspace (off the heightmap, within the cell's ``off_table_margin``) is taken
+away and counted in the step's ``info["pushed_out"]`` (``info["success"]``: the table cleared with none
+pushed out); beyond the margin it is a fault, undone.
 With ``arranged_fraction`` > 0 a drop scene is replaced, per reset and drawn from the reset's seeded rng,
 by a generated arrangement (``scene="arranged"``), so the scene stays a function of the seed.
 """
@@ -93,6 +96,7 @@ class PushGraspEnv(gym.Env):
         self.action_space = spaces.MultiDiscrete([2, num_rotations, height, width])
         self._obs: dict[str, np.ndarray] | None = None
         self._actions = 0
+        self._pushed_out = 0
 
     @property
     def workspace(self):
@@ -130,6 +134,7 @@ class PushGraspEnv(gym.Env):
         )
         self.reward_fn.reset()
         self._actions = 0
+        self._pushed_out = 0
         self._obs = self._observe()
         info = {
             "objects_left": self.cell.objects_left,
@@ -148,6 +153,7 @@ class PushGraspEnv(gym.Env):
         depth_before = self._obs["depth"]
         outcome = self.cell.execute(primitive, rotation, row, col, depth_before, self.num_rotations)
         self._actions += 1
+        self._pushed_out += outcome.pushed_out
         obs = self._observe()
         changed = outcome.sim_fault is None and (
             outcome.grasp_success or scene_changed(depth_before, obs["depth"], self.workspace.resolution)
@@ -172,12 +178,13 @@ class PushGraspEnv(gym.Env):
             "push_changed_scene": bool(changed and primitive == PUSH),
             "scene_changed": bool(changed),
             "objects_left": self.cell.objects_left,
+            "pushed_out": outcome.pushed_out,
             "sim_fault": outcome.sim_fault,
             "primitive": "grasp" if primitive == 1 else "push",
             "executed": outcome.executed,
             "reason": outcome.reason,
             "sim_seconds": outcome.sim_seconds,
-            "success": terminated,
+            "success": terminated and self._pushed_out == 0,  # cleared by grasping
         }
         return obs, float(reward), terminated, truncated, info
 

@@ -68,7 +68,8 @@ class WorkCellConfig:
     settle_steps: int = 240
     """Physics steps allowed for the scene to come to rest after a primitive."""
     off_table_margin: float = 0.05
-    """Metres beyond the workspace edge at which an object counts as off the table (a fault)."""
+    """Metres beyond the workspace edge at which an object counts as off the table (a fault, undone); one
+    that settles outside the workspace but within the margin is pushed out: taken away, not grasped."""
     gripper_margin: float = 0.15
     """Metres beyond the workspace at which the tool counts as outside the work cell (a fault)."""
 
@@ -109,6 +110,8 @@ class PrimitiveOutcome:
     reason: str = ""
     sim_fault: str | None = None
     steps: int = 0
+    pushed_out: int = 0
+    """Objects the primitive left outside the workspace (off the heightmap, not grasped), taken away."""
 
     @property
     def sim_seconds(self) -> float:
@@ -253,8 +256,12 @@ class WorkCell:
         if fault is not None:
             self.client.restoreState(stateId=snapshot)
             outcome.sim_fault, outcome.grasp_success, outcome.grasped_body = fault, False, None
-        elif outcome.grasped_body is not None:
-            self._remove_body(outcome.grasped_body)
+        else:
+            if outcome.grasped_body is not None:
+                self._remove_body(outcome.grasped_body)
+            # Outside the workspace an object is off the heightmap, invisible to the policy yet still
+            # "left": taken away, as at reset, so an episode cannot stall on objects it cannot see.
+            outcome.pushed_out = self.drop_objects_outside()
         self.client.removeState(snapshot)
         self.robot.park()
         return outcome
@@ -287,8 +294,8 @@ class WorkCell:
         remove_objects(self.client, removed)
         self.objects = kept
 
-    def drop_objects_outside(self) -> None:
-        """Objects that settled outside the workspace are not part of the task: take them away."""
+    def drop_objects_outside(self) -> int:
+        """Objects that settled outside the workspace are not part of the task: take them away; how many."""
         outside = [
             o
             for o in self.objects
@@ -297,6 +304,7 @@ class WorkCell:
         if outside:
             remove_objects(self.client, outside)
             self.objects = [o for o in self.objects if o not in outside]
+        return len(outside)
 
     def close(self) -> None:
         if getattr(self, "client", None) is not None:

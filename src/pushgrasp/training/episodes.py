@@ -169,7 +169,7 @@ def log_step(
         summary = {
             "return": state.episode_return,
             "length": len(state.episode_actions),
-            "cleared": int(terminated),
+            "cleared": int(bool(info["success"])),  # empty with every object grasped
             "grasp_success": state.episode_grasp_successes / max(state.episode_grasps, 1),
         }
         end_episode(state, summary, tb)

@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import machine, write_json
 from pushgrasp.agents.heuristic import HeuristicPolicy, heuristic_maps
 from pushgrasp.agents.policy import GRASP, PUSH, Action
-from pushgrasp.agents.rollout import EpisodeStats, summarize
+from pushgrasp.agents.rollout import EpisodeStats, run_episode, summarize
 from pushgrasp.sim.arranged import ARRANGED, ARRANGEMENTS
 from pushgrasp.sim.env import PushGraspEnv
 
@@ -61,27 +61,19 @@ def make_policy(setting: str, resolution: float, num_rotations: int) -> Heuristi
 def run_trial(
     env: PushGraspEnv, policy: HeuristicPolicy | PushAfterMiss, kind: str, seed: int
 ) -> EpisodeStats:
-    obs, info = env.reset(seed=seed, options={"scene": f"{ARRANGED}-{kind}"})
-    rng = np.random.default_rng(10_000 + seed)  # the same policy stream in every setting
-    stats = EpisodeStats(scene=info["scene"], objects=int(info["objects_left"]))
-    done = stats.objects == 0
-    missed = False
-    while not done:
+    """One trial through the evaluator's runner, the same policy stream (seed 10,000 + ``seed``) in every
+    setting; ``PushAfterMiss`` learns of each failed grasp from the step's ``info``."""
+
+    def note_miss(action: Action, _obs, _reward: float, info: dict) -> None:
         if isinstance(policy, PushAfterMiss):
-            policy.missed = missed
-        action = policy.act(obs, rng)
-        obs, _, terminated, truncated, info = env.step(action.as_array())
-        stats.actions += 1
-        if action.primitive == GRASP:
-            stats.grasp_attempts += 1
-            stats.grasp_successes += int(info["grasp_success"])
-        else:
-            stats.pushes += 1
-        missed = action.primitive == GRASP and not info["grasp_success"]
-        stats.sim_faults += int(info["sim_fault"] is not None)
-        stats.sim_seconds += info["sim_seconds"]
-        done = terminated or truncated
-    stats.cleared = info["objects_left"] == 0
+            policy.missed = action.primitive == GRASP and not info["grasp_success"]
+
+    if isinstance(policy, PushAfterMiss):
+        policy.missed = False
+    scene = f"{ARRANGED}-{kind}"
+    stats, _ = run_episode(
+        env, policy, seed, {"scene": scene}, policy_seed=10_000 + seed, scene=scene, on_step=note_miss
+    )
     return stats
 
 

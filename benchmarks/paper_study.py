@@ -36,6 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import machine
 from paper_tables import DEFAULT_STORE, write_tables
 from pushgrasp.agents.registry import RULE, get_agent, parse_agent_list
+from pushgrasp.evaluation.report import RESULT_FORMAT
 from pushgrasp.io import atomic_write_json
 from pushgrasp.training.checkpoint import latest_checkpoint
 from pushgrasp.training.vpg_session import session_from_training_log, write_vpg_session
@@ -120,15 +121,22 @@ def train_unit(unit: Unit, iterations: int, work: Path, log: Path) -> Path:
     return checkpoint_of(run_dir, iterations)
 
 
+def _arguments_file(out: Path) -> Path:
+    """Where the ``pushgrasp evaluate`` arguments that made the result ``out`` are kept, beside it."""
+    return out.with_name(f"{out.stem}.args.json")
+
+
 def _reusable(out: Path, checkpoint: Path | None, arguments: tuple[str, ...]) -> bool:
-    """Whether the result at ``out`` was made from ``checkpoint`` (or from its run directory, whose newest
-    checkpoint it is: how results were asked for before 2026-12-20) under ``arguments``' protocol."""
-    if not out.exists():
+    """Whether the result at ``out`` was made from ``checkpoint`` under exactly ``arguments``, in the current
+    result format (an older one was played on an older simulator)."""
+    if not out.exists() or not _arguments_file(out).exists():
         return False
     document = json.loads(out.read_text())
-    made_from = {None} if checkpoint is None else {str(checkpoint), str(checkpoint.parent.parent)}
-    protocol = arguments[arguments.index("--protocol") + 1]
-    return document.get("checkpoint") in made_from and document.get("protocol") == protocol
+    return (
+        document.get("format") == RESULT_FORMAT
+        and document.get("checkpoint") == (None if checkpoint is None else str(checkpoint))
+        and json.loads(_arguments_file(out).read_text()) == list(arguments)
+    )
 
 
 def evaluate_unit(unit: Unit, checkpoint: Path | None, work: Path, log: Path) -> dict[str, Path]:
@@ -144,6 +152,7 @@ def evaluate_unit(unit: Unit, checkpoint: Path | None, work: Path, log: Path) ->
             shutil.rmtree(vpg, ignore_errors=True)  # the logs of an older evaluation are not this one's
             _run([*_pushgrasp(), "evaluate", *who, *arguments, "--torch-threads", "1", "--no-progress",
                   "--out", str(out), "--vpg-logs", str(vpg)], log)  # fmt: skip
+            atomic_write_json(_arguments_file(out), list(arguments))
         results[name] = out
     return results
 

@@ -181,6 +181,29 @@ def vpg_reproduction(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str]
     return [*lines, ""], data
 
 
+def vpg_tests(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[str, Any]]:
+    """Every agent on VPG's two simulated tests, under VPG's rules, beside VPG's paper."""
+    lines = ["## Every agent on VPG's tests (VPG's rules)", "",
+             "| Test | Agent | Seeds | " + " | ".join(label for _, label in VPG_FIGURES) + " | Pushed out / trial |",
+             "| --- | --- | --- |" + " --- |" * (len(VPG_FIGURES) + 1)]  # fmt: skip
+    data: dict[str, Any] = {}
+    for evaluation, paper in VPG_PAPER.items():
+        lines.append(f"| {evaluation} | VPG's paper | – | " + " | ".join(f"{paper[k]:.1f}" for k, _ in VPG_FIGURES)
+                     + " | – |")  # fmt: skip
+        for agent, units in groups.items():
+            done = [u for u in units if evaluation in u["results"]]
+            if not done:
+                continue
+            stats = {key: figure_over_seeds(done, evaluation, key) for key, _ in VPG_FIGURES}
+            out = spread([float(np.mean([t["pushed_out"] for t in u["results"][evaluation]["trials"]]))
+                          for u in done])  # fmt: skip
+            data[f"{evaluation}/{agent}"] = {**stats, "pushed_out_per_trial": out}
+            seeds = "rule" if AGENTS[agent].kind == RULE else str(len(done))
+            lines.append(f"| {evaluation} | {agent} | {seeds} | " + " | ".join(cell(stats[k]) for k, _ in VPG_FIGURES)
+                         + f" | {cell(out)} |")  # fmt: skip
+    return [*lines, ""], data
+
+
 def table4(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[str, Any]]:
     lines = ["## Table 4 form: the final checkpoints on the same scenes (our definitions)", ""]
     data: dict[str, Any] = {}
@@ -360,17 +383,16 @@ def verdicts(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], list[d
     return [*lines, ""], rows
 
 
-# ------------------------------------------------------------------------------------------ plots
-
-
 def values_check(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[str, Any]]:
+    """The stored value probes (``pushgrasp diagnose``) per learned agent: max Q − G over all probe steps and
+    by objects on the table, and the steps whose max Q exceeded the bound, over seeds."""
     lines = [
         "## Are the values honest? (value probe of each final checkpoint)",
         "",
-        "`pushgrasp diagnose` on each learned unit's final checkpoint: greedy episodes on fixed scenes of 1, 2, 3, "
-        "5 and 10 objects (two each); at every step the greedy max Q against the discounted return the episode "
-        "then achieved (G), and how often max Q exceeded the largest return any policy could collect from there "
-        "(the bound the reward and γ allow). Mean over seeds ± sd (per-seed range).",
+        "`pushgrasp diagnose` on each learned unit's final checkpoint: greedy episodes on the probe's fixed "
+        "scenes; at every step the greedy max Q against the discounted return the episode then achieved (G), "
+        "by objects on the table before the step, and how often max Q exceeded the largest return any policy "
+        "could collect from there (the bound the reward and γ allow). Mean over seeds ± sd (per-seed range).",
         "",
         "| Agent | Seeds | max Q − G | \\|max Q − G\\| | Steps above the bound | max Q − G by objects on the table |",
         "| --- | --- | --- | --- | --- | --- |",
@@ -396,6 +418,9 @@ def values_check(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], di
     if not data:
         lines.append("| – | – | no value probe stored yet | | | |")
     return [*lines, ""], data
+
+
+# ------------------------------------------------------------------------------------------ plots
 
 
 def _pyplot():
@@ -481,7 +506,8 @@ def write_tables(store: Path = DEFAULT_STORE, out: Path = DEFAULT_OUT) -> list[P
         "",
     ]
     document: dict[str, Any] = {"units": {a: [u["name"] for u in us] for a, us in groups.items()}}
-    for part, build in (("vpg_reproduction", vpg_reproduction), ("table4", table4), ("table3", table3),
+    for part, build in (("vpg_reproduction", vpg_reproduction), ("vpg_tests", vpg_tests), ("table4", table4),
+                        ("table3", table3),
                         ("table5", table5), ("values", values_check), ("verdicts", verdicts)):  # fmt: skip
         text, data = build(groups)
         lines += text

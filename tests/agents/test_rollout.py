@@ -87,6 +87,8 @@ class ScriptedEnv:
             "sim_seconds": beat.seconds,
             "objects_left": beat.left,
             "pushed_out": beat.pushed_out,
+            # the environment's contract: the table emptied with nothing pushed out so far
+            "success": beat.terminated and not any(b.pushed_out for b in self.script[: self.position]),
         }
         self.infos.append(info)
         return self._observation(), beat.reward, beat.terminated, beat.truncated, info

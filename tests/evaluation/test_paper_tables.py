@@ -116,3 +116,21 @@ def test_the_study_reuses_a_probe_of_the_same_checkpoint_and_names_what_it_canno
     _unit(store, "medqn", 1, [10, 10])  # stored before probes existed; its checkpoint is gone
     message = paper_study.complete_stored(unit, work, store)
     assert "values.json" in message and "train it again" in message
+
+
+def test_a_result_is_reused_only_from_the_same_checkpoint_arguments_and_format(tmp_path):
+    import paper_study
+
+    checkpoint = tmp_path / "runs" / "vpg-s1" / "checkpoints" / "ckpt-00002500"
+    arguments = paper_study.EVALUATIONS["clutter"]
+    out = tmp_path / "results" / "clutter" / "vpg-s1.json"
+    out.parent.mkdir(parents=True)
+    result = build_result("clutter", "vpg", str(checkpoint), 0, [_trial(10)])
+    out.write_text(json.dumps(result))
+    assert not paper_study._reusable(out, checkpoint, arguments)  # its arguments were not kept
+    paper_study._arguments_file(out).write_text(json.dumps(list(arguments)))
+    assert paper_study._reusable(out, checkpoint, arguments)
+    assert not paper_study._reusable(out, checkpoint, (*arguments, "--trials", "2"))
+    assert not paper_study._reusable(out, checkpoint.parent / "ckpt-00002400", arguments)
+    out.write_text(json.dumps({**result, "format": "pushgrasp.result/2"}))  # played on an older simulator
+    assert not paper_study._reusable(out, checkpoint, arguments)

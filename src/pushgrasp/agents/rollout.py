@@ -13,7 +13,8 @@ computed (:mod:`pushgrasp.evaluation.metrics`).
   the workspace, ``info["pushed_out"]``, did not clear it, though its episode may end with nothing left);
 * grasp success = mean over trials of (successful grasps / grasp attempts); a trial with no grasp attempt
   counts 0 %;
-* action efficiency = mean over trials of min(objects, actions) / actions.
+* action efficiency = mean over trials of min(objects − pushed out, actions) / actions (the blocks a
+  grasp could still take, one action each: a block pushed out is neither needed nor credited).
 
 All figures are percentages 0–100.
 """
@@ -38,6 +39,8 @@ __all__ = [
     "outcome_code",
     "run_episode",
     "summarize",
+    "trial_action_efficiency",
+    "trial_grasp_success",
 ]
 
 OUTCOME_CODES = {
@@ -95,18 +98,26 @@ def completion(episodes: list[EpisodeStats]) -> float:
     return 100.0 * float(np.mean([e.cleared for e in episodes]))
 
 
+def trial_grasp_success(e: EpisodeStats) -> float:
+    """One trial's successes / attempts, in percent (0 without an attempt)."""
+    return 100.0 * e.grasp_successes / e.grasp_attempts if e.grasp_attempts else 0.0
+
+
+def trial_action_efficiency(e: EpisodeStats) -> float:
+    """One trial's min(objects − pushed out, actions) / actions, in percent (0 without an action)."""
+    return 100.0 * min(e.objects - e.pushed_out, e.actions) / e.actions if e.actions else 0.0
+
+
 def grasp_success(episodes: list[EpisodeStats]) -> float:
     if not episodes:
         return 0.0
-    rates = [e.grasp_successes / e.grasp_attempts if e.grasp_attempts else 0.0 for e in episodes]
-    return 100.0 * float(np.mean(rates))
+    return float(np.mean([trial_grasp_success(e) for e in episodes]))
 
 
 def action_efficiency(episodes: list[EpisodeStats]) -> float:
     if not episodes:
         return 0.0
-    rates = [min(e.objects, e.actions) / e.actions if e.actions else 0.0 for e in episodes]
-    return 100.0 * float(np.mean(rates))
+    return float(np.mean([trial_action_efficiency(e) for e in episodes]))
 
 
 def summarize(episodes: list[EpisodeStats]) -> dict[str, float]:
@@ -173,6 +184,6 @@ def run_episode(
         done = terminated or truncated
         if on_step is not None:
             on_step(action, obs, float(reward), info)
-    stats.cleared = bool(terminated) and stats.pushed_out == 0
+    stats.cleared = bool(info["success"])  # the environment's: empty, every object grasped
     stats.wall_seconds = wall
     return stats, obs

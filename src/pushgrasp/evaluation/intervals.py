@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 from scipy import stats as sstats
 
+from pushgrasp.agents.rollout import trial_action_efficiency, trial_grasp_success
 from pushgrasp.evaluation.metrics import (
     EpisodeStats,
     action_efficiency,
@@ -114,9 +115,9 @@ def _stat(value: float | None, ci: tuple[float, float] | None, n: int) -> dict[s
 
 def _per_trial(trials: Sequence[EpisodeStats], key: str) -> list[float]:
     if key == "grasp_success":
-        return [100.0 * t.grasp_successes / t.grasp_attempts if t.grasp_attempts else 0.0 for t in trials]
+        return [trial_grasp_success(t) for t in trials]
     if key == "action_efficiency":
-        return [100.0 * min(t.objects, t.actions) / t.actions if t.actions else 0.0 for t in trials]
+        return [trial_action_efficiency(t) for t in trials]
     raise ValueError(f"no per-trial rate for {key!r}")
 
 

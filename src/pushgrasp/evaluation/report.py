@@ -34,7 +34,7 @@ maths: :mod:`pushgrasp.evaluation.intervals`). Ours, over all trials:
   score (n ≥ 1);
 * ``grasp_success``: mean over trials of successful grasps / grasp attempts (a trial without a grasp
   counts 0); interval: Student t on the per-trial rates (n ≥ 2), clipped to [0, 100];
-* ``action_efficiency``: mean over trials of min(objects, actions) / actions; interval as above.
+* ``action_efficiency``: mean over trials of min(objects − pushed out, actions) / actions; interval as above.
 
 VPG's rules (its ``evaluate.py``; a trial is cut where VPG's ``main.py`` would have reset the scene after
 more than 10 actions that changed nothing, and is *complete* when at least N = ``objects`` objects were
@@ -241,7 +241,7 @@ def upgrade_result(document: dict[str, Any], source: str = "result") -> dict[str
 
 def _upgrade_trial(trial: dict[str, Any]) -> dict[str, Any]:
     """A trial record of an older format in the current form: nothing was pushed out then."""
-    return {k: trial.get(k, 0) for k in TRIAL_KEYS}
+    return {k: 0 if k == "pushed_out" else trial[k] for k in TRIAL_KEYS}
 
 
 def _is_number(value: Any) -> bool:
@@ -370,8 +370,8 @@ VPG_NOTE = (
     "VPG's rules (its evaluate.py): a trial is complete when it grasped as many objects as the scene held "
     "before VPG's reset rule (push + grasp no-change counters > 10) would have ended it; GS and action "
     "efficiency (objects / actions) are means over the complete trials only (n of them; – when none is). "
-    "The other columns are ours, over all trials: completion = table cleared, GS = successes / attempts, "
-    "action efficiency = min(objects, actions) / actions."
+    "The other columns are ours, over all trials: completion = table cleared by grasping (none pushed out), "
+    "GS = successes / attempts, action efficiency = min(objects − pushed out, actions) / actions."
 )
 """Printed under every table with :data:`VPG_COLUMNS`."""
 

@@ -58,7 +58,7 @@ class RealPushGraspEnv:
         """Look at the table as the person left it (``seed`` and ``options`` lay out nothing here)."""
         self._obs = self._observe()
         self._left, self._actions = self.num_objects, 0
-        return self._obs, {"objects_left": self._left}
+        return self._obs, {"objects_left": self._left, "success": self._left == 0}
 
     def step(self, action):
         if self._obs is None:

@@ -35,8 +35,9 @@ class RewardContext:
 
 @dataclass(frozen=True)
 class StepBounds:
-    """What one step can earn: ``success`` for a successful grasp (the only reward that removes an
-    object), ``other_low`` … ``other_high`` for every other step."""
+    """What one step can earn: ``success`` for a successful grasp, ``other_low`` … ``other_high`` for every
+    other step. Only a successful grasp earns ``success`` and removes an object; a push that leaves objects
+    outside the workspace removes them without it, which only lowers the successes still possible."""
 
     success: float
     other_low: float

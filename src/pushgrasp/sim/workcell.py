@@ -111,7 +111,8 @@ class PrimitiveOutcome:
     sim_fault: str | None = None
     steps: int = 0
     pushed_out: int = 0
-    """Objects the primitive left outside the workspace (off the heightmap, not grasped), taken away."""
+    """Objects the primitive left with their base centre outside the workspace (off the heightmap, or
+    nearly), not grasped: taken away."""
 
     @property
     def sim_seconds(self) -> float:
@@ -233,7 +234,8 @@ class WorkCell:
     ) -> PrimitiveOutcome:
         """Run one primitive at heightmap cell (row, col), rotation k (angle k·2π/R).
 
-        A successful grasp takes the object out of the scene. Faults restore the scene as it was.
+        A successful grasp takes the object out of the scene, and so does a primitive that leaves an object
+        with its base centre outside the workspace (``pushed_out``). Faults restore the scene as it was.
         """
         x, y, angle = action_target(self.workspace, primitive, rotation, row, col, num_rotations)
         ids = self.object_ids()

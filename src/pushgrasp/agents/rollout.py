@@ -98,26 +98,26 @@ def completion(episodes: list[EpisodeStats]) -> float:
     return 100.0 * float(np.mean([e.cleared for e in episodes]))
 
 
-def trial_grasp_success(e: EpisodeStats) -> float:
-    """One trial's successes / attempts, in percent (0 without an attempt)."""
-    return 100.0 * e.grasp_successes / e.grasp_attempts if e.grasp_attempts else 0.0
+def trial_grasp_success(e: EpisodeStats, scale: float = 1.0) -> float:
+    """One trial's ``scale`` · successes / attempts (0 without an attempt): a fraction, or percent with 100."""
+    return scale * e.grasp_successes / e.grasp_attempts if e.grasp_attempts else 0.0
 
 
-def trial_action_efficiency(e: EpisodeStats) -> float:
-    """One trial's min(objects − pushed out, actions) / actions, in percent (0 without an action)."""
-    return 100.0 * min(e.objects - e.pushed_out, e.actions) / e.actions if e.actions else 0.0
+def trial_action_efficiency(e: EpisodeStats, scale: float = 1.0) -> float:
+    """One trial's ``scale`` · min(objects − pushed out, actions) / actions (0 without an action)."""
+    return scale * min(e.objects - e.pushed_out, e.actions) / e.actions if e.actions else 0.0
 
 
 def grasp_success(episodes: list[EpisodeStats]) -> float:
     if not episodes:
         return 0.0
-    return float(np.mean([trial_grasp_success(e) for e in episodes]))
+    return 100.0 * float(np.mean([trial_grasp_success(e) for e in episodes]))
 
 
 def action_efficiency(episodes: list[EpisodeStats]) -> float:
     if not episodes:
         return 0.0
-    return float(np.mean([trial_action_efficiency(e) for e in episodes]))
+    return 100.0 * float(np.mean([trial_action_efficiency(e) for e in episodes]))
 
 
 def summarize(episodes: list[EpisodeStats]) -> dict[str, float]:

@@ -115,9 +115,9 @@ def _stat(value: float | None, ci: tuple[float, float] | None, n: int) -> dict[s
 
 def _per_trial(trials: Sequence[EpisodeStats], key: str) -> list[float]:
     if key == "grasp_success":
-        return [trial_grasp_success(t) for t in trials]
+        return [trial_grasp_success(t, scale=100.0) for t in trials]
     if key == "action_efficiency":
-        return [trial_action_efficiency(t) for t in trials]
+        return [trial_action_efficiency(t, scale=100.0) for t in trials]
     raise ValueError(f"no per-trial rate for {key!r}")
 
 

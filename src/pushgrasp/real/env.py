@@ -4,8 +4,9 @@ trial loop (``run_trial``: per-trial counts, GIFs, Q-map pictures) runs a policy
 
 A real table is not laid out by ``reset``: a person puts ``num_objects`` objects on it, and ``reset``
 looks. An episode ends when the gripper has taken that many out, or the heightmap shows nothing above
-``empty_height`` (VPG's real robot ends a trial on an empty table too; objects still counted then were pushed
-out of view: ``info["pushed_out"]``, and the table is not cleared), or after ``max_actions``.
+``empty_height`` (VPG's real robot ends a trial on an empty table too; objects still counted then are taken
+as pushed out of view — inferred from the count the person gave — in ``info["pushed_out"]``, and the table is
+not cleared), or after ``max_actions``.
 """
 
 from __future__ import annotations

@@ -133,6 +133,19 @@ def figure_over_seeds(units: Sequence[dict[str, Any]], evaluation: str, key: str
     return spread([u["results"][evaluation][key] for u in units if evaluation in u["results"]])
 
 
+def per_trial_over_seeds(units: Sequence[dict[str, Any]], evaluation: str, key: str) -> dict[str, Any]:
+    """The spread over seeds of each unit's mean per trial of the trials' count ``key`` (pushes, ...)."""
+    return spread([
+        float(np.mean([t[key] for t in u["results"][evaluation]["trials"]]))
+        for u in units if evaluation in u["results"]
+    ])  # fmt: skip
+
+
+def seeds_text(agent: str, seeds: int) -> str:
+    """The Seeds column: ``rule`` for a rule agent (one evaluation), else the number of seeds."""
+    return "rule" if AGENTS[agent].kind == RULE else str(seeds)
+
+
 def rolling_at(log: TrainingLog | None, iteration: int) -> float | None:
     """Rolling grasp success after ``iteration`` iterations (``None`` before the window is full)."""
     if log is None or len(log) < iteration:
@@ -195,10 +208,9 @@ def vpg_tests(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[
             if not done:
                 continue
             stats = {key: figure_over_seeds(done, evaluation, key) for key, _ in VPG_FIGURES}
-            out = spread([float(np.mean([t["pushed_out"] for t in u["results"][evaluation]["trials"]]))
-                          for u in done])  # fmt: skip
+            out = per_trial_over_seeds(done, evaluation, "pushed_out")
             data[f"{evaluation}/{agent}"] = {**stats, "pushed_out_per_trial": out}
-            seeds = "rule" if AGENTS[agent].kind == RULE else str(len(done))
+            seeds = seeds_text(agent, len(done))
             lines.append(f"| {evaluation} | {agent} | {seeds} | " + " | ".join(cell(stats[k]) for k, _ in VPG_FIGURES)
                          + f" | {cell(out)} |")  # fmt: skip
     return [*lines, ""], data
@@ -220,16 +232,15 @@ def table4(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[str
             if not any(evaluation in u["results"] for u in units):
                 continue
             stats = {key: figure_over_seeds(units, evaluation, key) for key, _ in FIGURES}
-            pushes, pushed_out = (spread([
-                float(np.mean([t[count] for t in u["results"][evaluation]["trials"]]))
-                for u in units if evaluation in u["results"]
-            ]) for count in ("pushes", "pushed_out"))  # fmt: skip
+            pushes, pushed_out = (
+                per_trial_over_seeds(units, evaluation, k) for k in ("pushes", "pushed_out")
+            )
             data[f"{evaluation}/{agent}"] = {
                 **stats,
                 "pushes_per_trial": pushes,
                 "pushed_out_per_trial": pushed_out,
             }
-            seeds = "rule" if AGENTS[agent].kind == RULE else str(len(units))
+            seeds = seeds_text(agent, len(units))
             lines.append(f"| {agent} | {seeds} | " + " | ".join(cell(stats[k]) for k, _ in FIGURES)
                          + f" | {cell(pushes)} | {cell(pushed_out)} |")  # fmt: skip
         if evaluation == "clutter":
@@ -256,7 +267,7 @@ def table3(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[str
         done = [u for u in units if "structure" in u["results"]]
         if not done:
             continue
-        seeds = "rule" if AGENTS[agent].kind == RULE else str(len(done))
+        seeds = seeds_text(agent, len(done))
         for group, paper in PAPER_TABLE3.items():
             rows = [u["results"]["structure"]["by_group"].get(group, {}) for u in done]
             row = {

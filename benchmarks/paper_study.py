@@ -1,13 +1,14 @@
 """Issue 12's study: every method trained on one budget and seeds, evaluated on the same scenes, kept small.
 
     python benchmarks/paper_study.py --agents vpg,medqn,heuristic --seeds 1,2,3 [--jobs 2]
-        [--iterations 2500] [--work-dir runs/paper] [--store docs/results/study]
+        [--iterations 2500] [--work-dir runs/paper] [--store docs/results/study] [--ray-address auto]
     python benchmarks/paper_study.py --tables-only      # rebuild docs/results/*.md from the store
 
 A *unit* is one learned agent and seed (train, then evaluate its final checkpoint under every evaluation of
 :data:`EVALUATIONS`), or one rule agent (evaluated once: its scenes and random streams come from the
 evaluation seed alone). Each unit runs as ``pushgrasp train`` / ``pushgrasp evaluate`` subprocesses on one
-torch thread, ``--jobs`` units at a time. Training happens in ``--work-dir`` (checkpoints with the replay:
+torch thread, ``--jobs`` units at a time: on this machine, or with ``--ray-address`` as Ray actors of one CPU
+each on a cluster whose nodes share the work and store directories. Training happens in ``--work-dir`` (checkpoints with the replay:
 large, so not kept); a finished unit is *stored* in ``--store/<unit>/`` — its config, its training log
 (gzip), every result JSON, the VPG session logs of its training and of each evaluation, and the value probe of
 its final checkpoint (``values.json``, ``pushgrasp diagnose``: greedy max Q against the return then achieved,
@@ -30,12 +31,15 @@ import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import machine
 from paper_tables import DEFAULT_STORE, write_tables
 from pushgrasp.agents.registry import RULE, get_agent, parse_agent_list
+from pushgrasp.distributed.pool import map_ordered
+from pushgrasp.distributed.runtime import RayOptions, import_ray
 from pushgrasp.evaluation.report import RESULT_FORMAT
 from pushgrasp.io import atomic_write_json
 from pushgrasp.training.checkpoint import latest_checkpoint
@@ -60,6 +64,8 @@ EVALUATIONS: dict[str, tuple[str, ...]] = {
     "arranged": ("--protocol", "arranged"),
     # Table 3: 10 blocks of one shape / of mixed shapes, alternating, 20 trials, at most 30 actions.
     "structure": ("--protocol", "structure"),
+    # Table 2: one unknown object a trial, cube / cylinder / other in turn, 48 trials, at most 3 attempts.
+    "single": ("--protocol", "single"),
 }  # fmt: skip
 """Evaluations of every unit by name → ``pushgrasp evaluate`` arguments (evaluation seed 0)."""
 VALUES = "values.json"
@@ -139,11 +145,17 @@ def _reusable(out: Path, checkpoint: Path | None, arguments: tuple[str, ...]) ->
     )
 
 
-def evaluate_unit(unit: Unit, checkpoint: Path | None, work: Path, log: Path) -> dict[str, Path]:
+def evaluate_unit(
+    unit: Unit,
+    checkpoint: Path | None,
+    work: Path,
+    log: Path,
+    evaluations: dict[str, tuple[str, ...]] = EVALUATIONS,
+) -> dict[str, Path]:
     """Every evaluation of the unit (a rule agent's when ``checkpoint`` is ``None``), reusing the results
     already made from the same checkpoint and protocol; result path by evaluation."""
     results = {}
-    for name, arguments in EVALUATIONS.items():
+    for name, arguments in evaluations.items():
         out = work / "results" / name / f"{unit.name}.json"
         if not _reusable(out, checkpoint, arguments):
             who = ["--agent", unit.agent] if checkpoint is None else ["--checkpoint", str(checkpoint)]
@@ -174,6 +186,7 @@ def store_unit(
     values: Path | None,
     work: Path,
     store: Path,
+    evaluations: dict[str, tuple[str, ...]] = EVALUATIONS,
 ) -> None:
     """Copy what the tables need into ``store/<unit>/`` (a temporary directory renamed at the end, so a
     unit is stored whole or not at all)."""
@@ -181,7 +194,7 @@ def store_unit(
     tmp = store / f".{unit.name}.tmp"
     shutil.rmtree(tmp, ignore_errors=True)
     (tmp / "results").mkdir(parents=True)
-    about = {"agent": unit.agent, "seed": unit.seed, "evaluations": {k: list(v) for k, v in EVALUATIONS.items()},
+    about = {"agent": unit.agent, "seed": unit.seed, "evaluations": {k: list(v) for k, v in evaluations.items()},
              "machine": machine()}  # fmt: skip
     if checkpoint is not None:
         run_dir = checkpoint.parent.parent
@@ -210,12 +223,14 @@ def store_unit(
     os.replace(tmp, final)
 
 
-def complete_stored(unit: Unit, work: Path, store: Path) -> str:
-    """A stored unit that lacks an evaluation of :data:`EVALUATIONS` or (learned) its value probe, both added
+def complete_stored(
+    unit: Unit, work: Path, store: Path, evaluations: dict[str, tuple[str, ...]] = EVALUATIONS
+) -> str:
+    """A stored unit that lacks an evaluation of ``evaluations`` or (learned) its value probe, both added
     to the study later, gets them when its policy is still at hand: a rule agent always, a learned one while
     its stored checkpoint is."""
     root = store / unit.name
-    missing = [name for name in EVALUATIONS if not (root / "results" / f"{name}.json").exists()]
+    missing = [name for name in evaluations if not (root / "results" / f"{name}.json").exists()]
     if unit.seed is not None and not (root / VALUES).exists():
         missing.append(VALUES)
     if not missing:
@@ -230,26 +245,79 @@ def complete_stored(unit: Unit, work: Path, store: Path) -> str:
         missing.remove(VALUES)
         if not missing:
             return f"{unit.name}: added its value probe to {root}"
-    results = evaluate_unit(unit, checkpoint, work, log)
+    results = evaluate_unit(unit, checkpoint, work, log, evaluations)
     for name in missing:
         shutil.copy(results[name], root / "results" / f"{name}.json")
         vpg = work / "vpg" / name / unit.name
         if vpg.exists():
             shutil.copytree(vpg, root / "vpg" / name, dirs_exist_ok=True)
-    about["evaluations"] = {**about["evaluations"], **{name: list(EVALUATIONS[name]) for name in missing}}
+    about["evaluations"] = {**about["evaluations"], **{name: list(evaluations[name]) for name in missing}}
     atomic_write_json(root / "unit.json", about)
     return f"{unit.name}: added {', '.join(added)} to {root}"
 
 
-def do_unit(unit: Unit, iterations: int, work: Path, store: Path) -> str:
+def do_unit(
+    unit: Unit,
+    iterations: int,
+    work: Path,
+    store: Path,
+    evaluations: dict[str, tuple[str, ...]] = EVALUATIONS,
+) -> str:
+    """The unit trained (learned), evaluated under ``evaluations``, probed and stored; what was done."""
     if (store / unit.name / "unit.json").exists():
-        return complete_stored(unit, work, store)
+        return complete_stored(unit, work, store, evaluations)
     log = work / "logs" / f"{unit.name}.log"
     checkpoint = None if unit.seed is None else train_unit(unit, iterations, work, log)
-    results = evaluate_unit(unit, checkpoint, work, log)
+    results = evaluate_unit(unit, checkpoint, work, log, evaluations)
     values = None if checkpoint is None else probe_unit(unit, checkpoint, work, log)
-    store_unit(unit, checkpoint, results, values, work, store)
+    store_unit(unit, checkpoint, results, values, work, store, evaluations)
     return f"{unit.name}: stored in {store / unit.name}"
+
+
+@dataclass(frozen=True)
+class UnitWorker:
+    """One unit end to end (:func:`do_unit`) with its failure caught, so one unit's failure does not lose the
+    others': what a local thread or a Ray actor runs. Paths are absolute (a Ray worker has its own cwd)."""
+
+    iterations: int
+    work: Path
+    store: Path
+    evaluations: dict[str, tuple[str, ...]]
+
+    def __call__(self, unit: Unit) -> tuple[bool, str]:
+        try:
+            return True, do_unit(unit, self.iterations, self.work, self.store, self.evaluations)
+        except Exception as error:
+            return False, f"{unit.name} failed: {type(error).__name__}: {error}"
+
+
+def _same(worker: UnitWorker) -> UnitWorker:
+    return worker
+
+
+def run_units(units: list[Unit], worker: UnitWorker, jobs: int, ray_address: str | None = None) -> int:
+    """Every unit through ``worker``, ``jobs`` at a time: local threads (each unit's work is subprocesses), or
+    with ``ray_address`` Ray actors of one CPU each on that cluster, whose nodes must all see ``worker``'s
+    work and store directories at the same paths (a shared filesystem) and have pushgrasp installed.
+    Says each unit's outcome as it finishes; how many failed."""
+    outcomes: list[tuple[bool, str]] = []
+
+    def finished(index: int, outcome: tuple[bool, str]) -> None:
+        outcomes.append(outcome)
+        _say(outcome[1])
+
+    if ray_address is None:
+        with ThreadPoolExecutor(max_workers=jobs) as pool:
+            for index, outcome in enumerate(pool.map(worker, units)):
+                finished(index, outcome)
+    else:
+        cloudpickle = import_ray().cloudpickle
+        # This script and its helper module are not installed on the workers: ship them by value.
+        for module in {sys.modules[UnitWorker.__module__], sys.modules[machine.__module__]}:
+            if module.__name__ != "__main__":
+                cloudpickle.register_pickle_by_value(module)
+        map_ordered(partial(_same, worker), units, RayOptions(workers=jobs, address=ray_address), finished)
+    return sum(not ok for ok, _ in outcomes)
 
 
 def plan_units(agents: tuple[str, ...], seeds: tuple[int, ...]) -> list[Unit]:
@@ -275,6 +343,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=_seeds, default=(1, 2, 3))
     parser.add_argument("--iterations", type=int, default=ITERATIONS)
     parser.add_argument("--jobs", type=int, default=2, help="units at a time (one CPU each)")
+    parser.add_argument(
+        "--ray-address",
+        metavar="ADDRESS",
+        help="run the units as Ray actors on this cluster (auto or HOST:PORT of `ray start --head`; its nodes "
+        "share the work and store directories): --jobs actors of one CPU each",
+    )
     parser.add_argument("--work-dir", type=Path, default=Path("runs/paper"))
     parser.add_argument("--store", type=Path, default=DEFAULT_STORE)
     parser.add_argument("--tables-only", action="store_true", help="only rebuild the tables from --store")
@@ -287,14 +361,8 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"--iterations and --jobs must be >= 1, got {args.iterations} and {args.jobs}")
         units = plan_units(args.agents, args.seeds)
         _say(f"{len(units)} units: {', '.join(u.name for u in units)}")
-        with ThreadPoolExecutor(max_workers=args.jobs) as pool:
-            futures = [pool.submit(do_unit, u, args.iterations, args.work_dir, args.store) for u in units]
-            for unit, future in zip(units, futures, strict=True):
-                try:
-                    _say(future.result())
-                except Exception as error:  # one unit's failure must not lose the others' tables
-                    failed += 1
-                    _say(f"{unit.name} failed: {type(error).__name__}: {error}")
+        worker = UnitWorker(args.iterations, args.work_dir.resolve(), args.store.resolve(), EVALUATIONS)
+        failed = run_units(units, worker, args.jobs, args.ray_address)
         if failed:
             _say(f"{failed} unit(s) failed; the others are stored")
     for path in write_tables(args.store):

@@ -1,5 +1,5 @@
 """Issue 12's tables from the stored units of :mod:`paper_study`: VPG against its own paper, the paper's
-Tables 3, 4 and 5 forms, the learned units' value probes, the verdict per claim, and the plots.
+Tables 2, 3, 4 and 5 forms, the learned units' value probes, the verdict per claim, and the plots.
 
     python benchmarks/paper_tables.py [--store docs/results/study] [--out docs/results]
 
@@ -35,6 +35,7 @@ from pushgrasp.evaluation.plots import (
 )
 from pushgrasp.evaluation.report import load_result
 from pushgrasp.io import atomic_write_json, atomic_write_text
+from pushgrasp.sim.objects import SHAPE_CLASSES
 
 DEFAULT_STORE = Path("docs/results/study")
 DEFAULT_OUT = Path("docs/results")
@@ -57,6 +58,14 @@ PAPER_TABLE3 = {
     # Zhang & Mo 2024, Table 3 (ME-DQN): grasp success %, grasps per hour, seconds per grasp.
     "same": (93.1, 702, 7.9),
     "different": (92.4, 519, 10.8),
+}
+PAPER_TABLE2 = {
+    # Zhang & Mo 2024, Table 2 (ME-DQN, single unknown objects, at most 3 attempts), by trunk: grasp success %,
+    # grasps per hour and seconds per grasp, each for cubes / cylinders / others. Our copy of the text
+    # interleaves the DenseNet-201 and -169 rows column by column; 201 is the first of each pair.
+    "DenseNet-121": ((100.0, 100.0, 100.0), (972, 782, 750), (3.7, 4.6, 4.8)),
+    "DenseNet-169": ((89.2, 85.7, 80.3), (947, 734, 679), (3.8, 4.9, 5.3)),
+    "DenseNet-201": ((78.5, 75.1, 68.5), (800, 642, 590), (4.5, 5.6, 6.1)),
 }
 PAPER_TABLE4_MEDQN = {"completion": 98.0, "grasp_success": 92.4}
 """The paper's ME-DQN row of Table 4; its baselines' rows are garbled in our copy of the text."""
@@ -248,6 +257,43 @@ def table4(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[str
                       f"GS {PAPER_TABLE4_MEDQN['grasp_success']:.1f} %."]  # fmt: skip
         lines.append("")
     return lines, data
+
+
+def table2(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[str, Any]]:
+    lines = [
+        "## Table 2 form: single unknown objects by class (`single` evaluation)",
+        "",
+        "One held-out object per trial, cube / cylinder / other in turn (48 trials, 16 a class), at most 3 "
+        "grasp attempts. Cleared: the object grasped within them; GS: successful grasps / attempts; GE and GT "
+        "in simulated robot time, as in Table 3. Every unit here has the `fast` preset's stride-8 trunk; the "
+        "paper's rows are its DenseNet trunks (ours: `network.trunk`, the `cpu` and `paper` presets), which "
+        "the study has not trained (BENCHMARKS.md, issue 12: their cost on this CPU).",
+        "",
+        "| Agent | Seeds | Class | Cleared (%) | GS (%) | GE (/h) | GT (s) |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    data: dict[str, Any] = {}
+    for agent, units in groups.items():
+        done = [u for u in units if "single" in u["results"]]
+        if not done:
+            continue
+        seeds = seeds_text(agent, len(done))
+        for shape_class in SHAPE_CLASSES:
+            rows = [u["results"]["single"]["by_group"].get(shape_class, {}) for u in done]
+            row = {
+                key: spread([(r.get(key) or {}).get("value") for r in rows])
+                for key in ("completion", "grasp_success", "grasps_per_hour", "seconds_per_object")
+            }
+            data[f"{agent}/{shape_class}"] = row
+            lines.append(
+                f"| {agent} | {seeds} | {shape_class} | {cell(row['completion'])} | {cell(row['grasp_success'])} "
+                f"| {cell(row['grasps_per_hour'], 0)} | {cell(row['seconds_per_object'])} |"
+            )
+    lines += ["", "The paper's ME-DQN by trunk (V-REP, 4,000 iterations), cube / cylinder / other:", "",
+              "| Trunk | GS (%) | GE (/h) | GT (s) |", "| --- | --- | --- | --- |"]  # fmt: skip
+    for trunk, figures in PAPER_TABLE2.items():
+        lines.append(f"| {trunk} | " + " | ".join(" / ".join(f"{v:g}" for v in f) for f in figures) + " |")
+    return [*lines, ""], data
 
 
 def table3(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[str, Any]]:
@@ -518,7 +564,7 @@ def write_tables(store: Path = DEFAULT_STORE, out: Path = DEFAULT_OUT) -> list[P
     ]
     document: dict[str, Any] = {"units": {a: [u["name"] for u in us] for a, us in groups.items()}}
     for part, build in (("vpg_reproduction", vpg_reproduction), ("vpg_tests", vpg_tests), ("table4", table4),
-                        ("table3", table3),
+                        ("table2", table2), ("table3", table3),
                         ("table5", table5), ("values", values_check), ("verdicts", verdicts)):  # fmt: skip
         text, data = build(groups)
         lines += text

@@ -134,3 +134,29 @@ def test_a_result_is_reused_only_from_the_same_checkpoint_arguments_and_format(t
     assert not paper_study._reusable(out, checkpoint.parent / "ckpt-00002400", arguments)
     out.write_text(json.dumps({**result, "format": "pushgrasp.result/2"}))  # played on an older simulator
     assert not paper_study._reusable(out, checkpoint, arguments)
+
+
+def test_table2_gives_each_class_over_seeds_beside_the_papers_trunks(tmp_path):
+    store, out = tmp_path / "store", tmp_path / "out"
+
+    def single(by_class: dict[str, list[tuple[int, int]]]) -> dict:  # (successes, attempts) per trial
+        trials = [
+            EpisodeStats(scene=f"{shape_class}/x", objects=1, actions=attempts, grasp_attempts=attempts,
+                         grasp_successes=s, cleared=bool(s), sim_seconds=6.0, outcomes="f" * (attempts - s) + "G" * s)
+            for shape_class, counts in by_class.items() for s, attempts in counts
+        ]  # fmt: skip
+        return build_result("single", "medqn", None, 0, trials, ("cube", "cylinder", "other"))
+
+    for seed, cube in ((1, [(1, 1), (1, 1)]), (2, [(1, 1), (0, 3)])):  # cube cleared (and GS) 100 %, 50 %
+        _unit(store, "medqn", seed, [10])
+        by_class = {"cube": cube, "cylinder": [(1, 2)], "other": [(0, 3)]}  # cylinder cleared 100 %, GS 50 %
+        (store / f"medqn-s{seed}" / "results" / "single.json").write_text(json.dumps(single(by_class)))
+    write_tables(store, out)
+    text = (out / "tables.md").read_text()
+    assert "| medqn | 2 | cube | 75.0 ± 35.4 (50.0–100.0) | 75.0 ± 35.4 (50.0–100.0) |" in text
+    assert "| medqn | 2 | cylinder | 100.0 ± 0.0 (100.0–100.0) | 50.0 ± 0.0 (50.0–50.0) |" in text
+    assert "| medqn | 2 | other | 0.0 ± 0.0 (0.0–0.0) | 0.0 ± 0.0 (0.0–0.0) | 0 ± 0 (0–0) | – |" in text
+    assert "| DenseNet-121 | 100 / 100 / 100 | 972 / 782 / 750 | 3.7 / 4.6 / 4.8 |" in text
+    assert set(json.loads((out / "tables.json").read_text())["table2"]) == {
+        f"medqn/{c}" for c in ("cube", "cylinder", "other")
+    }

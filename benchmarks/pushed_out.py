@@ -3,6 +3,7 @@
     python benchmarks/pushed_out.py --checkpoint CKPT | --agent heuristic
         [--objects 30 --object-set blocks --trials 10 --max-actions 90]    # the study's vpg-random-30
         [--seed 0] [--only 0,3] [--out benchmarks/results/pushed_out.json]
+    python benchmarks/pushed_out.py --summarize FILE...    # the summaries again, under the current definitions
 
 Replays the ``clutter`` protocol of ``pushgrasp evaluate`` (same scenes, same policy and rule as the study's
 evaluations: evaluation seed 0, the no-retry rule) and follows every block through every action, physics
@@ -10,12 +11,14 @@ step by physics step. For each block taken away as pushed out (``WorkCell.drop_o
 the action (1-based), its primitive and whether the grasp succeeded, the block's shape, how far it started
 from the action's point and from the workspace's edge, how high it rose during the action (a block lifted
 with, or on, the grasped one), its top speed, and where it left. The summary counts them by primitive, by
-how they left (rose ≥ 1 cm / started within 1 cm of the edge / neither), and by shape class.
+how they left (rose ≥ 1 cm / thrown at ≥ 1 m/s / started within 1 cm of the edge / none of these), and by
+shape class.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections import Counter
 from pathlib import Path
@@ -35,6 +38,41 @@ ROSE = 0.01
 """A block that rose this much during the action went up with (or on) the grasped one."""
 NEAR_EDGE = 0.01
 """A block that started this close to the workspace's edge was teetering there."""
+
+
+FLUNG = 1.0
+"""A block that reached this speed (m/s) without rising was thrown, not nudged: a pinch's contact impulse."""
+DEFINITIONS = {"rose_m": ROSE, "flung_m_per_s": FLUNG, "near_edge_m": NEAR_EDGE}
+
+
+def how_it_left(record: dict) -> str:
+    """``rose`` (went up with or on the grasped block), else ``flung``, else ``near_edge``, else ``other``."""
+    if record["rose_mm"] >= 1000 * ROSE:
+        return "rose"
+    if record["top_speed"] >= FLUNG:
+        return "flung"
+    return "near_edge" if record["from_edge_mm"] <= 1000 * NEAR_EDGE else "other"
+
+
+def summarize(per_trial: list[dict], lost: list[dict]) -> dict:
+    return {
+        "trials": len(per_trial),
+        "pushed_out": sum(t["pushed_out"] for t in per_trial),
+        "traced": len(lost),
+        "trials_losing_blocks": sum(t["pushed_out"] > 0 for t in per_trial),
+        "by_primitive": dict(Counter(r["primitive"] for r in lost)),
+        "by_how": dict(Counter(how_it_left(r) for r in lost)),
+        "by_class": dict(Counter(r["class"] for r in lost)),
+        "from_action_mm_median": float(np.median([r["from_action_mm"] for r in lost])) if lost else None,
+    }
+
+
+def resummarize(path: Path) -> dict:
+    """The summary of a written file again, under this script's current definitions (nothing replayed)."""
+    document = json.loads(path.read_text())
+    document.update(definitions=DEFINITIONS, summary=summarize(document["trials"], document["lost"]))
+    write_json(path, document)
+    return document["summary"]
 
 
 class Tracker:
@@ -76,6 +114,8 @@ def main() -> int:
     who = parser.add_mutually_exclusive_group(required=True)
     who.add_argument("--checkpoint")
     who.add_argument("--agent", help="a rule agent (heuristic, random)")
+    who.add_argument("--summarize", type=Path, nargs="+", metavar="JSON",
+                     help="only recompute the summaries of files this script wrote")  # fmt: skip
     parser.add_argument("--objects", type=int, default=30)
     parser.add_argument("--object-set", default="blocks")
     parser.add_argument("--trials", type=int, default=10)
@@ -84,6 +124,10 @@ def main() -> int:
     parser.add_argument("--only", help="comma-separated trial indices (default: all)")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
+    if args.summarize:
+        for path in args.summarize:
+            print(path, resummarize(path))
+        return 0
     torch.set_num_threads(1)
     config = EvaluationConfig(
         protocol="clutter",
@@ -184,21 +228,7 @@ def main() -> int:
                 flush=True,
             )
 
-    def how(r: dict) -> str:
-        if r["rose_mm"] >= 1000 * ROSE:
-            return "rose"
-        return "near_edge" if r["from_edge_mm"] <= 1000 * NEAR_EDGE else "other"
-
-    summary = {
-        "trials": len(per_trial),
-        "pushed_out": sum(t["pushed_out"] for t in per_trial),
-        "traced": len(lost),
-        "trials_losing_blocks": sum(t["pushed_out"] > 0 for t in per_trial),
-        "by_primitive": dict(Counter(r["primitive"] for r in lost)),
-        "by_how": dict(Counter(how(r) for r in lost)),
-        "by_class": dict(Counter(r["class"] for r in lost)),
-        "from_action_mm_median": float(np.median([r["from_action_mm"] for r in lost])) if lost else None,
-    }
+    summary = summarize(per_trial, lost)
     print(summary)
     if args.out is not None:
         write_json(
@@ -206,7 +236,7 @@ def main() -> int:
             {
                 "machine": machine(),
                 "command": " ".join(sys.argv),
-                "definitions": {"rose_m": ROSE, "near_edge_m": NEAR_EDGE},
+                "definitions": DEFINITIONS,
                 "summary": summary,
                 "trials": per_trial,
                 "lost": lost,

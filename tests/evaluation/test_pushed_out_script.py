@@ -5,7 +5,24 @@ import subprocess
 import sys
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
+from pushed_out import how_it_left, summarize
+
 SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "pushed_out.py"
+
+
+def test_a_lost_block_is_classed_by_how_it_left_rising_first():
+    def lost(rose_mm, top_speed, from_edge_mm):
+        return {"rose_mm": rose_mm, "top_speed": top_speed, "from_edge_mm": from_edge_mm, "primitive": "grasp",
+                "class": "cube", "from_action_mm": 20.0}  # fmt: skip
+
+    records = [lost(34.3, 0.76, 129.6), lost(0.0, 1.7, 121.4), lost(0.0, 0.08, 0.1), lost(0.0, 0.3, 16.6),
+               lost(12.0, 1.5, 0.0)]  # fmt: skip
+    assert [how_it_left(r) for r in records] == ["rose", "flung", "near_edge", "other", "rose"]
+    trials = [{"pushed_out": 3}, {"pushed_out": 0}, {"pushed_out": 2}]
+    summary = summarize(trials, records)
+    assert summary["by_how"] == {"rose": 2, "flung": 1, "near_edge": 1, "other": 1}
+    assert (summary["pushed_out"], summary["traced"], summary["trials_losing_blocks"]) == (5, 5, 2)
 
 
 def test_the_script_replays_trials_and_accounts_for_every_block_pushed_out(tmp_path):
@@ -19,3 +36,7 @@ def test_the_script_replays_trials_and_accounts_for_every_block_pushed_out(tmp_p
     assert all(t["traced"] == t["pushed_out"] for t in document["trials"])
     assert document["summary"]["traced"] == document["summary"]["pushed_out"] == len(document["lost"])
     assert all(len(t["outcomes"]) == t["actions"] <= 3 for t in document["trials"])
+    again = subprocess.run([sys.executable, str(SCRIPT), "--summarize", str(out)], capture_output=True, text=True,
+                           timeout=120, check=False)  # fmt: skip
+    assert again.returncode == 0, again.stderr
+    assert json.loads(out.read_text())["summary"] == document["summary"]

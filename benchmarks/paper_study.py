@@ -140,9 +140,17 @@ def _reusable(out: Path, checkpoint: Path | None, arguments: tuple[str, ...]) ->
     document = json.loads(out.read_text())
     return (
         document.get("format") == RESULT_FORMAT
-        and document.get("checkpoint") == (None if checkpoint is None else str(checkpoint))
+        and _same_checkpoint(document.get("checkpoint"), checkpoint)
         and json.loads(_arguments_file(out).read_text()) == list(arguments)
     )
+
+
+def _same_checkpoint(recorded: str | None, checkpoint: Path | None) -> bool:
+    """Whether a result's or probe's recorded checkpoint is ``checkpoint``, however either path was written
+    (relative to the working directory, or absolute)."""
+    if recorded is None or checkpoint is None:
+        return recorded is None and checkpoint is None
+    return Path(recorded).resolve() == checkpoint.resolve()
 
 
 def evaluate_unit(
@@ -172,7 +180,7 @@ def evaluate_unit(
 def probe_unit(unit: Unit, checkpoint: Path, work: Path, log: Path) -> Path:
     """The value probe of the unit's final checkpoint (reused when made from it already)."""
     out = work / "values" / f"{unit.name}.json"
-    if not out.exists() or json.loads(out.read_text()).get("checkpoint") != str(checkpoint):
+    if not out.exists() or not _same_checkpoint(json.loads(out.read_text()).get("checkpoint"), checkpoint):
         _say(f"{unit.name}: probing its values")
         _run([*_pushgrasp(), "diagnose", "--checkpoint", str(checkpoint), "--torch-threads", "1",
               "--out", str(out)], log)  # fmt: skip

@@ -118,7 +118,7 @@ def test_the_study_reuses_a_probe_of_the_same_checkpoint_and_names_what_it_canno
     assert "values.json" in message and "train it again" in message
 
 
-def test_a_result_is_reused_only_from_the_same_checkpoint_arguments_and_format(tmp_path):
+def test_a_result_is_reused_only_from_the_same_checkpoint_arguments_and_format(tmp_path, monkeypatch):
     import paper_study
 
     checkpoint = tmp_path / "runs" / "vpg-s1" / "checkpoints" / "ckpt-00002500"
@@ -132,6 +132,9 @@ def test_a_result_is_reused_only_from_the_same_checkpoint_arguments_and_format(t
     assert paper_study._reusable(out, checkpoint, arguments)
     assert not paper_study._reusable(out, checkpoint, (*arguments, "--trials", "2"))
     assert not paper_study._reusable(out, checkpoint.parent / "ckpt-00002400", arguments)
+    monkeypatch.chdir(tmp_path)  # a result made with a relative --work-dir is the same checkpoint's
+    out.write_text(json.dumps({**result, "checkpoint": "runs/vpg-s1/checkpoints/ckpt-00002500"}))
+    assert paper_study._reusable(out, checkpoint, arguments)
     out.write_text(json.dumps({**result, "format": "pushgrasp.result/2"}))  # played on an older simulator
     assert not paper_study._reusable(out, checkpoint, arguments)
 

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import stat
+import threading
+import time
 
 import numpy as np
 import pytest
@@ -19,6 +22,7 @@ from pushgrasp.io import (
     atomic_write_text,
     check_writable,
     exclusive_lock,
+    interrupts_deferred,
 )
 
 
@@ -100,3 +104,30 @@ def test_check_writable_names_the_problem(tmp_path) -> None:
             check_writable(locked / "r.json", "--out")
     finally:
         locked.chmod(0o700)
+
+
+def test_ctrl_c_during_a_deferred_block_lands_after_it_whole():
+    done = []
+    with pytest.raises(KeyboardInterrupt):
+        with interrupts_deferred():
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)  # the signal is handled here: recorded, not raised
+            done.append("the rest of the block")
+    assert done == ["the rest of the block"]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handler is restored
+    with interrupts_deferred():  # nothing caught: nothing raised
+        done.append("again")
+    assert done[-1] == "again"
+
+
+def test_interrupts_deferred_is_a_no_op_outside_the_main_thread():
+    outcome = []
+    thread = threading.Thread(target=lambda: outcome.append(_deferred_in_thread()))
+    thread.start()
+    thread.join()
+    assert outcome == ["ran"]
+
+
+def _deferred_in_thread() -> str:
+    with interrupts_deferred():
+        return "ran"

@@ -9,6 +9,7 @@ under the usual ``022``) — :func:`tempfile.mkstemp` would leave ``0600``, a fi
 :func:`exclusive_lock` holds an ``flock`` on a lock file for a block of work and raises the caller's error
 when another process holds it (two trainers in one run directory would interleave rows and checkpoints).
 :func:`check_writable` lets a command refuse an output path before it spends minutes on the work.
+:func:`interrupts_deferred` holds Ctrl-C back until a block of writes (a checkpoint) is done.
 """
 
 from __future__ import annotations
@@ -16,6 +17,8 @@ from __future__ import annotations
 import fcntl
 import json
 import os
+import signal
+import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -85,6 +88,24 @@ def atomic_write_json(path: str | os.PathLike[str], document: Any, *, allow_nan:
 def atomic_write_npy(path: str | os.PathLike[str], array: np.ndarray) -> Path:
     """``np.save`` to ``path`` atomically (no pickles)."""
     return atomic_write(path, lambda handle: np.save(handle, array, allow_pickle=False))
+
+
+@contextmanager
+def interrupts_deferred() -> Iterator[None]:
+    """Ctrl-C (SIGINT) during the block takes effect when it ends: a ``KeyboardInterrupt`` raised inside
+    ``torch.save``'s writer comes out as an opaque ``RuntimeError`` (and a half-written part), so a
+    checkpoint is written whole first. Outside the main thread (where no signal handler can be set) a no-op."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if caught and callable(previous):
+        previous(signal.SIGINT, None)  # Python's default handler raises KeyboardInterrupt here
 
 
 @contextmanager

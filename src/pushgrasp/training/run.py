@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from pushgrasp.agents.registry import RULE, list_agents
-from pushgrasp.io import exclusive_lock
+from pushgrasp.io import exclusive_lock, interrupts_deferred
 from pushgrasp.training.checkpoint import (
     CheckpointError,
     LoadedCheckpoint,
@@ -291,20 +291,21 @@ def write_trainer_checkpoint(
     def write_trainer(directory: Path) -> None:
         (directory / "trainer.json").write_text(json.dumps(trainer, indent=1))
 
-    return write_checkpoint(
-        paths.checkpoints,
-        state.iteration,
-        {**parts, "trainer": write_trainer},
-        metadata={
-            "kind": metadata["kind"],
-            "iteration": state.iteration,
-            "episode": state.episode,
-            "agent_name": metadata["agent_name"],
-            "csv_rows": state.csv_rows,
-            **run,
-        },
-        keep=config.training.keep_checkpoints,
-    )
+    with interrupts_deferred():  # Ctrl-C lands after the checkpoint, which the resume then takes
+        return write_checkpoint(
+            paths.checkpoints,
+            state.iteration,
+            {**parts, "trainer": write_trainer},
+            metadata={
+                "kind": metadata["kind"],
+                "iteration": state.iteration,
+                "episode": state.episode,
+                "agent_name": metadata["agent_name"],
+                "csv_rows": state.csv_rows,
+                **run,
+            },
+            keep=config.training.keep_checkpoints,
+        )
 
 
 def read_trainer(directory: Path, trainer_format: str) -> dict[str, Any]:

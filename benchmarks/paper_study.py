@@ -253,7 +253,7 @@ def complete_stored(
         missing.remove(VALUES)
         if not missing:
             return f"{unit.name}: added its value probe to {root}"
-    results = evaluate_unit(unit, checkpoint, work, log, evaluations)
+    results = evaluate_unit(unit, checkpoint, work, log, {name: evaluations[name] for name in missing})
     for name in missing:
         shutil.copy(results[name], root / "results" / f"{name}.json")
         vpg = work / "vpg" / name / unit.name

@@ -118,6 +118,34 @@ def test_the_study_reuses_a_probe_of_the_same_checkpoint_and_names_what_it_canno
     assert "values.json" in message and "train it again" in message
 
 
+def test_a_stored_unit_gets_only_the_evaluations_it_lacks(tmp_path, monkeypatch):
+    import paper_study
+
+    ran = []
+
+    def fake_evaluate(command, log):  # writes the result the command asks for, as pushgrasp evaluate would
+        ran.append(command[command.index("--protocol") + 1])
+        out = Path(command[command.index("--out") + 1])
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(build_result("single", "heuristic", None, 0, [_trial(10)])))
+
+    monkeypatch.setattr(paper_study, "_run", fake_evaluate)
+    store = tmp_path / "store"
+    _unit(store, "heuristic", None, [10, 9])  # has clutter only
+    evaluations = {"clutter": ("--protocol", "clutter"), "single": ("--protocol", "single")}
+    about = json.loads((store / "heuristic" / "unit.json").read_text())
+    (store / "heuristic" / "unit.json").write_text(
+        json.dumps({**about, "evaluations": {"clutter": ["--protocol", "clutter"]}})
+    )
+    message = paper_study.complete_stored(
+        paper_study.Unit("heuristic", None), tmp_path / "work", store, evaluations
+    )
+    assert ran == ["single"] and "added single" in message  # the stored clutter result is not made again
+    about = json.loads((store / "heuristic" / "unit.json").read_text())
+    assert about["evaluations"]["single"] == ["--protocol", "single"]
+    assert (store / "heuristic" / "results" / "single.json").exists()
+
+
 def test_a_result_is_reused_only_from_the_same_checkpoint_arguments_and_format(tmp_path, monkeypatch):
     import paper_study
 

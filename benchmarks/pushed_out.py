@@ -3,7 +3,7 @@
     python benchmarks/pushed_out.py --checkpoint CKPT | --agent heuristic
         [--objects 30 --object-set blocks --trials 10 --max-actions 90]    # the study's vpg-random-30
         [--seed 0] [--only 0,3] [--out benchmarks/results/pushed_out.json]
-    python benchmarks/pushed_out.py --summarize FILE...    # the summaries again, under the current definitions
+    python benchmarks/pushed_out.py --summarize FILE...    # the summaries again (and of all), current definitions
 
 Replays the ``clutter`` protocol of ``pushgrasp evaluate`` (same scenes, same policy and rule as the study's
 evaluations: evaluation seed 0, the no-retry rule) and follows every block through every action, physics
@@ -125,8 +125,14 @@ def main() -> int:
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
     if args.summarize:
+        trials, lost = [], []
         for path in args.summarize:
             print(path, resummarize(path))
+            document = json.loads(path.read_text())
+            trials += document["trials"]
+            lost += document["lost"]
+        if len(args.summarize) > 1:
+            print("all", summarize(trials, lost))
         return 0
     torch.set_num_threads(1)
     config = EvaluationConfig(

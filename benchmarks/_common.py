@@ -56,6 +56,11 @@ def write_json(path: str | Path, payload: dict) -> Path:
     return atomic_write_json(path, payload)
 
 
+def write_report(path: str | Path, **fields: object) -> Path:
+    """A diagnostic's JSON: the machine and the command that made it, then ``fields``, written atomically."""
+    return write_json(path, {"machine": machine(), "command": " ".join(sys.argv), **fields})
+
+
 def pushgrasp(*args: object) -> float:
     """Run ``python -m pushgrasp ARGS``; its wall seconds (fails loudly, with its stderr, on an error)."""
     start = time.perf_counter()

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine, write_json
+from _common import write_report
 from pushgrasp.agents.policy import GRASP
 from pushgrasp.evaluation.evaluate import make_policy_env, run_trial
 from pushgrasp.evaluation.protocols import EvalSettings, make_plan
@@ -130,16 +130,7 @@ def main() -> int:
     }
     print(summary)
     if args.out is not None:
-        write_json(
-            args.out,
-            {
-                "machine": machine(),
-                "command": " ".join(sys.argv),
-                "summary": summary,
-                "trials": per_trial,
-                "failures": failures,
-            },
-        )
+        write_report(args.out, summary=summary, trials=per_trial, failures=failures)
     return 0
 
 

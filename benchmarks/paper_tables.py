@@ -150,6 +150,14 @@ def per_trial_over_seeds(units: Sequence[dict[str, Any]], evaluation: str, key: 
     ])  # fmt: skip
 
 
+def group_over_seeds(
+    units: Sequence[dict[str, Any]], evaluation: str, group: str, keys: Sequence[str]
+) -> dict[str, dict[str, Any]]:
+    """The spread over seeds of each figure ``keys`` of one group (a class, a structure) of an evaluation."""
+    rows = [u["results"][evaluation]["by_group"].get(group, {}) for u in units]
+    return {key: spread([(r.get(key) or {}).get("value") for r in rows]) for key in keys}
+
+
 def seeds_text(agent: str, seeds: int) -> str:
     """The Seeds column: ``rule`` for a rule agent (one evaluation), else the number of seeds."""
     return "rule" if AGENTS[agent].kind == RULE else str(seeds)
@@ -279,11 +287,8 @@ def table2(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[str
             continue
         seeds = seeds_text(agent, len(done))
         for shape_class in SHAPE_CLASSES:
-            rows = [u["results"]["single"]["by_group"].get(shape_class, {}) for u in done]
-            row = {
-                key: spread([(r.get(key) or {}).get("value") for r in rows])
-                for key in ("completion", "grasp_success", "grasps_per_hour", "seconds_per_object")
-            }
+            keys = ("completion", "grasp_success", "grasps_per_hour", "seconds_per_object")
+            row = group_over_seeds(done, "single", shape_class, keys)
             data[f"{agent}/{shape_class}"] = row
             lines.append(
                 f"| {agent} | {seeds} | {shape_class} | {cell(row['completion'])} | {cell(row['grasp_success'])} "
@@ -315,12 +320,9 @@ def table3(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[str
             continue
         seeds = seeds_text(agent, len(done))
         for group, paper in PAPER_TABLE3.items():
-            rows = [u["results"]["structure"]["by_group"].get(group, {}) for u in done]
-            row = {
-                key: spread([(r.get(key) or {}).get("value") for r in rows])
-                for key in ("grasp_success", "grasps_per_hour", "seconds_per_object", "wall_grasps_per_hour",
-                            "wall_seconds_per_object")
-            }  # fmt: skip
+            keys = ("grasp_success", "grasps_per_hour", "seconds_per_object", "wall_grasps_per_hour",
+                    "wall_seconds_per_object")  # fmt: skip
+            row = group_over_seeds(done, "structure", group, keys)
             data[f"{agent}/{group}"] = row
             lines.append(
                 f"| {agent} | {seeds} | {group} | {cell(row['grasp_success'])} | {cell(row['grasps_per_hour'], 0)} "

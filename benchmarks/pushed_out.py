@@ -29,7 +29,7 @@ import pybullet
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine, write_json
+from _common import write_json, write_report
 from pushgrasp.agents.policy import GRASP
 from pushgrasp.evaluation.evaluate import EvaluationConfig, TrialRunner, make_setup, run_trial
 from pushgrasp.evaluation.protocols import make_plan
@@ -237,17 +237,7 @@ def main() -> int:
     summary = summarize(per_trial, lost)
     print(summary)
     if args.out is not None:
-        write_json(
-            args.out,
-            {
-                "machine": machine(),
-                "command": " ".join(sys.argv),
-                "definitions": DEFINITIONS,
-                "summary": summary,
-                "trials": per_trial,
-                "lost": lost,
-            },
-        )
+        write_report(args.out, definitions=DEFINITIONS, summary=summary, trials=per_trial, lost=lost)
     return 0
 
 

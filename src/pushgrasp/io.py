@@ -102,8 +102,8 @@ def interrupts_deferred() -> Iterator[None]:
     previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
     try:
         yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
+    finally:  # None: a handler not set from Python, which cannot be put back; the default is the nearest
+        signal.signal(signal.SIGINT, signal.SIG_DFL if previous is None else previous)
     if caught and callable(previous):
         previous(signal.SIGINT, None)  # Python's default handler raises KeyboardInterrupt here
 

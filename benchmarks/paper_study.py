@@ -2,6 +2,8 @@
 
     python benchmarks/paper_study.py --agents vpg,medqn,heuristic --seeds 1,2,3 [--jobs 2]
         [--iterations 2500] [--work-dir runs/paper] [--store docs/results/study] [--ray-address auto]
+    python benchmarks/paper_study.py --agents medqn --trunks densenet121,densenet169,densenet201,fast \
+        --seeds 1 [--iterations 500]                   # Table 2: the trunks, on single objects only
     python benchmarks/paper_study.py --tables-only      # rebuild docs/results/*.md from the store
 
 A *unit* is one learned agent and seed (train, then evaluate its final checkpoint under every evaluation of
@@ -15,6 +17,11 @@ its final checkpoint (``values.json``, ``pushgrasp diagnose``: greedy max Q agai
 by objects on the table) — so the tables can be rebuilt, and more seeds added, in later sessions. Resumable: a stored unit is skipped, a killed training is
 resumed from its newest checkpoint, a result already written is reused. The final checkpoint is evaluated
 (no choice of iteration), on evaluation seed 0, which training never draws.
+
+With ``--trunks`` the units are Table 2's instead: the study's preset with another trunk (the ``cpu``
+preset's network — DenseNet settings — with that trunk; ``fast`` keeps the study's own), one change from the
+study's units, trained ``TRUNK_ITERATIONS`` by default (what one core of this machine affords a DenseNet-121
+unit in a session) and evaluated on ``single`` only.
 
 At the end :mod:`paper_tables` writes the tables and plots from everything stored.
 """
@@ -30,7 +37,7 @@ import subprocess
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
 
@@ -42,7 +49,10 @@ from pushgrasp.distributed.pool import map_ordered
 from pushgrasp.distributed.runtime import RayOptions, import_ray
 from pushgrasp.evaluation.report import RESULT_FORMAT
 from pushgrasp.io import atomic_write_json
+from pushgrasp.models.trunks import TRUNKS
 from pushgrasp.training.checkpoint import latest_checkpoint
+from pushgrasp.training.config import save_config
+from pushgrasp.training.presets import preset
 from pushgrasp.training.vpg_session import session_from_training_log, write_vpg_session
 
 PRESET = "fast"
@@ -68,6 +78,10 @@ EVALUATIONS: dict[str, tuple[str, ...]] = {
     "single": ("--protocol", "single"),
 }  # fmt: skip
 """Evaluations of every unit by name → ``pushgrasp evaluate`` arguments (evaluation seed 0)."""
+TRUNK_ITERATIONS = 500
+"""Table 2 units' default budget: a DenseNet-121 unit's training fits one core of a 3-hour session here."""
+TRUNK_EVALUATIONS = {"single": EVALUATIONS["single"]}
+"""Table 2 units are evaluated on single objects only (their decisions are several times the fast trunk's)."""
 VALUES = "values.json"
 """A learned unit's value probe, as ``pushgrasp diagnose --out`` writes it."""
 
@@ -77,10 +91,29 @@ class Unit:
     agent: str
     seed: int | None
     """``None`` for a rule agent."""
+    trunk: str | None = None
+    """A Table 2 unit's trunk (:func:`trunk_config`); ``None``: a unit of the study's own preset."""
 
     @property
     def name(self) -> str:
-        return self.agent if self.seed is None else f"{self.agent}-s{self.seed}"
+        base = self.agent if self.trunk is None else f"{self.agent}-{self.trunk}"
+        return base if self.seed is None else f"{base}-s{self.seed}"
+
+
+def trunk_config(trunk: str, work: Path) -> Path:
+    """The starting config of a Table 2 unit, written under ``work``: the study's preset with the ``cpu``
+    preset's network given ``trunk`` (its DenseNet settings: no ``trunk_kwargs``), so the trunk is the one
+    change from the study's units; for the study's own trunk, the study's preset as it is."""
+    if trunk not in TRUNKS:
+        raise ValueError(f"unknown trunk {trunk!r}; expected one of {', '.join(TRUNKS)}")
+    config = preset(PRESET)
+    if trunk != config.network.trunk:
+        network = replace(preset("cpu").network, trunk=trunk)
+        config = replace(config, network=network, agent=replace(config.agent, network=network))
+    path = work / "configs" / f"{PRESET}-{trunk}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    save_config(config, path)
+    return path
 
 
 def _say(message: str) -> None:
@@ -120,7 +153,8 @@ def train_unit(unit: Unit, iterations: int, work: Path, log: Path) -> Path:
         if (run_dir / "config.json").exists():
             command = [*_pushgrasp(), "train", "--run-dir", str(run_dir), "--resume", "--from-scratch"]
         else:
-            command = [*_pushgrasp(), "train", "--preset", PRESET, "--agent", unit.agent, "--seed",
+            start = PRESET if unit.trunk is None else str(trunk_config(unit.trunk, work))
+            command = [*_pushgrasp(), "train", "--preset", start, "--agent", unit.agent, "--seed",
                        str(unit.seed), "--run-dir", str(run_dir), "--set", *OVERRIDES]  # fmt: skip
         _say(f"{unit.name}: training to {iterations} iterations in {run_dir}")
         _run([*command, "--iterations", str(iterations), "--no-progress"], log)
@@ -202,8 +236,8 @@ def store_unit(
     tmp = store / f".{unit.name}.tmp"
     shutil.rmtree(tmp, ignore_errors=True)
     (tmp / "results").mkdir(parents=True)
-    about = {"agent": unit.agent, "seed": unit.seed, "evaluations": {k: list(v) for k, v in evaluations.items()},
-             "machine": machine()}  # fmt: skip
+    about = {"agent": unit.agent, "seed": unit.seed, "trunk": unit.trunk,
+             "evaluations": {k: list(v) for k, v in evaluations.items()}, "machine": machine()}  # fmt: skip
     if checkpoint is not None:
         run_dir = checkpoint.parent.parent
         shutil.copy(run_dir / "config.json", tmp / "config.json")
@@ -328,13 +362,19 @@ def run_units(units: list[Unit], worker: UnitWorker, jobs: int, ray_address: str
     return sum(not ok for ok, _ in outcomes)
 
 
-def plan_units(agents: tuple[str, ...], seeds: tuple[int, ...]) -> list[Unit]:
+def plan_units(
+    agents: tuple[str, ...], seeds: tuple[int, ...], trunks: tuple[str, ...] | None = None
+) -> list[Unit]:
+    """The study's units (a rule agent once, a learned one per seed), or with ``trunks`` Table 2's: each
+    learned agent per trunk and seed (a rule agent has no trunk: ``ValueError``)."""
     units = []
     for agent in agents:
         if get_agent(agent).kind == RULE:
+            if trunks is not None:
+                raise ValueError(f"--trunks: {agent} is a rule agent, it has no trunk to change")
             units.append(Unit(agent, None))
         else:
-            units += [Unit(agent, seed) for seed in seeds]
+            units += [Unit(agent, seed, trunk) for trunk in trunks or (None,) for seed in seeds]
     return units
 
 
@@ -345,11 +385,28 @@ def _seeds(text: str) -> tuple[int, ...]:
     return seeds
 
 
+def _trunks(text: str) -> tuple[str, ...]:
+    trunks = tuple(part.strip() for part in text.split(",") if part.strip())
+    unknown = [t for t in trunks if t not in TRUNKS]
+    if not trunks or unknown or len(set(trunks)) != len(trunks):
+        raise argparse.ArgumentTypeError(
+            f"expected distinct trunks of {', '.join(TRUNKS)} like densenet121,fast, got {text!r}"
+        )
+    return trunks
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--agents", type=parse_agent_list, help="comma-separated agents of the registry")
     parser.add_argument("--seeds", type=_seeds, default=(1, 2, 3))
-    parser.add_argument("--iterations", type=int, default=ITERATIONS)
+    parser.add_argument(
+        "--trunks",
+        type=_trunks,
+        help="Table 2's units instead: the learned agents with each of these trunks, evaluated on single only",
+    )
+    parser.add_argument(
+        "--iterations", type=int, help=f"default {ITERATIONS}, or {TRUNK_ITERATIONS} with --trunks"
+    )
     parser.add_argument("--jobs", type=int, default=2, help="units at a time (one CPU each)")
     parser.add_argument(
         "--ray-address",
@@ -365,11 +422,17 @@ def main(argv: list[str] | None = None) -> int:
     if not args.tables_only:
         if args.agents is None:
             parser.error("give --agents (or --tables-only)")
-        if args.iterations < 1 or args.jobs < 1:
-            parser.error(f"--iterations and --jobs must be >= 1, got {args.iterations} and {args.jobs}")
-        units = plan_units(args.agents, args.seeds)
+        default = ITERATIONS if args.trunks is None else TRUNK_ITERATIONS
+        iterations = default if args.iterations is None else args.iterations
+        if iterations < 1 or args.jobs < 1:
+            parser.error(f"--iterations and --jobs must be >= 1, got {iterations} and {args.jobs}")
+        try:
+            units = plan_units(args.agents, args.seeds, args.trunks)
+        except ValueError as error:
+            parser.error(str(error))
         _say(f"{len(units)} units: {', '.join(u.name for u in units)}")
-        worker = UnitWorker(args.iterations, args.work_dir.resolve(), args.store.resolve(), EVALUATIONS)
+        evaluations = EVALUATIONS if args.trunks is None else TRUNK_EVALUATIONS
+        worker = UnitWorker(iterations, args.work_dir.resolve(), args.store.resolve(), evaluations)
         failed = run_units(units, worker, args.jobs, args.ray_address)
         if failed:
             _say(f"{failed} unit(s) failed; the others are stored")

@@ -16,14 +16,15 @@ import json
 import shutil
 import sys
 import tempfile
-import warnings
 from collections.abc import Sequence
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from paper_plots import plot_bars, plot_curves
 from pushgrasp.agents.registry import AGENTS, RULE
 from pushgrasp.evaluation.plots import (
     THRESHOLDS,
@@ -35,6 +36,7 @@ from pushgrasp.evaluation.plots import (
 )
 from pushgrasp.evaluation.report import load_result
 from pushgrasp.io import atomic_write_json, atomic_write_text
+from pushgrasp.models.trunks import TRUNKS
 from pushgrasp.sim.objects import SHAPE_CLASSES
 
 DEFAULT_STORE = Path("docs/results/study")
@@ -96,17 +98,33 @@ def load_units(store: Path) -> list[dict[str, Any]]:
                     shutil.copyfileobj(source, target)
                 log = read_training_log(csv_path, label=root.name)
         probe = json.loads((root / "values.json").read_text()) if (root / "values.json").exists() else None
-        units.append({"name": root.name, **about, "results": results, "log": log, "values": probe})
+        units.append(
+            {"name": root.name, "trunk": None, **about, "results": results, "log": log, "values": probe}
+        )
     return units
 
 
 def by_agent(units: Sequence[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
-    """Units grouped by agent, in registry order."""
+    """The study's units (not Table 2's trunk units) grouped by agent, in registry order."""
     groups: dict[str, list[dict[str, Any]]] = {}
     for name in AGENTS:
-        found = sorted((u for u in units if u["agent"] == name), key=lambda u: u["seed"] or 0)
+        found = sorted(
+            (u for u in units if u["agent"] == name and u["trunk"] is None), key=lambda u: u["seed"] or 0
+        )
         if found:
             groups[name] = found
+    return groups
+
+
+def by_trunk(units: Sequence[dict[str, Any]]) -> dict[tuple[str, str, int], list[dict[str, Any]]]:
+    """Table 2's trunk units grouped by agent, trunk and training budget, in registry order."""
+    trunk_units = [u for u in units if u["trunk"] is not None]
+    agents, trunks = list(AGENTS), list(TRUNKS)
+    groups: dict[tuple[str, str, int], list[dict[str, Any]]] = {}
+    for unit in sorted(
+        trunk_units, key=lambda u: (agents.index(u["agent"]), trunks.index(u["trunk"]), u["seed"] or 0)
+    ):
+        groups.setdefault((unit["agent"], unit["trunk"], unit["iterations"]), []).append(unit)
     return groups
 
 
@@ -267,33 +285,51 @@ def table4(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[str
     return lines, data
 
 
-def table2(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[str, Any]]:
+def _single_rows(units: Sequence[dict[str, Any]], key: str, label: str) -> tuple[list[str], dict[str, Any]]:
+    """One Table 2 row per shape class of the units' ``single`` results (``label``: the row's first cells),
+    their figures under ``key/<class>``."""
+    done = [u for u in units if "single" in u["results"]]
+    lines, data = [], {}
+    for shape_class in SHAPE_CLASSES if done else ():
+        keys = ("completion", "grasp_success", "grasps_per_hour", "seconds_per_object")
+        row = group_over_seeds(done, "single", shape_class, keys)
+        data[f"{key}/{shape_class}"] = row
+        lines.append(
+            f"| {label} | {shape_class} | {cell(row['completion'])} | {cell(row['grasp_success'])} "
+            f"| {cell(row['grasps_per_hour'], 0)} | {cell(row['seconds_per_object'])} |"
+        )
+    return lines, data
+
+
+def table2(
+    groups: dict[str, list[dict[str, Any]]], trunks: dict[tuple[str, str, int], list[dict[str, Any]]]
+) -> tuple[list[str], dict[str, Any]]:
     lines = [
         "## Table 2 form: single unknown objects by class (`single` evaluation)",
         "",
         "One held-out object per trial, cube / cylinder / other in turn (48 trials, 16 a class), at most 3 "
         "grasp attempts. Cleared: the object grasped within them; GS: successful grasps / attempts; GE and GT "
-        "in simulated robot time, as in Table 3. Every unit here has the `fast` preset's stride-8 trunk; the "
-        "paper's rows are its DenseNet trunks (ours: `network.trunk`, the `cpu` and `paper` presets), which "
-        "the study has not trained (BENCHMARKS.md, issue 12: their cost on this CPU).",
+        "in simulated robot time, as in Table 3. The study's units have the `fast` preset's stride-8 trunk; "
+        "the trunk units below (`paper_study.py --trunks`) are the same preset with another trunk (the `cpu` "
+        "preset's network: DenseNet settings), trained on the budget in their row.",
         "",
         "| Agent | Seeds | Class | Cleared (%) | GS (%) | GE (/h) | GT (s) |",
         "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     data: dict[str, Any] = {}
     for agent, units in groups.items():
-        done = [u for u in units if "single" in u["results"]]
-        if not done:
-            continue
-        seeds = seeds_text(agent, len(done))
-        for shape_class in SHAPE_CLASSES:
-            keys = ("completion", "grasp_success", "grasps_per_hour", "seconds_per_object")
-            row = group_over_seeds(done, "single", shape_class, keys)
-            data[f"{agent}/{shape_class}"] = row
-            lines.append(
-                f"| {agent} | {seeds} | {shape_class} | {cell(row['completion'])} | {cell(row['grasp_success'])} "
-                f"| {cell(row['grasps_per_hour'], 0)} | {cell(row['seconds_per_object'])} |"
-            )
+        rows, figures = _single_rows(units, agent, f"{agent} | {seeds_text(agent, len(units))}")
+        lines += rows
+        data.update(figures)
+    lines += ["", "**By trunk**", "", "| Agent | Trunk | Iterations | Seeds | Class | Cleared (%) | GS (%) | GE (/h) "
+              "| GT (s) |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
+    for (agent, trunk, iterations), units in trunks.items():
+        label = f"{agent} | {trunk} | {iterations:,} | {len(units)}"
+        rows, figures = _single_rows(units, f"{agent}/{trunk}/{iterations}", label)
+        lines += rows
+        data.update(figures)
+    if not trunks:
+        lines.append("| (none trained yet) | | | | | | | | |")
     lines += ["", "The paper's ME-DQN by trunk (V-REP, 4,000 iterations), cube / cylinder / other:", "",
               "| Trunk | GS (%) | GE (/h) | GT (s) |", "| --- | --- | --- | --- |"]  # fmt: skip
     for trunk, figures in PAPER_TABLE2.items():
@@ -479,84 +515,15 @@ def values_check(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], di
     return [*lines, ""], data
 
 
-# ------------------------------------------------------------------------------------------ plots
-
-
-def _pyplot():
-    """matplotlib's pyplot on the file-only backend (no display on a benchmark machine)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(figure, path: Path) -> Path:
-    figure.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, dpi=110)
-    _pyplot().close(figure)
-    return path
-
-
-def plot_curves(groups: dict[str, list[dict[str, Any]]], path: Path) -> Path | None:
-    plt = _pyplot()
-    learned = {a: [u["log"] for u in us if u["log"] is not None] for a, us in groups.items()}
-    learned = {a: logs for a, logs in learned.items() if logs}
-    if not learned:
-        return None
-    figure, axes = plt.subplots(figsize=(8, 5))
-    for agent, logs in learned.items():
-        length = min(len(log) for log in logs)
-        curves = []
-        for log in logs:
-            curve = rolling_grasp_success(log.primitive, log.grasp_success, WINDOW)[:length]
-            full = (grasps_seen(log.primitive, log.grasp_success) >= WINDOW)[:length]
-            curves.append(np.where(full, curve, np.nan))
-        stack = np.array(curves)
-        with warnings.catch_warnings():  # all-NaN columns before any seed's window is full
-            warnings.simplefilter("ignore", RuntimeWarning)
-            mean, low, high = np.nanmean(stack, 0), np.nanmin(stack, 0), np.nanmax(stack, 0)
-        x = np.arange(1, length + 1)
-        (line,) = axes.plot(x, mean, linewidth=2, label=f"{agent} (n={len(logs)})")
-        axes.fill_between(x, low, high, color=line.get_color(), alpha=0.2, linewidth=0)
-    axes.set_ylim(0, 100)
-    axes.set_xlabel("Training iterations")
-    axes.set_ylabel(f"Grasp success (%, last {WINDOW} grasps)")
-    axes.set_title("Mean over seeds; band: per-seed range")
-    axes.grid(True, color=(0.85, 0.85, 0.85))
-    axes.legend(loc="lower right")
-    return _save(figure, path)
-
-
-def plot_bars(data: dict[str, Any], path: Path) -> Path | None:
-    plt = _pyplot()
-    agents = [key.split("/", 1)[1] for key in data if key.startswith("clutter/")]
-    if not agents:
-        return None
-    figure, axes = plt.subplots(figsize=(8, 4.5))
-    width = 0.8 / len(FIGURES)
-    for k, (key, label) in enumerate(FIGURES):
-        stats = [data[f"clutter/{a}"][key] for a in agents]
-        means = [s["mean"] or 0.0 for s in stats]
-        errors = [s["sd"] or 0.0 for s in stats]
-        axes.bar(np.arange(len(agents)) + k * width, means, width, yerr=errors, capsize=3, label=label)
-    axes.set_xticks(np.arange(len(agents)) + width * (len(FIGURES) - 1) / 2, agents, rotation=20)
-    axes.set_ylim(0, 105)
-    axes.set_ylabel("% (mean over seeds ± sd)")
-    axes.set_title("Table 4 form: 20 clutter trials of 10 unknown objects")
-    axes.legend(loc="lower right")
-    return _save(figure, path)
-
-
 # ------------------------------------------------------------------------------------------ all
 
 
 def write_tables(store: Path = DEFAULT_STORE, out: Path = DEFAULT_OUT) -> list[Path]:
     """``out/tables.md``, ``out/tables.json`` and the plots, from every unit in ``store``."""
-    groups = by_agent(load_units(store))
-    units_text = ", ".join(f"{a} × {len(us)}" for a, us in groups.items()) or "none"
+    units = load_units(store)
+    groups, trunks = by_agent(units), by_trunk(units)
+    units_text = ", ".join([*(f"{a} × {len(us)}" for a, us in groups.items()),
+                            *(f"{a} {t} × {len(us)}" for (a, t, _), us in trunks.items())]) or "none"  # fmt: skip
     lines = [
         "# Issue 12: the paper's tables, side by side",
         "",
@@ -564,16 +531,19 @@ def write_tables(store: Path = DEFAULT_STORE, out: Path = DEFAULT_OUT) -> list[P
         f"stored in `{store}` (units: {units_text}). Do not edit by hand.",
         "",
     ]
-    document: dict[str, Any] = {"units": {a: [u["name"] for u in us] for a, us in groups.items()}}
+    document: dict[str, Any] = {
+        "units": {a: [u["name"] for u in us] for a, us in groups.items()},
+        "trunk_units": {"/".join(map(str, key)): [u["name"] for u in us] for key, us in trunks.items()},
+    }
     for part, build in (("vpg_reproduction", vpg_reproduction), ("vpg_tests", vpg_tests), ("table4", table4),
-                        ("table2", table2), ("table3", table3),
+                        ("table2", partial(table2, trunks=trunks)), ("table3", table3),
                         ("table5", table5), ("values", values_check), ("verdicts", verdicts)):  # fmt: skip
         text, data = build(groups)
         lines += text
         document[part] = data
     written = []
-    for path in (plot_curves(groups, out / "plots" / "learning-curves.png"),
-                 plot_bars(document["table4"], out / "plots" / "table4-clutter.png")):  # fmt: skip
+    for path in (plot_curves(groups, out / "plots" / "learning-curves.png", WINDOW),
+                 plot_bars(document["table4"], out / "plots" / "table4-clutter.png", FIGURES)):  # fmt: skip
         if path is not None:
             written.append(path)
             lines.append(f"![{path.stem}](plots/{path.name})")

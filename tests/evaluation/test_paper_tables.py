@@ -8,6 +8,7 @@ import pytest
 
 from pushgrasp.agents.rollout import EpisodeStats
 from pushgrasp.evaluation.report import build_result
+from pushgrasp.training.presets import make_config, preset
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 from paper_tables import separable, spread, write_tables
@@ -191,3 +192,69 @@ def test_table2_gives_each_class_over_seeds_beside_the_papers_trunks(tmp_path):
     assert set(json.loads((out / "tables.json").read_text())["table2"]) == {
         f"medqn/{c}" for c in ("cube", "cylinder", "other")
     }
+
+
+def test_trunk_units_change_only_the_trunk_and_are_tabulated_apart(tmp_path):
+    import paper_study
+
+    study = preset(paper_study.PRESET)
+    for trunk in ("densenet169", study.network.trunk):
+        path = paper_study.trunk_config(trunk, tmp_path / "work")
+        config = make_config(str(path), agent="medqn-noattention", seed=1)  # as `pushgrasp train` builds it
+        expected = make_config(paper_study.PRESET, agent="medqn-noattention", seed=1)
+        if trunk != study.network.trunk:  # the cpu preset's network (no trunk_kwargs), the study's otherwise
+            assert config.network.trunk == trunk and config.network.trunk_kwargs == {}
+            assert config.network.attention is False  # the variant still applies on top
+            expected_network = {**vars(expected.network), "trunk": trunk, "trunk_kwargs": {}}
+            assert vars(config.network) == expected_network
+        assert (config.env, config.replay, config.training) == (
+            expected.env,
+            expected.replay,
+            expected.training,
+        )
+        assert {k: v for k, v in vars(config.agent).items() if k != "network"} == {
+            k: v for k, v in vars(expected.agent).items() if k != "network"
+        }
+    with pytest.raises(ValueError, match="unknown trunk 'densenet99'"):
+        paper_study.trunk_config("densenet99", tmp_path)
+    units = paper_study.plan_units(("medqn",), (1, 2), ("densenet121", "fast"))
+    assert [u.name for u in units] == ["medqn-densenet121-s1", "medqn-densenet121-s2", "medqn-fast-s1",
+                                       "medqn-fast-s2"]  # fmt: skip
+    with pytest.raises(ValueError, match="heuristic is a rule agent"):
+        paper_study.plan_units(("heuristic",), (1,), ("fast",))
+
+    store, out = tmp_path / "store", tmp_path / "out"
+    _unit(store, "medqn", 1, [10])
+    single = build_result("single", "medqn", None, 0, [
+        EpisodeStats(scene=f"{c}/x", objects=1, actions=1, grasp_attempts=1, grasp_successes=1, cleared=True,
+                     sim_seconds=6.0, outcomes="G") for c in ("cube", "cylinder", "other")
+    ], ("cube", "cylinder", "other"))  # fmt: skip
+    for trunk, seed in (("densenet121", 1), ("densenet121", 2), ("fast", 1)):
+        root = store / f"medqn-{trunk}-s{seed}"
+        (root / "results").mkdir(parents=True)
+        (root / "results" / "single.json").write_text(json.dumps(single))
+        about = {"agent": "medqn", "seed": seed, "trunk": trunk, "iterations": 500}
+        (root / "unit.json").write_text(json.dumps(about))
+    write_tables(store, out)
+    text = (out / "tables.md").read_text()
+    assert "| medqn | densenet121 | 500 | 2 | cube | 100.0 ± 0.0 (100.0–100.0) |" in text
+    assert "| medqn | fast | 500 | 1 | other | 100.0 |" in text
+    document = json.loads((out / "tables.json").read_text())
+    assert document["units"] == {"medqn": ["medqn-s1"]}  # trunk units are not the study's seeds
+    assert document["trunk_units"]["medqn/densenet121/500"] == [
+        "medqn-densenet121-s1",
+        "medqn-densenet121-s2",
+    ]
+    assert "medqn/densenet121/500/cube" in document["table2"]
+
+
+def test_the_study_refuses_a_bad_trunk_before_any_work(tmp_path, capsys):
+    import paper_study
+
+    for argv, expected in ((["--trunks", "densenet99"], "expected distinct trunks of"),
+                           (["--trunks", "fast", "--agents", "heuristic"], "heuristic is a rule agent")):  # fmt: skip
+        with pytest.raises(SystemExit):
+            paper_study.main(["--agents", "medqn", *argv, "--work-dir", str(tmp_path / "w"),
+                              "--store", str(tmp_path / "s")])  # fmt: skip
+        assert expected in capsys.readouterr().err
+    assert not (tmp_path / "w").exists() and not (tmp_path / "s").exists()

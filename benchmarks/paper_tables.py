@@ -11,11 +11,7 @@ evaluation. Every figure is computed here from the stored result JSONs and train
 from __future__ import annotations
 
 import argparse
-import gzip
-import json
-import shutil
 import sys
-import tempfile
 from collections.abc import Sequence
 from functools import partial
 from pathlib import Path
@@ -25,24 +21,26 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from paper_plots import plot_bars, plot_curves
-from pushgrasp.agents.registry import AGENTS, RULE
-from pushgrasp.evaluation.plots import (
-    THRESHOLDS,
-    TrainingLog,
-    grasps_seen,
-    iterations_to_reach,
-    read_training_log,
-    rolling_grasp_success,
+from paper_units import (
+    WINDOW,
+    by_agent,
+    by_trunk,
+    cell,
+    figure_over_seeds,
+    group_over_seeds,
+    load_units,
+    per_trial_over_seeds,
+    rolling_at,
+    seeds_text,
+    spread,
 )
-from pushgrasp.evaluation.report import load_result
+from pushgrasp.agents.registry import AGENTS, RULE
+from pushgrasp.evaluation.plots import THRESHOLDS, iterations_to_reach
 from pushgrasp.io import atomic_write_json, atomic_write_text
-from pushgrasp.models.trunks import TRUNKS
 from pushgrasp.sim.objects import SHAPE_CLASSES
 
 DEFAULT_STORE = Path("docs/results/study")
 DEFAULT_OUT = Path("docs/results")
-WINDOW = 200
-"""Rolling window in grasps (VPG's ``plot.py``)."""
 
 VPG_PAPER = {
     # Zeng et al. 2018, simulation: Table I (random arrangements, 30 objects) and Table II (11 hard cases).
@@ -75,119 +73,6 @@ TABLE4_EVALUATIONS = ("clutter", "vpg-cases", "arranged")
 FIGURES = (("completion", "Completion"), ("grasp_success", "GS"), ("action_efficiency", "Action efficiency"))
 VPG_FIGURES = (("vpg_completion", "Completion"), ("vpg_grasp_success", "GS"),
                ("vpg_action_efficiency", "Action efficiency"))  # fmt: skip
-
-
-# ------------------------------------------------------------------------------------------ loading
-
-
-def load_units(store: Path) -> list[dict[str, Any]]:
-    """Every stored unit: its ``unit.json``, results by evaluation, and training log and value probe (learned
-    units; the probe ``None`` where it was not stored)."""
-    units = []
-    for path in sorted(store.glob("*/unit.json")):
-        if path.parent.name.startswith("."):  # a unit being stored (paper_study's temporary directory)
-            continue
-        about = json.loads(path.read_text())
-        root = path.parent
-        results = {p.stem: load_result(p) for p in sorted((root / "results").glob("*.json"))}
-        log = None
-        if (root / "log.csv.gz").exists():
-            with tempfile.TemporaryDirectory() as tmp:
-                csv_path = Path(tmp) / "log.csv"
-                with gzip.open(root / "log.csv.gz", "rb") as source, open(csv_path, "wb") as target:
-                    shutil.copyfileobj(source, target)
-                log = read_training_log(csv_path, label=root.name)
-        probe = json.loads((root / "values.json").read_text()) if (root / "values.json").exists() else None
-        units.append(
-            {"name": root.name, "trunk": None, **about, "results": results, "log": log, "values": probe}
-        )
-    return units
-
-
-def by_agent(units: Sequence[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
-    """The study's units (not Table 2's trunk units) grouped by agent, in registry order."""
-    groups: dict[str, list[dict[str, Any]]] = {}
-    for name in AGENTS:
-        found = sorted(
-            (u for u in units if u["agent"] == name and u["trunk"] is None), key=lambda u: u["seed"] or 0
-        )
-        if found:
-            groups[name] = found
-    return groups
-
-
-def by_trunk(units: Sequence[dict[str, Any]]) -> dict[tuple[str, str, int], list[dict[str, Any]]]:
-    """Table 2's trunk units grouped by agent, trunk and training budget, in registry order."""
-    trunk_units = [u for u in units if u["trunk"] is not None]
-    agents, trunks = list(AGENTS), list(TRUNKS)
-    groups: dict[tuple[str, str, int], list[dict[str, Any]]] = {}
-    for unit in sorted(
-        trunk_units, key=lambda u: (agents.index(u["agent"]), trunks.index(u["trunk"]), u["seed"] or 0)
-    ):
-        groups.setdefault((unit["agent"], unit["trunk"], unit["iterations"]), []).append(unit)
-    return groups
-
-
-# ------------------------------------------------------------------------------------------ statistics
-
-
-def spread(values: Sequence[float | None]) -> dict[str, Any]:
-    """Mean, standard deviation (n − 1; ``None`` for one value), range and count of the known values."""
-    known = [float(v) for v in values if v is not None]
-    if not known:
-        return {"mean": None, "sd": None, "min": None, "max": None, "n": 0, "values": list(values)}
-    return {
-        "mean": float(np.mean(known)),
-        "sd": float(np.std(known, ddof=1)) if len(known) > 1 else None,
-        "min": min(known),
-        "max": max(known),
-        "n": len(known),
-        "values": list(values),
-    }
-
-
-def cell(stat: dict[str, Any], digits: int = 1) -> str:
-    if stat["mean"] is None:
-        return "–"
-    text = f"{stat['mean']:.{digits}f}"
-    if stat["sd"] is not None:
-        text += f" ± {stat['sd']:.{digits}f} ({stat['min']:.{digits}f}–{stat['max']:.{digits}f})"
-    missing = len(stat["values"]) - stat["n"]
-    return text + (f" [{missing} none]" if missing else "")
-
-
-def figure_over_seeds(units: Sequence[dict[str, Any]], evaluation: str, key: str) -> dict[str, Any]:
-    return spread([u["results"][evaluation][key] for u in units if evaluation in u["results"]])
-
-
-def per_trial_over_seeds(units: Sequence[dict[str, Any]], evaluation: str, key: str) -> dict[str, Any]:
-    """The spread over seeds of each unit's mean per trial of the trials' count ``key`` (pushes, ...)."""
-    return spread([
-        float(np.mean([t[key] for t in u["results"][evaluation]["trials"]]))
-        for u in units if evaluation in u["results"]
-    ])  # fmt: skip
-
-
-def group_over_seeds(
-    units: Sequence[dict[str, Any]], evaluation: str, group: str, keys: Sequence[str]
-) -> dict[str, dict[str, Any]]:
-    """The spread over seeds of each figure ``keys`` of one group (a class, a structure) of an evaluation."""
-    rows = [u["results"][evaluation]["by_group"].get(group, {}) for u in units]
-    return {key: spread([(r.get(key) or {}).get("value") for r in rows]) for key in keys}
-
-
-def seeds_text(agent: str, seeds: int) -> str:
-    """The Seeds column: ``rule`` for a rule agent (one evaluation), else the number of seeds."""
-    return "rule" if AGENTS[agent].kind == RULE else str(seeds)
-
-
-def rolling_at(log: TrainingLog | None, iteration: int) -> float | None:
-    """Rolling grasp success after ``iteration`` iterations (``None`` before the window is full)."""
-    if log is None or len(log) < iteration:
-        return None
-    curve = rolling_grasp_success(log.primitive, log.grasp_success, WINDOW)
-    full = grasps_seen(log.primitive, log.grasp_success) >= WINDOW
-    return float(curve[iteration - 1]) if full[iteration - 1] else None
 
 
 # ------------------------------------------------------------------------------------------ tables
@@ -515,6 +400,37 @@ def values_check(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], di
     return [*lines, ""], data
 
 
+def training_cost(
+    groups: dict[str, list[dict[str, Any]]], trunks: dict[tuple[str, str, int], list[dict[str, Any]]]
+) -> tuple[list[str], dict[str, Any]]:
+    """Each learned group's training time per iteration and per unit, from the stored logs."""
+    lines = [
+        "## Training cost (each unit's training log)",
+        "",
+        "The training loop's wall time per iteration (simulator, decision, learning and logging; checkpoints and "
+        "evaluations not counted: the log's `seconds` column) and in all per unit, on the machine each unit ran "
+        "on (its `unit.json`), with the other units of its session sharing the cores (one torch thread each). "
+        "Mean over units ± sd (range).",
+        "",
+        "| Agent | Trunk | Iterations | Units | s / iteration | Hours per unit |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    rows = [(agent, "study", units) for agent, units in groups.items()]
+    rows += [(agent, trunk, units) for (agent, trunk, _), units in trunks.items()]
+    data: dict[str, Any] = {}
+    for agent, trunk, units in rows:
+        timed = [u for u in units if u.get("seconds") is not None]
+        if not timed:
+            continue
+        per_iteration = spread([float(np.nanmean(u["seconds"])) for u in timed])
+        hours = spread([float(np.nansum(u["seconds"])) / 3600 for u in timed])
+        budget = ", ".join(f"{n:,}" for n in sorted({u["iterations"] for u in timed}))
+        data[f"{agent}/{trunk}/{budget}"] = {"seconds_per_iteration": per_iteration, "hours": hours}
+        lines.append(f"| {agent} | {trunk} | {budget} | {len(timed)} | {cell(per_iteration, 2)} "
+                     f"| {cell(hours, 2)} |")  # fmt: skip
+    return [*lines, ""], data
+
+
 # ------------------------------------------------------------------------------------------ all
 
 
@@ -537,7 +453,8 @@ def write_tables(store: Path = DEFAULT_STORE, out: Path = DEFAULT_OUT) -> list[P
     }
     for part, build in (("vpg_reproduction", vpg_reproduction), ("vpg_tests", vpg_tests), ("table4", table4),
                         ("table2", partial(table2, trunks=trunks)), ("table3", table3),
-                        ("table5", table5), ("values", values_check), ("verdicts", verdicts)):  # fmt: skip
+                        ("table5", table5), ("values", values_check), ("verdicts", verdicts),
+                        ("training_cost", partial(training_cost, trunks=trunks))):  # fmt: skip
         text, data = build(groups)
         lines += text
         document[part] = data

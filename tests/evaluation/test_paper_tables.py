@@ -1,5 +1,6 @@
 """benchmarks/paper_tables.py: the study's tables from a hand-made store, and the verdict rule."""
 
+import gzip
 import json
 import sys
 from pathlib import Path
@@ -258,3 +259,17 @@ def test_the_study_refuses_a_bad_trunk_before_any_work(tmp_path, capsys):
                               "--store", str(tmp_path / "s")])  # fmt: skip
         assert expected in capsys.readouterr().err
     assert not (tmp_path / "w").exists() and not (tmp_path / "s").exists()
+
+
+def test_training_cost_comes_from_each_units_log(tmp_path):
+    store, out = tmp_path / "store", tmp_path / "out"
+    for seed, seconds in ((1, ["1.0", "3.0"]), (2, ["2.0", ""])):  # a blank cell is not a zero
+        _unit(store, "vpg", seed, [10])
+        rows = ["iteration,primitive,grasp_success,reward,seconds"]
+        rows += [f"{k},grasp,1,1.0,{s}" for k, s in enumerate(seconds)]
+        (store / f"vpg-s{seed}" / "log.csv.gz").write_bytes(gzip.compress("\n".join(rows).encode()))
+    write_tables(store, out)
+    text = (out / "tables.md").read_text()
+    assert "| vpg | study | 2,500 | 2 | 2.00 ± 0.00 (2.00–2.00) | 0.00 ± 0.00 (0.00–0.00) |" in text
+    cost = json.loads((out / "tables.json").read_text())["training_cost"]["vpg/study/2,500"]
+    assert cost["hours"]["values"] == [4.0 / 3600, 2.0 / 3600]

@@ -1,0 +1,142 @@
+"""The units :mod:`paper_study` stored, loaded (results, training log and its cost, value probe) and grouped,
+and their figures summarised over seeds: what :mod:`paper_tables` builds its tables from."""
+
+from __future__ import annotations
+
+import csv
+import gzip
+import json
+import shutil
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pushgrasp.agents.registry import AGENTS, RULE
+from pushgrasp.evaluation.plots import TrainingLog, grasps_seen, read_training_log, rolling_grasp_success
+from pushgrasp.evaluation.report import load_result
+from pushgrasp.models.trunks import TRUNKS
+
+WINDOW = 200
+"""Rolling window in grasps (VPG's ``plot.py``)."""
+
+
+# ------------------------------------------------------------------------------------------ loading
+
+
+def load_units(store: Path) -> list[dict[str, Any]]:
+    """Every stored unit: its ``unit.json``, results by evaluation, and training log, the log's seconds per
+    iteration and value probe (learned units; the probe ``None`` where it was not stored)."""
+    units = []
+    for path in sorted(store.glob("*/unit.json")):
+        if path.parent.name.startswith("."):  # a unit being stored (paper_study's temporary directory)
+            continue
+        about = json.loads(path.read_text())
+        root = path.parent
+        results = {p.stem: load_result(p) for p in sorted((root / "results").glob("*.json"))}
+        log = seconds = None
+        if (root / "log.csv.gz").exists():
+            with tempfile.TemporaryDirectory() as tmp:
+                csv_path = Path(tmp) / "log.csv"
+                with gzip.open(root / "log.csv.gz", "rb") as source, open(csv_path, "wb") as target:
+                    shutil.copyfileobj(source, target)
+                log = read_training_log(csv_path, label=root.name)
+                seconds = training_seconds(csv_path)
+        probe = json.loads((root / "values.json").read_text()) if (root / "values.json").exists() else None
+        units.append({"name": root.name, "trunk": None, **about, "results": results, "log": log,
+                      "seconds": seconds, "values": probe})  # fmt: skip
+    return units
+
+
+def training_seconds(path: Path) -> np.ndarray:
+    """The training log's ``seconds`` column: the loop's wall time of each iteration (NaN where blank)."""
+    with open(path, newline="") as handle:
+        return np.array([float(row.get("seconds") or "nan") for row in csv.DictReader(handle)])
+
+
+def by_agent(units: Sequence[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
+    """The study's units (not Table 2's trunk units) grouped by agent, in registry order."""
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for name in AGENTS:
+        found = sorted(
+            (u for u in units if u["agent"] == name and u["trunk"] is None), key=lambda u: u["seed"] or 0
+        )
+        if found:
+            groups[name] = found
+    return groups
+
+
+def by_trunk(units: Sequence[dict[str, Any]]) -> dict[tuple[str, str, int], list[dict[str, Any]]]:
+    """Table 2's trunk units grouped by agent, trunk and training budget, in registry order."""
+    trunk_units = [u for u in units if u["trunk"] is not None]
+    agents, trunks = list(AGENTS), list(TRUNKS)
+    groups: dict[tuple[str, str, int], list[dict[str, Any]]] = {}
+    for unit in sorted(
+        trunk_units, key=lambda u: (agents.index(u["agent"]), trunks.index(u["trunk"]), u["seed"] or 0)
+    ):
+        groups.setdefault((unit["agent"], unit["trunk"], unit["iterations"]), []).append(unit)
+    return groups
+
+
+# ------------------------------------------------------------------------------------------ statistics
+
+
+def spread(values: Sequence[float | None]) -> dict[str, Any]:
+    """Mean, standard deviation (n − 1; ``None`` for one value), range and count of the known values."""
+    known = [float(v) for v in values if v is not None]
+    if not known:
+        return {"mean": None, "sd": None, "min": None, "max": None, "n": 0, "values": list(values)}
+    return {
+        "mean": float(np.mean(known)),
+        "sd": float(np.std(known, ddof=1)) if len(known) > 1 else None,
+        "min": min(known),
+        "max": max(known),
+        "n": len(known),
+        "values": list(values),
+    }
+
+
+def cell(stat: dict[str, Any], digits: int = 1) -> str:
+    if stat["mean"] is None:
+        return "–"
+    text = f"{stat['mean']:.{digits}f}"
+    if stat["sd"] is not None:
+        text += f" ± {stat['sd']:.{digits}f} ({stat['min']:.{digits}f}–{stat['max']:.{digits}f})"
+    missing = len(stat["values"]) - stat["n"]
+    return text + (f" [{missing} none]" if missing else "")
+
+
+def figure_over_seeds(units: Sequence[dict[str, Any]], evaluation: str, key: str) -> dict[str, Any]:
+    return spread([u["results"][evaluation][key] for u in units if evaluation in u["results"]])
+
+
+def per_trial_over_seeds(units: Sequence[dict[str, Any]], evaluation: str, key: str) -> dict[str, Any]:
+    """The spread over seeds of each unit's mean per trial of the trials' count ``key`` (pushes, ...)."""
+    return spread([
+        float(np.mean([t[key] for t in u["results"][evaluation]["trials"]]))
+        for u in units if evaluation in u["results"]
+    ])  # fmt: skip
+
+
+def group_over_seeds(
+    units: Sequence[dict[str, Any]], evaluation: str, group: str, keys: Sequence[str]
+) -> dict[str, dict[str, Any]]:
+    """The spread over seeds of each figure ``keys`` of one group (a class, a structure) of an evaluation."""
+    rows = [u["results"][evaluation]["by_group"].get(group, {}) for u in units]
+    return {key: spread([(r.get(key) or {}).get("value") for r in rows]) for key in keys}
+
+
+def seeds_text(agent: str, seeds: int) -> str:
+    """The Seeds column: ``rule`` for a rule agent (one evaluation), else the number of seeds."""
+    return "rule" if AGENTS[agent].kind == RULE else str(seeds)
+
+
+def rolling_at(log: TrainingLog | None, iteration: int) -> float | None:
+    """Rolling grasp success after ``iteration`` iterations (``None`` before the window is full)."""
+    if log is None or len(log) < iteration:
+        return None
+    curve = rolling_grasp_success(log.primitive, log.grasp_success, WINDOW)
+    full = grasps_seen(log.primitive, log.grasp_success) >= WINDOW
+    return float(curve[iteration - 1]) if full[iteration - 1] else None

@@ -37,6 +37,7 @@ from paper_units import (
 from pushgrasp.agents.registry import AGENTS, RULE
 from pushgrasp.evaluation.plots import THRESHOLDS, iterations_to_reach
 from pushgrasp.io import atomic_write_json, atomic_write_text
+from pushgrasp.models.trunks import TRUNKS
 from pushgrasp.sim.objects import SHAPE_CLASSES
 
 DEFAULT_STORE = Path("docs/results/study")
@@ -60,13 +61,15 @@ PAPER_TABLE3 = {
     "different": (92.4, 519, 10.8),
 }
 PAPER_TABLE2 = {
-    # Zhang & Mo 2024, Table 2 (ME-DQN, single unknown objects, at most 3 attempts), by trunk: grasp success %,
-    # grasps per hour and seconds per grasp, each for cubes / cylinders / others. Our copy of the text
-    # interleaves the DenseNet-201 and -169 rows column by column; 201 is the first of each pair.
-    "DenseNet-121": ((100.0, 100.0, 100.0), (972, 782, 750), (3.7, 4.6, 4.8)),
-    "DenseNet-169": ((89.2, 85.7, 80.3), (947, 734, 679), (3.8, 4.9, 5.3)),
-    "DenseNet-201": ((78.5, 75.1, 68.5), (800, 642, 590), (4.5, 5.6, 6.1)),
+    # Zhang & Mo 2024, Table 2 (ME-DQN, single unknown objects, at most 3 attempts), by trunk (our name in
+    # TRUNKS: the paper's label, its figures): grasp success %, grasps per hour and seconds per grasp, each for
+    # cubes / cylinders / others. Our copy of the text interleaves the DenseNet-201 and -169 rows column by
+    # column; 201 is the first of each pair. The first trunk is the paper's best.
+    "densenet121": ("DenseNet-121", ((100.0, 100.0, 100.0), (972, 782, 750), (3.7, 4.6, 4.8))),
+    "densenet169": ("DenseNet-169", ((89.2, 85.7, 80.3), (947, 734, 679), (3.8, 4.9, 5.3))),
+    "densenet201": ("DenseNet-201", ((78.5, 75.1, 68.5), (800, 642, 590), (4.5, 5.6, 6.1))),
 }
+assert set(PAPER_TABLE2) <= set(TRUNKS), "PAPER_TABLE2 is keyed by names of pushgrasp.models.trunks.TRUNKS"
 PAPER_TABLE4_MEDQN = {"completion": 98.0, "grasp_success": 92.4}
 """The paper's ME-DQN row of Table 4; its baselines' rows are garbled in our copy of the text."""
 TABLE4_EVALUATIONS = ("clutter", "vpg-cases", "arranged")
@@ -217,8 +220,8 @@ def table2(
         lines.append("| (none trained yet) | | | | | | | | |")
     lines += ["", "The paper's ME-DQN by trunk (V-REP, 4,000 iterations), cube / cylinder / other:", "",
               "| Trunk | GS (%) | GE (/h) | GT (s) |", "| --- | --- | --- | --- |"]  # fmt: skip
-    for trunk, figures in PAPER_TABLE2.items():
-        lines.append(f"| {trunk} | " + " | ".join(" / ".join(f"{v:g}" for v in f) for f in figures) + " |")
+    for label, figures in PAPER_TABLE2.values():
+        lines.append(f"| {label} | " + " | ".join(" / ".join(f"{v:g}" for v in f) for f in figures) + " |")
     return [*lines, ""], data
 
 
@@ -301,7 +304,30 @@ def separable(a: Sequence[float], b: Sequence[float], a_rule: bool = False, b_ru
     return f"not separable at {n} seed{'s' if n != 1 else ''}"
 
 
-def verdicts(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], list[dict[str, Any]]]:
+def _trunk_claims(trunks: dict[tuple[str, str, int], list[dict[str, Any]]]) -> list[dict[str, Any]]:
+    """Table 2's claim, the paper's best trunk above each of its others, for ME-DQN's trunk units of each
+    budget: grasp success on single objects."""
+    best, *others = PAPER_TABLE2
+    budgets = sorted({b for (agent, _, b) in trunks if agent == "medqn"}) or [None]
+
+    def values(trunk: str, budget: int | None) -> list[float]:
+        units = trunks.get(("medqn", trunk, budget), []) if budget is not None else []
+        return [u["results"]["single"]["grasp_success"] for u in units if "single" in u["results"]]
+
+    rows = []
+    for budget in budgets:
+        for other in others:
+            claim = f"ME-DQN's {PAPER_TABLE2[best][0]} above its {PAPER_TABLE2[other][0]} (single objects"
+            claim += ")" if budget is None else f", {budget:,} iterations)"
+            ours, theirs = values(best, budget), values(other, budget)
+            rows.append({"claim": claim, "verdict": separable(ours, theirs), "medqn": ours, "other": theirs})
+    return rows
+
+
+def verdicts(
+    groups: dict[str, list[dict[str, Any]]],
+    trunks: dict[tuple[str, str, int], list[dict[str, Any]]] | None = None,
+) -> tuple[list[str], list[dict[str, Any]]]:
     lines = [
         "## The paper's claims, here",
         "",
@@ -310,7 +336,8 @@ def verdicts(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], list[d
         'method, "not separable at n seeds". Figure: grasp success on the `clutter` evaluation (Table 4). A rule '
         "agent has one evaluation and no spread of its own: three seeds all above it can happen by chance, so such "
         'a "yes" is weaker than one between two learned methods. "Sooner": iterations to 90 % (Table 5), a seed '
-        "that never reaches it counted as its run's length + 1 (every unit trains the same budget).",
+        "that never reaches it counted as its run's length + 1 (every unit trains the same budget). The trunks "
+        "(Table 2): grasp success on the `single` evaluation of the trunk units of one budget.",
         "",
         "| Claim | Verdict | ME-DQN per seed | Other per seed |",
         "| --- | --- | --- | --- |",
@@ -354,6 +381,7 @@ def verdicts(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], list[d
             verdict = separable(ours_90, theirs_90)
         rows.append({"claim": f"ME-DQN reaches 90 % sooner than {agent}", "verdict": verdict,
                      "medqn": [-v for v in to90("medqn")], "other": [-v for v in to90(agent)]})  # fmt: skip
+    rows += _trunk_claims(trunks or {})
     if not rows:
         lines.append("| – | not measured yet | | |")
     for row in rows:
@@ -453,7 +481,7 @@ def write_tables(store: Path = DEFAULT_STORE, out: Path = DEFAULT_OUT) -> list[P
     }
     for part, build in (("vpg_reproduction", vpg_reproduction), ("vpg_tests", vpg_tests), ("table4", table4),
                         ("table2", partial(table2, trunks=trunks)), ("table3", table3),
-                        ("table5", table5), ("values", values_check), ("verdicts", verdicts),
+                        ("table5", table5), ("values", values_check), ("verdicts", partial(verdicts, trunks=trunks)),
                         ("training_cost", partial(training_cost, trunks=trunks))):  # fmt: skip
         text, data = build(groups)
         lines += text

@@ -247,6 +247,9 @@ def test_trunk_units_change_only_the_trunk_and_are_tabulated_apart(tmp_path):
         "medqn-densenet121-s2",
     ]
     assert "medqn/densenet121/500/cube" in document["table2"]
+    claims = {row["claim"]: row for row in document["verdicts"]}
+    row = claims["ME-DQN's DenseNet-121 above its DenseNet-169 (single objects, 500 iterations)"]
+    assert row["verdict"] == "not measured yet" and row["medqn"] == [100.0, 100.0]  # no DenseNet-169 unit
 
 
 def test_the_study_refuses_a_bad_trunk_before_any_work(tmp_path, capsys):

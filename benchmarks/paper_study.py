@@ -100,17 +100,17 @@ class Unit:
         return base if self.seed is None else f"{base}-s{self.seed}"
 
 
-def trunk_config(trunk: str, work: Path) -> Path:
-    """The starting config of a Table 2 unit, written under ``work``: the study's preset with the ``cpu``
-    preset's network given ``trunk`` (its DenseNet settings: no ``trunk_kwargs``), so the trunk is the one
-    change from the study's units; for the study's own trunk, the study's preset as it is."""
+def trunk_config(trunk: str, path: Path) -> Path:
+    """The starting config of a Table 2 unit, written to ``path`` (one per unit: units run side by side):
+    the study's preset with the ``cpu`` preset's network given ``trunk`` (its DenseNet settings: no
+    ``trunk_kwargs``), so the trunk is the one change from the study's units; for the study's own trunk, the
+    study's preset as it is."""
     if trunk not in TRUNKS:
         raise ValueError(f"unknown trunk {trunk!r}; expected one of {', '.join(TRUNKS)}")
     config = preset(PRESET)
     if trunk != config.network.trunk:
         network = replace(preset("cpu").network, trunk=trunk)
         config = replace(config, network=network, agent=replace(config.agent, network=network))
-    path = work / "configs" / f"{PRESET}-{trunk}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     save_config(config, path)
     return path
@@ -153,7 +153,11 @@ def train_unit(unit: Unit, iterations: int, work: Path, log: Path) -> Path:
         if (run_dir / "config.json").exists():
             command = [*_pushgrasp(), "train", "--run-dir", str(run_dir), "--resume", "--from-scratch"]
         else:
-            start = PRESET if unit.trunk is None else str(trunk_config(unit.trunk, work))
+            start = (
+                PRESET
+                if unit.trunk is None
+                else str(trunk_config(unit.trunk, work / "configs" / f"{unit.name}.json"))
+            )
             command = [*_pushgrasp(), "train", "--preset", start, "--agent", unit.agent, "--seed",
                        str(unit.seed), "--run-dir", str(run_dir), "--set", *OVERRIDES]  # fmt: skip
         _say(f"{unit.name}: training to {iterations} iterations in {run_dir}")
@@ -389,8 +393,9 @@ def _trunks(text: str) -> tuple[str, ...]:
     trunks = tuple(part.strip() for part in text.split(",") if part.strip())
     unknown = [t for t in trunks if t not in TRUNKS]
     if not trunks or unknown or len(set(trunks)) != len(trunks):
+        what = f"unknown {', '.join(map(repr, unknown))}" if unknown else f"got {text!r}"
         raise argparse.ArgumentTypeError(
-            f"expected distinct trunks of {', '.join(TRUNKS)} like densenet121,fast, got {text!r}"
+            f"expected distinct trunks of {', '.join(TRUNKS)} like densenet121,fast; {what}"
         )
     return trunks
 
@@ -419,6 +424,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--tables-only", action="store_true", help="only rebuild the tables from --store")
     args = parser.parse_args(argv)
     failed = 0
+    if args.tables_only and args.trunks is not None:
+        parser.error(
+            "--trunks plans units to train; --tables-only builds every table from the store (drop one)"
+        )
     if not args.tables_only:
         if args.agents is None:
             parser.error("give --agents (or --tables-only)")

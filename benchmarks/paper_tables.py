@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -173,17 +173,19 @@ def table4(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[str
     return lines, data
 
 
-def _single_rows(units: Sequence[dict[str, Any]], key: str, label: str) -> tuple[list[str], dict[str, Any]]:
-    """One Table 2 row per shape class of the units' ``single`` results (``label``: the row's first cells),
-    their figures under ``key/<class>``."""
+def _single_rows(
+    units: Sequence[dict[str, Any]], key: str, label: Callable[[int], str]
+) -> tuple[list[str], dict[str, Any]]:
+    """One Table 2 row per shape class of the units' ``single`` results (``label``: the row's first cells,
+    given how many units have one), their figures under ``key/<class>``."""
     done = [u for u in units if "single" in u["results"]]
-    lines, data = [], {}
+    lines, data, label_text = [], {}, label(len(done))
     for shape_class in SHAPE_CLASSES if done else ():
         keys = ("completion", "grasp_success", "grasps_per_hour", "seconds_per_object")
         row = group_over_seeds(done, "single", shape_class, keys)
         data[f"{key}/{shape_class}"] = row
         lines.append(
-            f"| {label} | {shape_class} | {cell(row['completion'])} | {cell(row['grasp_success'])} "
+            f"| {label_text} | {shape_class} | {cell(row['completion'])} | {cell(row['grasp_success'])} "
             f"| {cell(row['grasps_per_hour'], 0)} | {cell(row['seconds_per_object'])} |"
         )
     return lines, data
@@ -206,13 +208,13 @@ def table2(
     ]
     data: dict[str, Any] = {}
     for agent, units in groups.items():
-        rows, figures = _single_rows(units, agent, f"{agent} | {seeds_text(agent, len(units))}")
+        rows, figures = _single_rows(units, agent, lambda n, agent=agent: f"{agent} | {seeds_text(agent, n)}")
         lines += rows
         data.update(figures)
     lines += ["", "**By trunk**", "", "| Agent | Trunk | Iterations | Seeds | Class | Cleared (%) | GS (%) | GE (/h) "
               "| GT (s) |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
     for (agent, trunk, iterations), units in trunks.items():
-        label = f"{agent} | {trunk} | {iterations:,} | {len(units)}"
+        label = partial("{} | {} | {:,} | {}".format, agent, trunk, iterations)
         rows, figures = _single_rows(units, f"{agent}/{trunk}/{iterations}", label)
         lines += rows
         data.update(figures)
@@ -467,7 +469,7 @@ def write_tables(store: Path = DEFAULT_STORE, out: Path = DEFAULT_OUT) -> list[P
     units = load_units(store)
     groups, trunks = by_agent(units), by_trunk(units)
     units_text = ", ".join([*(f"{a} × {len(us)}" for a, us in groups.items()),
-                            *(f"{a} {t} × {len(us)}" for (a, t, _), us in trunks.items())]) or "none"  # fmt: skip
+                            *(f"{a} {t} {n:,} it. × {len(us)}" for (a, t, n), us in trunks.items())]) or "none"  # fmt: skip
     lines = [
         "# Issue 12: the paper's tables, side by side",
         "",

@@ -69,12 +69,13 @@ def by_agent(units: Sequence[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]
 
 
 def by_trunk(units: Sequence[dict[str, Any]]) -> dict[tuple[str, str, int], list[dict[str, Any]]]:
-    """Table 2's trunk units grouped by agent, trunk and training budget, in registry order."""
-    trunk_units = [u for u in units if u["trunk"] is not None]
+    """Table 2's trunk units grouped by agent, trunk and training budget, in registry order (a unit whose agent
+    or trunk the registries no longer have is left out, as :func:`by_agent` leaves out unknown agents)."""
     agents, trunks = list(AGENTS), list(TRUNKS)
+    known = [u for u in units if u["trunk"] is not None and u["agent"] in agents and u["trunk"] in trunks]
     groups: dict[tuple[str, str, int], list[dict[str, Any]]] = {}
     for unit in sorted(
-        trunk_units, key=lambda u: (agents.index(u["agent"]), trunks.index(u["trunk"]), u["seed"] or 0)
+        known, key=lambda u: (agents.index(u["agent"]), trunks.index(u["trunk"]), u["seed"] or 0)
     ):
         groups.setdefault((unit["agent"], unit["trunk"], unit["iterations"]), []).append(unit)
     return groups

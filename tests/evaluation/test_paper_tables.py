@@ -200,7 +200,7 @@ def test_trunk_units_change_only_the_trunk_and_are_tabulated_apart(tmp_path):
 
     study = preset(paper_study.PRESET)
     for trunk in ("densenet169", study.network.trunk):
-        path = paper_study.trunk_config(trunk, tmp_path / "work")
+        path = paper_study.trunk_config(trunk, tmp_path / "work" / "configs" / f"medqn-{trunk}-s1.json")
         config = make_config(str(path), agent="medqn-noattention", seed=1)  # as `pushgrasp train` builds it
         expected = make_config(paper_study.PRESET, agent="medqn-noattention", seed=1)
         if trunk != study.network.trunk:  # the cpu preset's network (no trunk_kwargs), the study's otherwise
@@ -217,7 +217,7 @@ def test_trunk_units_change_only_the_trunk_and_are_tabulated_apart(tmp_path):
             k: v for k, v in vars(expected.agent).items() if k != "network"
         }
     with pytest.raises(ValueError, match="unknown trunk 'densenet99'"):
-        paper_study.trunk_config("densenet99", tmp_path)
+        paper_study.trunk_config("densenet99", tmp_path / "x.json")
     units = paper_study.plan_units(("medqn",), (1, 2), ("densenet121", "fast"))
     assert [u.name for u in units] == ["medqn-densenet121-s1", "medqn-densenet121-s2", "medqn-fast-s1",
                                        "medqn-fast-s2"]  # fmt: skip
@@ -255,7 +255,8 @@ def test_trunk_units_change_only_the_trunk_and_are_tabulated_apart(tmp_path):
 def test_the_study_refuses_a_bad_trunk_before_any_work(tmp_path, capsys):
     import paper_study
 
-    for argv, expected in ((["--trunks", "densenet99"], "expected distinct trunks of"),
+    for argv, expected in ((["--trunks", "densenet99,fast"], "unknown 'densenet99'"),
+                           (["--trunks", "fast", "--tables-only"], "--trunks plans units to train"),
                            (["--trunks", "fast", "--agents", "heuristic"], "heuristic is a rule agent")):  # fmt: skip
         with pytest.raises(SystemExit):
             paper_study.main(["--agents", "medqn", *argv, "--work-dir", str(tmp_path / "w"),

@@ -34,6 +34,10 @@ def test_smoke_run_writes_log_tensorboard_config_and_checkpoints(tmp_path):
     # SMOKE_TRAINING: the 10th transition starts learning, one gradient step per iteration from then on
     assert learning and int(learning[0]["iteration"]) == 9
     assert all(r["primitive"] in ("push", "grasp") for r in rows)
+    for before, after in zip(rows, rows[1:]):  # an object leaves the table grasped or pushed out, nothing else
+        if after["episode"] == before["episode"]:
+            gone = int(before["objects_left"]) - int(after["objects_left"])
+            assert gone == int(after["grasp_success"]) + int(after["pushed_out"]), (before, after)
     assert all(float(r["seconds"]) > 0 and 0 <= float(r["epsilon"]) <= 1 for r in rows)
     stamps = [float(r["wall_time"]) for r in rows]  # steps per second over any stretch of the run
     assert (

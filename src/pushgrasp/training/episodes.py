@@ -137,6 +137,7 @@ def step_row(
         "grasp_success": bool(info["grasp_success"]),
         "push_changed_scene": bool(info["push_changed_scene"]),
         "objects_left": int(info["objects_left"]),
+        "pushed_out": int(info["pushed_out"]),
         "terminated": bool(terminated),
         "truncated": bool(truncated),
         "sim_fault": info["sim_fault"] or "",

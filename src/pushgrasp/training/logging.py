@@ -32,6 +32,7 @@ CSV_COLUMNS: tuple[str, ...] = (
     "grasp_success",  # 0/1
     "push_changed_scene",  # 0/1
     "objects_left",
+    "pushed_out",  # objects this action took out of the workspace (lost: not grasped)
     "terminated",  # 0/1: table empty (objects grasped or pushed out of the workspace)
     "truncated",  # 0/1: action budget spent
     "sim_fault",  # empty, or the simulator's fault description

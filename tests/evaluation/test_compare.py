@@ -10,6 +10,7 @@ from cli_helpers import TINY_TRAINING, pushgrasp
 from pushgrasp.evaluation.compare import CompareConfig, CompareError, compare, plan_compare
 from pushgrasp.evaluation.report import AGGREGATE_KEYS, TIME_KEYS, validate_result
 from pushgrasp.sim.testcases import VPG_TEST_CASES_DIR
+from pushgrasp.sim.workcell import SIMULATOR_VERSION
 from pushgrasp.training.logging import read_csv_rows
 
 COMPARE = ["compare", "--agents", "medqn,heuristic", "--seeds", "1,2", "--protocol", "clutter"]
@@ -148,6 +149,12 @@ def test_compare_cases_protocol_with_a_rule_agent(tmp_path):
     again = compare(config, report=notes.append)
     assert again.trained == [] and again.evaluated == [] and again.markdown == result.markdown
     assert any(n.endswith(f"random: reusing {path}") for n in notes[before:])
+    # a result played on an older simulator is played again
+    state_path = tmp_path / "cmp" / "compare.json"
+    state = json.loads(state_path.read_text())
+    state["evaluations"]["random"]["simulator"] = SIMULATOR_VERSION - 1
+    state_path.write_text(json.dumps(state))
+    assert compare(config, report=notes.append).evaluated == ["random"]
 
 
 @pytest.mark.parametrize(

@@ -1,5 +1,6 @@
 """``pushgrasp train`` as a user runs it: a subprocess smoke run, and the command line's errors."""
 
+import itertools
 import json
 import subprocess
 import sys
@@ -34,7 +35,7 @@ def test_smoke_run_writes_log_tensorboard_config_and_checkpoints(tmp_path):
     # SMOKE_TRAINING: the 10th transition starts learning, one gradient step per iteration from then on
     assert learning and int(learning[0]["iteration"]) == 9
     assert all(r["primitive"] in ("push", "grasp") for r in rows)
-    for before, after in zip(rows, rows[1:]):  # an object leaves the table grasped or pushed out, nothing else
+    for before, after in itertools.pairwise(rows):  # an object leaves the table grasped or pushed out, only
         if after["episode"] == before["episode"]:
             gone = int(before["objects_left"]) - int(after["objects_left"])
             assert gone == int(after["grasp_success"]) + int(after["pushed_out"]), (before, after)

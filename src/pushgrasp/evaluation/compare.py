@@ -19,7 +19,8 @@ as it is (one with more iterations too: its newest checkpoint is evaluated, and 
 iterations each run has); a shorter or killed one is resumed up to N (exact resume, from its newest
 checkpoint). A run directory trained with another config (other preset, overrides, agent) is refused
 before any work starts. A result is reused when ``compare.json`` records that it was made from the same
-checkpoint under the same evaluation settings (a result file of the older format too:
+checkpoint under the same evaluation settings on the same simulator version
+(:data:`~pushgrasp.sim.workcell.SIMULATOR_VERSION`; a result file of the older format too:
 :func:`~pushgrasp.evaluation.report.load_result` converts it). So the same command twice does the work
 once, and a killed compare continues where it stopped. Progress goes to stderr.
 
@@ -64,6 +65,7 @@ from pushgrasp.evaluation.compare_tables import (
 from pushgrasp.evaluation.evaluate import EvaluationConfig, evaluate
 from pushgrasp.evaluation.report import load_result
 from pushgrasp.io import atomic_write_json, atomic_write_text, exclusive_lock
+from pushgrasp.sim.workcell import SIMULATOR_VERSION
 from pushgrasp.training.checkpoint import latest_checkpoint
 from pushgrasp.training.loop import train, train_rule_agent
 
@@ -132,6 +134,7 @@ def _eval_key(plan: ComparePlan, job: EvalJob, checkpoint: Any) -> dict[str, Any
         "cases_dir": None if c.cases_dir is None else str(Path(c.cases_dir).resolve()),
         "mesh_dir": None if c.mesh_dir is None else str(Path(c.mesh_dir).resolve()),
         "agent": job.agent,
+        "simulator": SIMULATOR_VERSION,  # a result played on an older simulator is played again
     }
     if checkpoint is None:  # a rule agent: the simulator settings are given, not read from a checkpoint
         key.update(

@@ -37,6 +37,10 @@ from pushgrasp.sim.scenes import SceneObject, arrange, drop_random, drop_specs, 
 from pushgrasp.sim.table import create_table
 from pushgrasp.sim.testcases import load_test_case
 
+SIMULATOR_VERSION = 2
+"""Raised whenever a change to the work cell changes what an episode plays, so that a result played before it is
+not reused as one of the current simulator (``pushgrasp compare`` keys its results by it): 2 since a block a
+primitive leaves outside the workspace is taken away as pushed out."""
 DROP_SCENES = ("random", "same", "different")
 """Scenes dropped at random: ``random``/``different`` mixed shapes, ``same`` one shape."""
 SCENES = (*DROP_SCENES, "case", *ARRANGED_SCENES)

@@ -106,7 +106,16 @@ def test_check_writable_names_the_problem(tmp_path) -> None:
         locked.chmod(0o700)
 
 
-def test_ctrl_c_during_a_deferred_block_lands_after_it_whole():
+@pytest.fixture
+def python_sigint_handler():
+    """Python's own SIGINT handler for the test, as in a terminal: a test run started in the background of a
+    non-interactive shell inherits SIGINT ignored (and then, rightly, a deferred block raises nothing)."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
+def test_ctrl_c_during_a_deferred_block_lands_after_it_whole(python_sigint_handler):
     done = []
     with pytest.raises(KeyboardInterrupt):
         with interrupts_deferred():
@@ -118,6 +127,17 @@ def test_ctrl_c_during_a_deferred_block_lands_after_it_whole():
     with interrupts_deferred():  # nothing caught: nothing raised
         done.append("again")
     assert done[-1] == "again"
+
+
+def test_an_ignored_ctrl_c_stays_ignored_through_a_deferred_block():
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # as a background job of a non-interactive shell
+    try:
+        with interrupts_deferred():
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)
+        assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN  # nothing raised, still ignored
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def test_interrupts_deferred_is_a_no_op_outside_the_main_thread():

@@ -19,10 +19,12 @@ def test_ctrl_c_stops_a_distributed_run_and_resume_continues_it(tmp_path):
     run_dir = tmp_path / "run"
     command = pushgrasp_command("train", "--preset", "fast", "--iterations", 100000, "--seed", 1, "--workers", 1,
                                 "--run-dir", run_dir, "--no-progress", "--set", *TINY_TRAINING)  # fmt: skip
-    # its own process group, as a shell runs a job: Ctrl-C reaches every process of it
+    # its own process group, as a shell runs a job: Ctrl-C reaches every process of it. SIGINT as a terminal's
+    # job has it: a test run started in the background of a non-interactive shell inherits it ignored.
     job = subprocess.Popen(
-        command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
-    )
+        command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )  # fmt: skip
     try:
         deadline = time.monotonic() + 300
         while not list((run_dir / "checkpoints").glob("ckpt-*")):

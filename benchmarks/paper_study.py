@@ -109,8 +109,8 @@ def trunk_config(trunk: str, path: Path) -> Path:
         raise ValueError(f"unknown trunk {trunk!r}; expected one of {', '.join(TRUNKS)}")
     config = preset(PRESET)
     if trunk != config.network.trunk:
-        network = replace(preset("cpu").network, trunk=trunk)
-        config = replace(config, network=network, agent=replace(config.agent, network=network))
+        # TrainConfig keeps agent.network equal to the network section itself
+        config = replace(config, network=replace(preset("cpu").network, trunk=trunk))
     path.parent.mkdir(parents=True, exist_ok=True)
     save_config(config, path)
     return path

@@ -40,6 +40,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import machine
@@ -50,6 +51,7 @@ from pushgrasp.distributed.runtime import RayOptions, import_ray
 from pushgrasp.evaluation.report import RESULT_FORMAT
 from pushgrasp.io import atomic_write_json
 from pushgrasp.models.trunks import TRUNKS
+from pushgrasp.sim.workcell import SIMULATOR_VERSION
 from pushgrasp.training.checkpoint import latest_checkpoint
 from pushgrasp.training.config import save_config
 from pushgrasp.training.presets import preset
@@ -166,20 +168,34 @@ def train_unit(unit: Unit, iterations: int, work: Path, log: Path) -> Path:
 
 
 def _arguments_file(out: Path) -> Path:
-    """Where the ``pushgrasp evaluate`` arguments that made the result ``out`` are kept, beside it."""
+    """Where the ``pushgrasp evaluate`` arguments and the simulator that made the result ``out`` are kept,
+    beside it (:func:`_sidecar`)."""
     return out.with_name(f"{out.stem}.args.json")
+
+
+LIST_SIDECAR_SIMULATOR = 2
+"""The simulator version behind a sidecar that is only the argument list: such sidecars were written before
+the sidecar recorded the version, all beside ``pushgrasp.result/3`` results, played on simulator 2."""
+
+
+def _sidecar(arguments: tuple[str, ...]) -> dict[str, Any]:
+    """What is kept beside a result: the ``pushgrasp evaluate`` arguments and the simulator that played it."""
+    return {"arguments": list(arguments), "simulator": SIMULATOR_VERSION}
 
 
 def _reusable(out: Path, checkpoint: Path | None, arguments: tuple[str, ...]) -> bool:
     """Whether the result at ``out`` was made from ``checkpoint`` under exactly ``arguments``, in the current
-    result format (an older one was played on an older simulator)."""
+    result format and on the current simulator (a result played on an older one is played again)."""
     if not out.exists() or not _arguments_file(out).exists():
         return False
     document = json.loads(out.read_text())
+    kept = json.loads(_arguments_file(out).read_text())
+    if isinstance(kept, list):
+        kept = {"arguments": kept, "simulator": LIST_SIDECAR_SIMULATOR}
     return (
         document.get("format") == RESULT_FORMAT
+        and kept == _sidecar(arguments)
         and _same_checkpoint(document.get("checkpoint"), checkpoint)
-        and json.loads(_arguments_file(out).read_text()) == list(arguments)
     )
 
 
@@ -210,7 +226,7 @@ def evaluate_unit(
             shutil.rmtree(vpg, ignore_errors=True)  # the logs of an older evaluation are not this one's
             _run([*_pushgrasp(), "evaluate", *who, *arguments, "--torch-threads", "1", "--no-progress",
                   "--out", str(out), "--vpg-logs", str(vpg)], log)  # fmt: skip
-            atomic_write_json(_arguments_file(out), list(arguments))
+            atomic_write_json(_arguments_file(out), _sidecar(arguments))
         results[name] = out
     return results
 

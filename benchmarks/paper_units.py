@@ -3,11 +3,7 @@ and their figures summarised over seeds: what :mod:`paper_tables` builds its tab
 
 from __future__ import annotations
 
-import csv
-import gzip
 import json
-import shutil
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -36,24 +32,15 @@ def load_units(store: Path) -> list[dict[str, Any]]:
         about = json.loads(path.read_text())
         root = path.parent
         results = {p.stem: load_result(p) for p in sorted((root / "results").glob("*.json"))}
-        log = seconds = None
-        if (root / "log.csv.gz").exists():
-            with tempfile.TemporaryDirectory() as tmp:
-                csv_path = Path(tmp) / "log.csv"
-                with gzip.open(root / "log.csv.gz", "rb") as source, open(csv_path, "wb") as target:
-                    shutil.copyfileobj(source, target)
-                log = read_training_log(csv_path, label=root.name)
-                seconds = training_seconds(csv_path)
+        log = (
+            read_training_log(root / "log.csv.gz", label=root.name)
+            if (root / "log.csv.gz").exists()
+            else None
+        )
         probe = json.loads((root / "values.json").read_text()) if (root / "values.json").exists() else None
         units.append({"name": root.name, "trunk": None, **about, "results": results, "log": log,
-                      "seconds": seconds, "values": probe})  # fmt: skip
+                      "seconds": log.seconds if log else None, "values": probe})  # fmt: skip
     return units
-
-
-def training_seconds(path: Path) -> np.ndarray:
-    """The training log's ``seconds`` column: the loop's wall time of each iteration (NaN where blank)."""
-    with open(path, newline="") as handle:
-        return np.array([float(row.get("seconds") or "nan") for row in csv.DictReader(handle)])
 
 
 def by_agent(units: Sequence[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:

@@ -9,6 +9,7 @@ import pytest
 
 from pushgrasp.agents.rollout import EpisodeStats
 from pushgrasp.evaluation.report import build_result
+from pushgrasp.sim.workcell import SIMULATOR_VERSION
 from pushgrasp.training.presets import make_config, preset
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
@@ -148,7 +149,9 @@ def test_a_stored_unit_gets_only_the_evaluations_it_lacks(tmp_path, monkeypatch)
     assert (store / "heuristic" / "results" / "single.json").exists()
 
 
-def test_a_result_is_reused_only_from_the_same_checkpoint_arguments_and_format(tmp_path, monkeypatch):
+def test_a_result_is_reused_only_from_the_same_checkpoint_arguments_format_and_simulator(
+    tmp_path, monkeypatch
+):
     import paper_study
 
     checkpoint = tmp_path / "runs" / "vpg-s1" / "checkpoints" / "ckpt-00002500"
@@ -158,13 +161,20 @@ def test_a_result_is_reused_only_from_the_same_checkpoint_arguments_and_format(t
     result = build_result("clutter", "vpg", str(checkpoint), 0, [_trial(10)])
     out.write_text(json.dumps(result))
     assert not paper_study._reusable(out, checkpoint, arguments)  # its arguments were not kept
-    paper_study._arguments_file(out).write_text(json.dumps(list(arguments)))
+    sidecar = paper_study._arguments_file(out)
+    sidecar.write_text(json.dumps(paper_study._sidecar(arguments)))
     assert paper_study._reusable(out, checkpoint, arguments)
     assert not paper_study._reusable(out, checkpoint, (*arguments, "--trials", "2"))
     assert not paper_study._reusable(out, checkpoint.parent / "ckpt-00002400", arguments)
     monkeypatch.chdir(tmp_path)  # a result made with a relative --work-dir is the same checkpoint's
     out.write_text(json.dumps({**result, "checkpoint": "runs/vpg-s1/checkpoints/ckpt-00002500"}))
     assert paper_study._reusable(out, checkpoint, arguments)
+    sidecar.write_text(json.dumps({"arguments": list(arguments), "simulator": SIMULATOR_VERSION - 1}))
+    assert not paper_study._reusable(out, checkpoint, arguments)  # played on an older simulator
+    sidecar.write_text(json.dumps(list(arguments)))  # a sidecar of before the simulator was recorded in it
+    assert paper_study._reusable(out, checkpoint, arguments) == (
+        SIMULATOR_VERSION == paper_study.LIST_SIDECAR_SIMULATOR
+    )
     out.write_text(json.dumps({**result, "format": "pushgrasp.result/2"}))  # played on an older simulator
     assert not paper_study._reusable(out, checkpoint, arguments)
 
@@ -271,7 +281,7 @@ def test_training_cost_comes_from_each_units_log(tmp_path):
         _unit(store, "vpg", seed, [10])
         rows = ["iteration,primitive,grasp_success,reward,seconds"]
         rows += [f"{k},grasp,1,1.0,{s}" for k, s in enumerate(seconds)]
-        (store / f"vpg-s{seed}" / "log.csv.gz").write_bytes(gzip.compress("\n".join(rows).encode()))
+        (store / f"vpg-s{seed}" / "log.csv.gz").write_bytes(gzip.compress(("\n".join(rows) + "\n").encode()))
     write_tables(store, out)
     text = (out / "tables.md").read_text()
     assert "| vpg | study | 2,500 | 2 | 2.00 ± 0.00 (2.00–2.00) | 0.00 ± 0.00 (0.00–0.00) |" in text

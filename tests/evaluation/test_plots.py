@@ -1,6 +1,7 @@
 """Training-log reading, the rolling grasp success, Table 5, the PNGs, and Q-map pictures."""
 
 import csv
+import gzip
 import json
 from pathlib import Path
 
@@ -93,6 +94,19 @@ def test_reader_is_tolerant(tmp_path):
     (tmp_path / "b.csv").write_text("x\n")
     with pytest.raises(ValueError, match="several CSV"):
         plots.find_log(tmp_path)
+
+
+def test_reader_takes_the_seconds_column_and_a_gzipped_log(tmp_path):
+    text = "iteration,primitive,grasp_success,reward,seconds\n0,grasp,1,1.0,0.5\n1,push,,0.0,\n2,grasp,0,0.0,2.25\n"
+    path = tmp_path / "log.csv.gz"
+    with gzip.open(path, "wt") as handle:
+        handle.write(text)
+    log = plots.read_training_log(path, label="stored")
+    np.testing.assert_array_equal(log.seconds, [0.5, np.nan, 2.25])
+    np.testing.assert_array_equal(log.primitive, [1, 0, 1])
+    assert log.label == "stored" and len(log) == 3
+    plain = _write_log(tmp_path / "plain" / "log.csv", [[0, 0, "grasp", 1, 1.0]])
+    assert plots.read_training_log(plain).seconds is None  # no seconds column: not a column of NaNs
 
 
 def test_iterations_to_reach_table5(tmp_path):

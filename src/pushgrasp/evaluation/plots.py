@@ -8,7 +8,8 @@ last line (a run killed mid-write) is dropped; column names are matched case-ins
 ``0``/``1``/``true``/``false``; empty or unparsable cells are missing values; without an iteration column
 the row number is the iteration; an ``episode`` column, when present, keeps a grasp-after-push from
 spanning two episodes. ``primitive`` and ``grasp_success`` are needed for the grasp curves, ``reward`` for
-the reward curve; a run lacking them is left out of that figure.
+the reward curve; a run lacking them is left out of that figure. A gzip-compressed log (``*.csv.gz``, as
+``benchmarks/paper_study.py`` stores them) is read as the CSV it holds.
 
 **Rolling grasp success** (:func:`rolling_grasp_success`): at iteration ``t``, the success rate, in
 percent, over the last min(n, ``window``) grasp attempts up to ``t``, n the grasps so far (``window``
@@ -31,6 +32,7 @@ display) and written atomically.
 from __future__ import annotations
 
 import csv
+import gzip
 import io
 import math
 from collections.abc import Sequence
@@ -50,6 +52,7 @@ COLUMN_ALIASES: dict[str, tuple[str, ...]] = {
     "primitive": ("primitive", "action", "primitive_id", "executed_primitive"),
     "grasp_success": ("grasp_success", "grasp_successful", "grasped", "success"),
     "reward": ("reward", "reward_value"),
+    "seconds": ("seconds", "iteration_seconds"),
 }
 THRESHOLDS = (60, 70, 80, 90)
 """Table 5's grasp-success levels, percent."""
@@ -105,6 +108,8 @@ class TrainingLog:
     """float, NaN unknown."""
     episode: np.ndarray | None
     """int per row (-1 unknown), or ``None`` without an episode column."""
+    seconds: np.ndarray | None = None
+    """float: the loop's wall time of each iteration (NaN unknown), or ``None`` without a seconds column."""
 
     def __len__(self) -> int:
         return len(self.iteration)
@@ -139,7 +144,11 @@ def find_log(run: str | Path) -> Path:
 
 
 def _rows(path: Path) -> tuple[list[str], list[list[str]]]:
-    text = path.read_text(encoding="utf-8", errors="replace")
+    if path.name.endswith(".gz"):
+        with gzip.open(path, "rt", encoding="utf-8", errors="replace") as handle:
+            text = handle.read()
+    else:
+        text = path.read_text(encoding="utf-8", errors="replace")
     if text and not text.endswith("\n"):
         text = text[: text.rfind("\n") + 1]  # a torn last line from a kill mid-write
     rows = list(csv.reader(io.StringIO(text)))
@@ -206,6 +215,8 @@ def read_training_log(run: str | Path, label: str | None = None) -> TrainingLog:
     if episode_cells is not None:
         values = np.array([_float(c) for c in episode_cells])
         episode = np.where(np.isfinite(values), values, -1).astype(np.int64)
+    seconds_cells = cells("seconds")
+    seconds = np.array([_float(c) for c in seconds_cells], dtype=np.float64) if seconds_cells else None
     if label is None:
         label = (path.parent.name if path.name in LOG_NAMES or Path(run).is_dir() else path.stem) or str(path)
     return TrainingLog(
@@ -216,6 +227,7 @@ def read_training_log(run: str | Path, label: str | None = None) -> TrainingLog:
         grasp_success=success.astype(np.float64),
         reward=reward.astype(np.float64),
         episode=episode,
+        seconds=seconds,
     )
 
 

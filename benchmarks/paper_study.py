@@ -15,7 +15,8 @@ large, so not kept); a finished unit is *stored* in ``--store/<unit>/`` — its 
 (gzip), every result JSON, the VPG session logs of its training and of each evaluation, and the value probe of
 its final checkpoint (``values.json``, ``pushgrasp diagnose``: greedy max Q against the return then achieved,
 by objects on the table) — so the tables can be rebuilt, and more seeds added, in later sessions. Resumable: a stored unit is skipped, a killed training is
-resumed from its newest checkpoint, a result already written is reused. The final checkpoint is evaluated
+resumed from its newest checkpoint, a result already written is reused when it was made from the same
+checkpoint, arguments and simulator version (kept beside it in ``<result>.args.json``). The final checkpoint is evaluated
 (no choice of iteration), on evaluation seed 0, which training never draws.
 
 With ``--trunks`` the units are Table 2's instead: the study's preset with another trunk (the ``cpu``

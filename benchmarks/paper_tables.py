@@ -117,6 +117,24 @@ def vpg_reproduction(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str]
     return [*lines, ""], data
 
 
+def _evaluation_row(
+    agent: str,
+    units: Sequence[dict[str, Any]],
+    evaluation: str,
+    figures: Sequence[tuple[str, str]],
+    per_trial: Sequence[str],
+) -> tuple[dict[str, Any], str] | None:
+    """The agent's figures on ``evaluation`` over the units that have it (``<key>_per_trial`` for the
+    per-trial counts) and its table cells from the agent on; ``None`` when no unit has the evaluation."""
+    done = [u for u in units if evaluation in u["results"]]
+    if not done:
+        return None
+    stats = {key: figure_over_seeds(done, evaluation, key) for key, _ in figures}
+    stats |= {f"{key}_per_trial": per_trial_over_seeds(done, evaluation, key) for key in per_trial}
+    cells = " | ".join(map(cell, stats.values()))
+    return stats, f"{agent} | {seeds_text(agent, len(done))} | {cells} |"
+
+
 def vpg_tests(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[str, Any]]:
     """Every agent on VPG's two simulated tests, under VPG's rules, beside VPG's paper."""
     lines = ["## Every agent on VPG's tests (VPG's rules)", "",
@@ -127,15 +145,10 @@ def vpg_tests(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[
         lines.append(f"| {evaluation} | VPG's paper | – | " + " | ".join(f"{paper[k]:.1f}" for k, _ in VPG_FIGURES)
                      + " | – |")  # fmt: skip
         for agent, units in groups.items():
-            done = [u for u in units if evaluation in u["results"]]
-            if not done:
-                continue
-            stats = {key: figure_over_seeds(done, evaluation, key) for key, _ in VPG_FIGURES}
-            out = per_trial_over_seeds(done, evaluation, "pushed_out")
-            data[f"{evaluation}/{agent}"] = {**stats, "pushed_out_per_trial": out}
-            seeds = seeds_text(agent, len(done))
-            lines.append(f"| {evaluation} | {agent} | {seeds} | " + " | ".join(cell(stats[k]) for k, _ in VPG_FIGURES)
-                         + f" | {cell(out)} |")  # fmt: skip
+            row = _evaluation_row(agent, units, evaluation, VPG_FIGURES, ("pushed_out",))
+            if row is not None:
+                data[f"{evaluation}/{agent}"], cells = row
+                lines.append(f"| {evaluation} | {cells}")
     return [*lines, ""], data
 
 
@@ -152,20 +165,10 @@ def table4(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[str
                   + " | Pushes / trial | Pushed out / trial |",
                   "| --- | --- |" + " --- |" * (len(FIGURES) + 2)]  # fmt: skip
         for agent, units in groups.items():
-            if not any(evaluation in u["results"] for u in units):
-                continue
-            stats = {key: figure_over_seeds(units, evaluation, key) for key, _ in FIGURES}
-            pushes, pushed_out = (
-                per_trial_over_seeds(units, evaluation, k) for k in ("pushes", "pushed_out")
-            )
-            data[f"{evaluation}/{agent}"] = {
-                **stats,
-                "pushes_per_trial": pushes,
-                "pushed_out_per_trial": pushed_out,
-            }
-            seeds = seeds_text(agent, len(units))
-            lines.append(f"| {agent} | {seeds} | " + " | ".join(cell(stats[k]) for k, _ in FIGURES)
-                         + f" | {cell(pushes)} | {cell(pushed_out)} |")  # fmt: skip
+            row = _evaluation_row(agent, units, evaluation, FIGURES, ("pushes", "pushed_out"))
+            if row is not None:
+                data[f"{evaluation}/{agent}"], cells = row
+                lines.append(f"| {cells}")
         if evaluation == "clutter":
             lines += ["", f"The paper's ME-DQN (V-REP, 4,000 iterations): completion {PAPER_TABLE4_MEDQN['completion']:.0f} %, "
                       f"GS {PAPER_TABLE4_MEDQN['grasp_success']:.1f} %."]  # fmt: skip

@@ -21,6 +21,7 @@ FLOORS = {
     "checks": 1,
     "geometry": 1,
     "io": 1,
+    "numerics": 1,
     "models": 1,
     "perception": 1,
     "replay": 1,

@@ -14,7 +14,7 @@ from pushgrasp.agents.pretrained import (
     load_pretrained,
     pretrained_path,
 )
-from pushgrasp.training.loading import export_pretrained, load_policy
+from pushgrasp.training.loading import export_pretrained, load_policy, loaded_precision
 
 
 def _obs(shape, seed=0):
@@ -300,3 +300,30 @@ def test_a_run_can_start_from_pretrained_weights(trained_run, tmp_path):
     )  # fmt: skip
     assert missing.returncode != 0 and "training.init_from='nowhere' does not exist" in missing.stderr
     assert not (tmp_path / "bad").exists()
+
+
+def test_a_model_saved_in_bf16_runs_bf16_only_where_the_device_computes_it(shipped, monkeypatch):
+    from pushgrasp.models import qnetwork
+
+    document = torch.load(pretrained_path("default"), weights_only=True)
+    assert document["agent_config"]["network"]["precision"] == "bf16"  # how the shipped model was saved
+    assert (
+        loaded_precision("bf16") == loaded_precision("auto") == "auto" and loaded_precision("fp32") == "fp32"
+    )
+    agent = shipped.agent
+    assert agent.online.config.precision == agent.config.network.precision == "auto"
+    assert agent.target is None or agent.target.config.precision == "auto"
+    obs = _obs(shipped.heightmap_shape)
+    monkeypatch.setattr(qnetwork, "_native_bf16", lambda _device: False)  # an AVX2-only CPU
+    emulated_cpu = shipped.q_maps(obs)
+    forced = load_policy("default", precision="bf16")  # the user insists
+    assert forced.agent.online.config.precision == "bf16"
+    as_fp32 = load_policy("default", precision="fp32").q_maps(obs)
+    np.testing.assert_array_equal(emulated_cpu, as_fp32)  # auto ran fp32 there
+    in_bf16 = forced.q_maps(obs)
+    scale = float(np.abs(as_fp32).max())
+    assert 0 < float(np.abs(in_bf16 - as_fp32).max()) / scale < 0.05  # bf16's rounding, not another model
+    monkeypatch.setattr(qnetwork, "_native_bf16", lambda _device: True)  # AMX or AVX-512 BF16
+    np.testing.assert_array_equal(shipped.q_maps(obs), in_bf16)
+    with pytest.raises(ValueError, match=r"precision must be one of \('fp32', 'bf16', 'auto'\), got 'half'"):
+        load_policy("default", precision="half")

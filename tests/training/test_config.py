@@ -134,6 +134,12 @@ def test_agent_variant_fixes_only_what_the_ablation_fixes():
     assert vpg.agent.lr == 1e-4 and vpg.agent.epsilon_action == "primitive"  # VPG fixes its own
     assert vpg.env.reward == "vpg" and vpg.replay.mode == "rank" and vpg.training.train_on_current
     assert vpg.agent.optimizer == "sgd" and vpg.network.separate_trunks
+    featured = apply_overrides(base, ["network.rotate=features"])
+    assert with_agent_variant(featured, "vpg").network.rotate == "input"  # VPG's own network
+    assert with_agent_variant(featured, "dqn").network.rotate == "features"  # the ME-DQN family: the config's
+    assert (
+        with_agent_variant(with_agent_variant(featured, "vpg"), "medqn").network.rotate == "input"
+    )  # preset's
     back = with_agent_variant(vpg, "medqn")  # switching back drops every VPG setting
     assert back.env.reward == "paper" and back.replay.mode == "proportional"
     assert not back.training.train_on_current

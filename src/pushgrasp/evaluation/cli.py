@@ -11,6 +11,7 @@ from pushgrasp.checks import positive_int_arg, seed_arg
 from pushgrasp.distributed.runtime import RayNotInstalledError, RayOptions
 from pushgrasp.evaluation.protocols import PROTOCOLS
 from pushgrasp.io import check_writable
+from pushgrasp.numerics import add_precision_argument
 from pushgrasp.perception.action_masks import ACTION_MASKS
 from pushgrasp.sim.workcell import HEIGHTMAP_SOURCES
 
@@ -124,6 +125,7 @@ def add_evaluate_parser(subparsers) -> argparse.ArgumentParser:
         help="a checkpoint's action set: none (every pixel) or occupied (grasps on objects, pushes near "
         "them); default: the one it was trained with",
     )
+    add_precision_argument(parser)
     parser.add_argument(
         "--vpg-logs",
         type=Path,
@@ -167,6 +169,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         torch_threads=args.torch_threads,
         repeat_radius=args.repeat_radius,
         action_mask=args.action_mask,
+        precision=args.precision,
         save_pictures=None if args.save_pictures is None else str(args.save_pictures),
         vpg_logs=None if args.vpg_logs is None else str(args.vpg_logs),
         progress=not args.no_progress,
@@ -415,6 +418,7 @@ def add_demo_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--max-actions", type=positive_int_arg, default=30, help="actions per table")
     parser.add_argument("--seed", type=seed_arg, default=0, help="scene seed (clutter protocol's scenes)")
     parser.add_argument("--torch-threads", type=positive_int_arg, help="torch CPU threads (default: torch's)")
+    add_precision_argument(parser)
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.set_defaults(handler=cmd_demo)
     return parser
@@ -435,6 +439,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
             max_actions=args.max_actions,
             seed=args.seed,
             torch_threads=args.torch_threads,
+            precision=args.precision,
             progress=not args.no_progress,
         )
         demo = run_demo(config)
@@ -515,6 +520,7 @@ def add_diagnose_parser(subparsers) -> argparse.ArgumentParser:
         choices=ACTION_MASKS,
         help="the action set greedy max Q ranges over (default: the one the model was trained with)",
     )
+    add_precision_argument(parser)
     parser.set_defaults(handler=cmd_diagnose)
     return parser
 
@@ -546,7 +552,7 @@ def cmd_diagnose(args: argparse.Namespace) -> int:
 
         torch.set_num_threads(args.torch_threads)
     try:
-        policy = load_policy(args.checkpoint, action_mask=args.action_mask)
+        policy = load_policy(args.checkpoint, action_mask=args.action_mask, precision=args.precision)
         defaults = policy.env_defaults
         variant = MEDQN_VARIANTS.get(policy.name)
         env = EnvConfig(

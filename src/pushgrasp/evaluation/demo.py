@@ -31,6 +31,7 @@ from pushgrasp.evaluation.pictures import save_gif
 from pushgrasp.evaluation.protocols import EvalSettings, make_plan
 from pushgrasp.evaluation.report import build_result
 from pushgrasp.io import atomic_write_json
+from pushgrasp.numerics import PRECISIONS
 from pushgrasp.training.loading import load_policy
 
 
@@ -50,6 +51,8 @@ class DemoConfig:
     max_actions: int = 30
     seed: int = 0
     torch_threads: int | None = None
+    precision: str | None = None
+    """The network's precision (``fp32``, ``bf16``, ``auto``); ``None``: fp32 if saved so, else auto."""
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -61,6 +64,8 @@ class DemoConfig:
             raise ValueError(f"objects must be 1..30, got {self.objects}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+        if self.precision is not None and self.precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
         if self.torch_threads is not None and (
             isinstance(self.torch_threads, bool) or self.torch_threads < 1
         ):
@@ -80,7 +85,7 @@ def run_demo(config: DemoConfig) -> DemoResult:
     """Clear ``config.tables`` random tables with the model; write pictures and the result to ``config.out``."""
     if config.torch_threads is not None:
         torch.set_num_threads(config.torch_threads)
-    policy = load_policy(config.checkpoint)
+    policy = load_policy(config.checkpoint, precision=config.precision)
     defaults = policy.env_defaults
     object_set = config.object_set or defaults.get("object_set") or "blocks"
     plan = make_plan(  # checks the object set before a simulator starts or a file is written

@@ -44,6 +44,7 @@ from pushgrasp.evaluation.protocols import EvalSettings, Plan, TrialSpec, make_p
 from pushgrasp.evaluation.qmaps import episode_gif, qmap_picture, save_picture
 from pushgrasp.evaluation.report import build_result, group_of
 from pushgrasp.geometry.workspace import Workspace, resolution_for_shape
+from pushgrasp.numerics import PRECISIONS
 from pushgrasp.perception.action_masks import check_action_mask
 from pushgrasp.sim.env import PushGraspEnv
 from pushgrasp.sim.robots import ROBOTS
@@ -85,6 +86,9 @@ class EvaluationConfig:
     scene (:class:`GreedyAgentPolicy`); 0: the plain argmax."""
     action_mask: str | None = None
     """A checkpoint's action set (``MEDQNConfig.action_mask``); ``None``: the one it was trained with."""
+    precision: str | None = None
+    """A checkpoint's network precision (``fp32``, ``bf16``, ``auto``); ``None``: fp32 if saved so, else auto
+    (``pushgrasp.training.loading.loaded_precision``)."""
     save_pictures: str | None = None
     vpg_logs: str | None = None
     """Also write the trials in VPG's session layout here (:func:`write_vpg_logs`), so VPG's ``evaluate.py``
@@ -228,6 +232,7 @@ def make_setup(config: EvaluationConfig, policy: Policy | None) -> Setup:
             device=config.device,
             repeat_radius=config.repeat_radius,
             action_mask=config.action_mask,
+            precision=config.precision,
         )
     defaults = dict(getattr(policy, "env_defaults", None) or {})
     robot = config.robot or defaults.get("robot") or "floating"
@@ -265,6 +270,8 @@ def check_config(config: EvaluationConfig, policy_given: bool = False) -> None:
         raise ValueError(f"repeat_radius must be >= 0 metres, got {config.repeat_radius!r}")
     if config.action_mask is not None:
         check_action_mask(config.action_mask)
+    if config.precision is not None and config.precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {PRECISIONS}, got {config.precision!r}")
     if config.resolution is not None and not config.resolution > 0:
         raise ValueError(f"resolution must be > 0 metres, got {config.resolution}")
     if config.heightmap is not None and config.heightmap not in HEIGHTMAP_SOURCES:

@@ -4,6 +4,10 @@ For each requested rotation ``k`` (see :mod:`pushgrasp.models.rotation` for the 
 depth heightmaps are rotated onto the canvas, normalised as VPG does, passed through one colour and one depth
 trunk (features concatenated), and through a push head and a grasp head (BN-ReLU-conv1×1, BN-ReLU-dropout-
 conv1×1). Each head gives one advantage channel, which is rotated back and sampled at every heightmap pixel.
+That is ``rotate="input"``, VPG's and the paper's network: the trunks run once per rotation. With
+``rotate="features"`` the trunks run once per state on the plain canvas, each head reduces their output
+(BN-ReLU-conv1×1) once, and that map is rotated into the requested frames (``rotation.rotate_features``),
+where the head finishes (:class:`FeatureHead`): a decision costs one trunk pass instead of ``R``.
 
 Trunk layouts (``QNetworkConfig.inputs`` × ``separate_trunks``):
 
@@ -21,7 +25,8 @@ With ``inputs="depth"`` the colour argument is still checked (one call signature
 never read. With separate trunks the dueling value head sees both heads' features, concatenated.
 
 Dueling (ME-DQN Eq. 22): ``Q = V + A − mean(A)``. ``V`` is a small MLP on the globally pooled features of
-that rotation's forward pass, and the mean runs over both primitives and all ``H×W`` pixels of that rotation's
+that rotation's forward pass (with ``rotate="features"``: of the plain canvas, one value per state), and the
+mean runs over both primitives and all ``H×W`` pixels of that rotation's
 map, so a training step that forwards only the executed rotation gets the same Q-values as a decision that
 forwards all ``R`` (averaging over all 16 would make every step a 16-rotation forward and backward).
 """
@@ -38,7 +43,8 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from pushgrasp.models.rotation import CanvasGeometry, minimal_canvas, rotate_in, rotate_out
+from pushgrasp.models.feature_heads import FeatureHead
+from pushgrasp.models.rotation import CanvasGeometry, minimal_canvas, rotate_features, rotate_in, rotate_out
 from pushgrasp.models.trunks import (
     NORMS,
     Trunk,
@@ -47,6 +53,7 @@ from pushgrasp.models.trunks import (
     make_trunk,
     norm_layer,
 )
+from pushgrasp.numerics import PRECISIONS
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -54,11 +61,12 @@ DEPTH_MEAN = 0.01
 """VPG's depth normalisation, metres: depth replicated to three channels, ``(d − 0.01) / 0.03``."""
 DEPTH_STD = 0.03
 
-PRECISIONS = ("fp32", "bf16", "auto")
-"""``auto``: bfloat16 where the device computes it natively (:func:`native_bf16`), fp32 elsewhere — on a CPU
-without AVX-512 BF16 or AMX, bf16 autocast is emulated and measured 7× slower than fp32 (BENCHMARKS.md)."""
 INPUTS = ("rgbd", "depth")
 INTERPOLATIONS = ("bilinear", "nearest")
+ROTATE_MODES = ("input", "features")
+"""What is rotated for the ``R`` action frames (``QNetworkConfig.rotate``): ``input``, the heightmaps, so the
+trunks run once per rotation (VPG's and the paper's network); ``features``, the trunks' output, so the trunks
+run once per state and only the heads per rotation."""
 
 
 @dataclass(frozen=True)
@@ -96,6 +104,13 @@ class QNetworkConfig:
     """Normalisation in trunks and heads (``trunks.NORMS``): ``"group"`` (``GroupNorm(1, C)``, the same function
     in acting, targets and training) or ``"batch"`` (BatchNorm; ImageNet weights; files written before this
     field existed)."""
+    rotate: str = "input"
+    """``"input"``: each rotation's heightmaps go through the trunks (VPG, the paper, every preset; files
+    written before this field existed). ``"features"``: the trunks see the unrotated canvas once and their
+    stride-``s`` output is rotated into the ``R`` frames, where each head runs a 3×3 conv with a learned
+    per-rotation bias (:class:`~pushgrasp.models.feature_heads.FeatureHead`): the trunks' cost is paid once per
+    state instead of ``R`` times (a ``fast`` decision 2.2 GFLOP instead of 20.1), but the network is no longer
+    rotation-equivariant and learns far slower (BENCHMARKS.md)."""
 
     def __post_init__(self) -> None:
         if self.norm not in NORMS:
@@ -112,6 +127,8 @@ class QNetworkConfig:
             raise ValueError(f"canvas must be None or >= 1 pixels, got {self.canvas}")
         if self.precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
+        if self.rotate not in ROTATE_MODES:
+            raise ValueError(f"rotate must be one of {ROTATE_MODES}, got {self.rotate!r}")
         if self.interpolation not in INTERPOLATIONS:
             raise ValueError(f"interpolation must be one of {INTERPOLATIONS}, got {self.interpolation!r}")
         if not 0.0 <= self.dropout < 1.0:
@@ -216,6 +233,7 @@ class QNetwork(nn.Module):
         inputs: str = "rgbd",
         separate_trunks: bool = False,
         norm: str = "group",
+        rotate: str = "input",
         device: str | torch.device = "cpu",
     ) -> None:
         super().__init__()
@@ -236,6 +254,7 @@ class QNetwork(nn.Module):
             inputs=inputs,
             separate_trunks=separate_trunks,
             norm=norm,
+            rotate=rotate,
         )
         cfg = self.config
 
@@ -252,8 +271,14 @@ class QNetwork(nn.Module):
         self.grasp_color_trunk: Trunk | None = trunk() if use_color and cfg.separate_trunks else None
         self.grasp_depth_trunk: Trunk | None = trunk() if cfg.separate_trunks else None
         features = self.depth_trunk.out_channels * (2 if use_color else 1)
-        self.push_head = _head(features, cfg.head_hidden, cfg.dropout, cfg.norm)
-        self.grasp_head = _head(features, cfg.head_hidden, cfg.dropout, cfg.norm)
+        self.push_head: nn.Module
+        self.grasp_head: nn.Module
+        if cfg.rotate == "features":
+            self.push_head = FeatureHead(features, cfg.head_hidden, cfg.dropout, cfg.norm, cfg.rotations)
+            self.grasp_head = FeatureHead(features, cfg.head_hidden, cfg.dropout, cfg.norm, cfg.rotations)
+        else:
+            self.push_head = _head(features, cfg.head_hidden, cfg.dropout, cfg.norm)
+            self.grasp_head = _head(features, cfg.head_hidden, cfg.dropout, cfg.norm)
         self.value_head: nn.Module | None = None
         if cfg.dueling:
             value_in = features * (2 if cfg.separate_trunks else 1)
@@ -354,12 +379,13 @@ class QNetwork(nn.Module):
         cfg = self.config
 
         # Rotating the raw heightmaps with zero fill, then normalising, pads with VPG's black / zero depth.
+        # With rotate="features" the trunks see rotation 0 only (the plain canvas) and the heads rotate.
+        rotated_input = cfg.rotate == "input"
         fmt = torch.channels_last if cfg.channels_last else torch.contiguous_format
+        raw = depth if self.color_trunk is None else torch.cat([color, depth], dim=1)  # depth only: no colour
+        canvas = rotate_in(raw, ks if rotated_input else [0], cfg.rotations, geom, cfg.interpolation)
         color_in: Tensor | None = None
-        if self.color_trunk is None:  # depth only: colour is never rotated nor read
-            canvas = rotate_in(depth, ks, cfg.rotations, geom, cfg.interpolation)
-        else:
-            canvas = rotate_in(torch.cat([color, depth], dim=1), ks, cfg.rotations, geom, cfg.interpolation)
+        if self.color_trunk is not None:
             color_in = ((canvas[:, :3] - self.color_mean) / self.color_std).contiguous(memory_format=fmt)
         depth_in = ((canvas[:, -1:] - DEPTH_MEAN) / DEPTH_STD).expand(-1, 3, -1, -1)
         depth_in = depth_in.contiguous(memory_format=fmt)
@@ -375,11 +401,16 @@ class QNetwork(nn.Module):
             grasp_feat = feat
             if self.grasp_depth_trunk is not None:
                 grasp_feat = features(self.grasp_color_trunk, self.grasp_depth_trunk)
-            adv_low = torch.cat([self.push_head(feat), self.grasp_head(grasp_feat)], dim=1)
+            if rotated_input:
+                adv_low = torch.cat([self.push_head(feat), self.grasp_head(grasp_feat)], dim=1)
+            else:
+                adv_low = self._rotated_heads(feat, grasp_feat, ks, geom)
             value = None
             if self.value_head is not None:
                 value_feat = feat if grasp_feat is feat else torch.cat([feat, grasp_feat], dim=1)
                 value = self.value_head(value_feat)
+                if not rotated_input:  # one state value per image, the same in every rotation's frame
+                    value = value.repeat_interleave(n, dim=0)
 
         trunk = self.depth_trunk
         adv = rotate_out(adv_low.float().contiguous(), ks, cfg.rotations, geom, trunk.stride, trunk.offset)
@@ -394,6 +425,24 @@ class QNetwork(nn.Module):
 
         return QOutput(
             q=layout(q), advantage=layout(adv), value=value.view(b, n) if value is not None else None
+        )
+
+    def _rotated_heads(self, feat: Tensor, grasp_feat: Tensor, ks: list[int], geom: CanvasGeometry) -> Tensor:
+        """``rotate="features"``: the heads' reduced maps of ``[B, C, f, f]`` unrotated features, rotated into
+        the frames ``ks`` and finished there → ``[B·n, 2, f, f]`` (push, grasp) in :func:`rotate_in`'s layout."""
+        push, grasp = self.push_head, self.grasp_head
+        assert isinstance(push, FeatureHead) and isinstance(grasp, FeatureHead)
+        low = torch.cat([push.reduce(feat), grasp.reduce(grasp_feat)], dim=1)  # one resampling for both heads
+        trunk = self.depth_trunk
+        rotated = rotate_features(low, ks, self.config.rotations, geom, trunk.stride, trunk.offset)
+        index = torch.as_tensor(ks, device=rotated.device).repeat(feat.shape[0])
+        hidden = self.config.head_hidden
+        return torch.cat(
+            [
+                push.per_rotation(rotated[:, :hidden], index),
+                grasp.per_rotation(rotated[:, hidden:], index),
+            ],
+            dim=1,
         )
 
     def forward(

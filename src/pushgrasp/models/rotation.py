@@ -17,7 +17,9 @@ on a zero-padded square canvas of side ``canvas`` pixels large enough that no ro
 (VPG: 640; CPU presets 112² on 160). Zoom, pad and rotation are one ``grid_sample`` per direction: the input
 grid samples the raw heightmap (zeros outside), the output grid samples a trunk's low-resolution map at the
 canvas coordinates of each heightmap pixel centre (so un-rotation, upsampling to full resolution and the
-crop to ``H×W`` are one bilinear lookup). Pixel ``i``'s centre has coordinate ``i`` throughout.
+crop to ``H×W`` are one bilinear lookup). Pixel ``i``'s centre has coordinate ``i`` throughout. The feature
+grid (:func:`rotate_features`) applies the input rotation to a trunk's output instead, cell by cell, so a
+trunk can run once on the unrotated canvas and only the heads per rotation.
 """
 
 from __future__ import annotations
@@ -121,6 +123,26 @@ class CanvasGeometry:
         grid = torch.stack([(2 * col + 1) / self.width - 1, (2 * row + 1) / self.height - 1], dim=-1)
         return grid.float()
 
+    def feature_grid(
+        self, angles: Tensor, feature_size: tuple[int, int], stride: float, offset: float
+    ) -> Tensor:
+        """``[N, f, f, 2]`` grid that samples an unrotated map of ``feature_size`` (cell ``j`` centred on canvas
+        pixel ``stride·j + offset``) into ``N`` rotated frames on the same cells: what :meth:`input_grid` does to
+        the heightmap, done to a trunk's output (``QNetworkConfig.rotate="features"``)."""
+        fh, fw = feature_size
+        c = (self.canvas - 1) / 2
+        dev = angles.device
+        rows = stride * torch.arange(fh, dtype=torch.float64, device=dev) + offset - c
+        cols = stride * torch.arange(fw, dtype=torch.float64, device=dev) + offset - c
+        qr, qc = torch.meshgrid(rows, cols, indexing="ij")  # rotated-frame cell centres, from the centre
+        cos = torch.cos(angles.double())[:, None, None]
+        sin = torch.sin(angles.double())[:, None, None]
+        # p = c + Rot(θ)(p' − c) in canvas pixels, then canvas pixel → unrotated cell → normalised coordinate.
+        uc = (c + cos * qc - sin * qr - offset) / stride
+        ur = (c + sin * qc + cos * qr - offset) / stride
+        grid = torch.stack([(2 * uc + 1) / fw - 1, (2 * ur + 1) / fh - 1], dim=-1)
+        return grid.float()
+
     def output_grid(
         self, angles: Tensor, feature_size: tuple[int, int], stride: float, offset: float
     ) -> Tensor:
@@ -172,6 +194,20 @@ def _output_grid(
         return geometry.output_grid(_angles(ks, num_rotations, device), feature_size, stride, offset)
 
 
+@lru_cache(maxsize=48)
+def _feature_grid(
+    geometry: CanvasGeometry,
+    ks: tuple[int, ...],
+    num_rotations: int,
+    feature_size: tuple[int, int],
+    stride: float,
+    offset: float,
+    device: torch.device,
+) -> Tensor:
+    with torch.inference_mode(False):
+        return geometry.feature_grid(_angles(ks, num_rotations, device), feature_size, stride, offset)
+
+
 def rotate_in(
     images: Tensor, ks: Sequence[int], num_rotations: int, geometry: CanvasGeometry, mode: str = "bilinear"
 ) -> Tensor:
@@ -207,3 +243,25 @@ def rotate_out(
     grid = grid.repeat(bn // n, 1, 1, 1) if bn > n else grid
     # "border" keeps values near the canvas edge from fading towards the zeros beyond it.
     return F.grid_sample(maps, grid.to(maps.dtype), mode=mode, padding_mode="border", align_corners=False)
+
+
+def rotate_features(
+    maps: Tensor,
+    ks: Sequence[int],
+    num_rotations: int,
+    geometry: CanvasGeometry,
+    stride: float,
+    offset: float,
+    mode: str = "bilinear",
+) -> Tensor:
+    """Unrotated feature maps ``[B, C, f, f]`` (cell ``j`` centred on canvas pixel ``stride·j + offset``) →
+    rotated-frame maps ``[B·n, C, f, f]`` in :func:`rotate_in`'s layout, on the same cells, so that
+    :func:`rotate_out` takes them back. Rotation ``ks[i]`` of map ``b`` is index ``b·n + i``."""
+    b, _, fh, fw = maps.shape
+    key = tuple(int(k) for k in ks)
+    grid = _feature_grid(geometry, key, num_rotations, (fh, fw), float(stride), float(offset), maps.device)
+    n = grid.shape[0]
+    src = maps.repeat_interleave(n, dim=0) if n > 1 else maps
+    grid = grid.repeat(b, 1, 1, 1) if b > 1 else grid
+    # "border": a trunk's features over the canvas padding are not zero; continuing them is closer than zeros.
+    return F.grid_sample(src, grid.to(maps.dtype), mode=mode, padding_mode="border", align_corners=False)

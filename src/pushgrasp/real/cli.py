@@ -13,6 +13,7 @@ from typing import Any
 
 from pushgrasp.checks import positive_int_arg
 from pushgrasp.io import atomic_write_json, check_writable
+from pushgrasp.numerics import add_precision_argument
 from pushgrasp.training.cli import INTERRUPTED
 
 
@@ -66,6 +67,7 @@ def add_real_parser(subparsers) -> argparse.ArgumentParser:
         "--objects", type=positive_int_arg, default=10, help="objects put on the table per trial"
     )
     run.add_argument("--trials", type=positive_int_arg, default=1)
+    add_precision_argument(run)
     run.add_argument("--max-actions", type=positive_int_arg, default=30)
     run.add_argument("--out", type=Path, required=True, help="directory: result.json, trial GIFs and Q-maps")
     run.add_argument(
@@ -289,7 +291,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         check_writable(args.out, "--out", directory=True)
         cell_config, limits = _cell_settings(args.cell)
         if args.checkpoint is not None:
-            policy = load_policy(args.checkpoint)
+            policy = load_policy(args.checkpoint, precision=args.precision)
             resolution = resolution_for_shape(policy.heightmap_shape)
         else:
             resolution = 0.002

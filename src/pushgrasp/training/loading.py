@@ -35,6 +35,7 @@ from pushgrasp.agents.pretrained import (
     pretrained_path,
 )
 from pushgrasp.io import atomic_write
+from pushgrasp.numerics import PRECISIONS
 from pushgrasp.perception.action_masks import check_action_mask
 from pushgrasp.training.checkpoint import MANIFEST_NAME, CheckpointError, latest_checkpoint, verify_checkpoint
 from pushgrasp.training.config import EnvConfig, TrainConfig, config_from_dict
@@ -48,6 +49,7 @@ __all__ = [
     "load_agent",
     "load_policy",
     "load_torch_file",
+    "loaded_precision",
 ]
 
 _MEDQN_FORMAT_PREFIX = "pushgrasp.medqn/"
@@ -151,23 +153,35 @@ def _policy_from_state_file(path: Path, device: str, repeat_radius: float) -> Gr
     return GreedyAgentPolicy(agent, name="medqn", source=str(path), repeat_radius=repeat_radius)
 
 
+def loaded_precision(saved: str) -> str:
+    """The precision a loaded model runs at when the user names none: ``fp32`` stays ``fp32``; ``bf16`` and
+    ``auto`` become ``auto`` (bf16 only where the device computes it natively: ``pushgrasp.models.resolve_precision``), since
+    where bf16 is emulated (an AVX2-only CPU) it is about 7× slower than fp32 for the same decisions."""
+    return "fp32" if saved == "fp32" else "auto"
+
+
 def load_policy(
     checkpoint_path: str | os.PathLike[str],
     device: str = "cpu",
     repeat_radius: float = 0.02,
     action_mask: str | None = None,
+    precision: str | None = None,
 ) -> GreedyAgentPolicy:
     """The trained agent of ``checkpoint_path`` (any source of the module docstring), acting greedily with
     the no-retry rule of ``repeat_radius`` metres (0: the plain argmax) over the action set ``action_mask``
-    (``MEDQNConfig.action_mask``; ``None``: the one it was trained with). A checkpoint's or pretrained
-    file's training config names the policy (the agent variant) and supplies the training robot,
+    (``MEDQNConfig.action_mask``; ``None``: the one it was trained with), its networks at ``precision``
+    (``fp32``, ``bf16``, ``auto``; ``None``: :func:`loaded_precision` of the saved one). A checkpoint's or
+    pretrained file's training config names the policy (the agent variant) and supplies the training robot,
     resolution, heightmap source and object set as ``env_defaults``."""
     if action_mask is not None:
         check_action_mask(action_mask)
+    if precision is not None and precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     policy = _load_policy(checkpoint_path, device, repeat_radius)
+    agent = policy.agent
     if action_mask is not None:
-        agent = policy.agent
         agent.config = dataclasses.replace(agent.config, action_mask=action_mask)
+    agent.set_precision(precision or loaded_precision(agent.config.network.precision))
     return policy
 
 

@@ -85,11 +85,16 @@ def _fast() -> TrainConfig:
     # ε that only picks the primitive (VPG's) reached ~75 % in the same budget.
     # precision "auto": bf16 where the CPU computes it natively (AVX-512 BF16 / AMX: 2.4-2.5× faster than fp32),
     # fp32 elsewhere (on an AVX2-only CPU bf16 is emulated: 7.1-7.8× slower; BENCHMARKS.md "Learning").
+    # widths 16/32/64: a decision is 5.2 GFLOP instead of 20.1 at widths 32/64/128 (16 rotations through both
+    # trunks), a training step 24.5 instead of 94 (the soft double target's four 16-rotation passes), and
+    # three seeds learned as the wider trunks' (BENCHMARKS.md, "A learning iteration ... cheaper"). Rotating
+    # the trunks' features instead of their input (network.rotate="features") costs less still but learns far
+    # slower: the network is no longer rotation-equivariant.
     network = QNetworkConfig(
         trunk="fast",
         precision="auto",
         channels_last=True,
-        trunk_kwargs={"widths": (32, 64, 128), "blocks": (1, 2)},
+        trunk_kwargs={"widths": (16, 32, 64), "blocks": (1, 2)},
     )
     return TrainConfig(
         preset="fast",
@@ -116,7 +121,7 @@ PRESETS: dict[str, typing.Callable[[], TrainConfig]] = {"paper": _paper, "cpu": 
 """Named starting points. ``paper``: DenseNet-121 at 224² (2 mm) zoomed ×2 onto a 640 canvas as VPG,
 fp32, 16 rotations, capacity 580,000, learning starts 5,000 — for a GPU. ``cpu``: DenseNet-121 at 112²
 (4 mm), channels_last, bf16 where the CPU computes it natively (``precision="auto"``). ``fast``: the small
-residual trunk (widths 32/64/128, blocks 1/2: stride 8) at 112², the same numerics, trained on 30 % generated
+residual trunk (widths 16/32/64, blocks 1/2: stride 8) at 112², the same numerics, trained on 30 % generated
 arrangements, lr 1e-3 → 1e-4 over the run, actions on and near objects (``agent.action_mask="occupied"``).
 All use GroupNorm (``network.norm``). The CPU presets keep 20,000 transitions and start learning after 200 / 100; their ε
 (``_CPU_EXPLORATION``) falls from 0.5 to 0.1 over the first 25 % of the run, on occupied cells. The paper
@@ -146,13 +151,17 @@ def with_agent_variant(config: TrainConfig, name: str) -> TrainConfig:
     fixed = set(variant.agent_overrides) | {"network"}
     kept = {f.name: getattr(config.agent, f.name) for f in fields(MEDQNConfig) if f.name not in fixed}
     previous = MEDQN_VARIANTS.get(config.agent_name)
+    network = config.network
     if previous is not None:
         # What the previous variant fixed and this one leaves to the preset goes back to the preset's value.
         base = None
         for key in set(previous.agent_overrides) - fixed:
-            base = base or preset(config.preset).agent
-            kept[key] = getattr(base, key)
-    agent = medqn_config(name, network=config.network, **kept)
+            base = base or preset(config.preset)
+            kept[key] = getattr(base.agent, key)
+        for key in set(previous.network_overrides) - set(variant.network_overrides):
+            base = base or preset(config.preset)
+            network = replace(network, **{key: getattr(base.network, key)})
+    agent = medqn_config(name, network=network, **kept)
     heightmap = variant.heightmap_source
     if heightmap is None:  # the preset's, unless the config's is the previous variant's own
         fixed_before = previous is not None and previous.heightmap_source is not None

@@ -28,7 +28,7 @@ determinism — is written up in ``docs/medqn.md``.
 
 from __future__ import annotations
 
-from pushgrasp.agents.medqn.agent import MEDQNAgent, TemperatureTuner
+from pushgrasp.agents.medqn.agent import MEDQNAgent
 from pushgrasp.agents.medqn.batch import single_transition
 from pushgrasp.agents.medqn.config import MEDQNConfig
 from pushgrasp.agents.medqn.targets import (
@@ -39,6 +39,7 @@ from pushgrasp.agents.medqn.targets import (
     weighted_huber,
     weighted_td_loss,
 )
+from pushgrasp.agents.medqn.temperature import TemperatureTuner
 from pushgrasp.agents.medqn.variants import MEDQN_VARIANTS, MEDQNVariant, medqn_config, variant_fixed_fields
 
 __all__ = [

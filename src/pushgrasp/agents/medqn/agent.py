@@ -1,9 +1,10 @@
-"""The ME-DQN agent, :class:`MEDQNAgent` (acting, learning, checkpoints), and the temperature tuner of
-``auto_eta``, :class:`TemperatureTuner`. What each step computes and why: ``docs/medqn.md``."""
+"""The ME-DQN agent, :class:`MEDQNAgent` (acting, learning, checkpoints; the temperature tuner of ``auto_eta``
+is in :mod:`~pushgrasp.agents.medqn.temperature`). What each step computes and why: ``docs/medqn.md``."""
 
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -22,57 +23,16 @@ from pushgrasp.agents.medqn.targets import (
     soft_value,
     weighted_td_loss,
 )
+from pushgrasp.agents.medqn.temperature import TemperatureTuner
 from pushgrasp.agents.policy import GRASP, PUSH, Action
-from pushgrasp.checks import finite, positive
 from pushgrasp.geometry.workspace import resolution_for_shape
 from pushgrasp.models.qnetwork import QNetwork, select_q
 from pushgrasp.perception.action_masks import MASKED_Q, mask_q, valid_actions
 from pushgrasp.replay.prioritized import ReplaySample
 
-__all__ = ["MEDQNAgent", "TemperatureTuner"]
+__all__ = ["MEDQNAgent"]
 
 _FORMAT = "pushgrasp.medqn/1"
-
-
-class TemperatureTuner:
-    """Adam on ``log η`` for the loss ``log η·(H − H_target)``; η clamped to ``[eta_min, eta_max]``."""
-
-    def __init__(self, eta: float, target_entropy: float, lr: float, eta_min: float, eta_max: float) -> None:
-        if not 0 < eta_min <= eta <= eta_max:
-            raise ValueError(f"need 0 < eta_min <= eta <= eta_max, got {eta_min}, {eta}, {eta_max}")
-        finite("target_entropy", target_entropy, 0.0)
-        positive("eta_lr", lr)
-        self.target_entropy = float(target_entropy)
-        self._bounds = (math.log(eta_min), math.log(eta_max))
-        self.log_eta = torch.tensor(math.log(eta), dtype=torch.float64, requires_grad=True)
-        self.optimizer = torch.optim.Adam([self.log_eta], lr=lr)
-
-    @property
-    def eta(self) -> float:
-        return math.exp(float(self.log_eta.detach()))
-
-    def update(self, entropy: float) -> float:
-        """One dual step given the current policy's entropy; returns the new η."""
-        if not math.isfinite(entropy):
-            raise ValueError(f"entropy must be finite, got {entropy}")
-        self.optimizer.zero_grad(set_to_none=True)
-        loss = self.log_eta * (float(entropy) - self.target_entropy)
-        loss.backward()
-        self.optimizer.step()
-        with torch.no_grad():
-            self.log_eta.clamp_(*self._bounds)
-        return self.eta
-
-    def state_dict(self) -> dict[str, Any]:
-        return {
-            "log_eta": self.log_eta.detach().clone(),
-            "optimizer": copy.deepcopy(self.optimizer.state_dict()),
-        }
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        with torch.no_grad():
-            self.log_eta.copy_(state["log_eta"])
-        self.optimizer.load_state_dict(state["optimizer"])
 
 
 class MEDQNAgent:
@@ -156,6 +116,16 @@ class MEDQNAgent:
     def eta(self) -> float:
         """Current temperature η."""
         return self.eta_tuner.eta if self.eta_tuner is not None else float(self.config.eta)
+
+    def set_precision(self, precision: str) -> None:
+        """Run the online and target networks at ``precision`` (``QNetworkConfig.precision``: ``fp32``, ``bf16``,
+        ``auto``) from now on: numerics only, the weights are unchanged. The loader uses it so that a model
+        saved with bf16 decides in fp32 on a CPU that only emulates bf16."""
+        network = dataclasses.replace(self.config.network, precision=precision)  # checks the name
+        self.config = dataclasses.replace(self.config, network=network)
+        for net in (self.online, self.target):
+            if net is not None:
+                net.config = network
 
     def epsilon(self, step: int) -> float:
         """ε at environment step ``step``."""

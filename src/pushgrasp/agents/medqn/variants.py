@@ -26,6 +26,8 @@ __all__ = ["MEDQN_VARIANTS", "MEDQNVariant", "medqn_config", "variant_fixed_fiel
 
 _NETWORK = {"group": "network"}
 """Field metadata: overrides the network's (``QNetworkConfig``) field of the same name."""
+_NETWORK_OR_PRESET = {"group": "network", "preset_if_none": True}
+"""Field metadata: as ``_NETWORK``, but ``None`` leaves the field to the preset."""
 _AGENT = {"group": "agent"}
 """Field metadata: overrides the agent's (``MEDQNConfig``) field of the same name."""
 _AGENT_OR_PRESET = {"group": "agent", "preset_if_none": True}
@@ -50,7 +52,7 @@ class MEDQNVariant:
     """A method: what it fixes on the network and the agent, and what it asks of the training loop.
 
     Every field except ``description`` is *fixed by the variant* (:func:`variant_fixed_fields`; the
-    ``None`` of ``lr``, ``epsilon_start``, ``epsilon_end``, ``epsilon_action`` and ``action_mask`` leaves that
+    ``None`` of ``rotate``, ``lr``, ``epsilon_start``, ``epsilon_end``, ``epsilon_action`` and ``action_mask`` leaves that
     field to the preset): :func:`medqn_config` sets it (overrides given to ``medqn_config`` still win), and a config
     switching variants drops the old variant's values for these names
     (``training.presets.with_agent_variant`` pops every agent field the variant fixes from the kept agent
@@ -70,6 +72,9 @@ class MEDQNVariant:
     separate_trunks: bool = field(default=False, metadata=_NETWORK)
     dropout: float = field(default=0.2, metadata=_NETWORK)
     interpolation: str = field(default="bilinear", metadata=_NETWORK)
+    rotate: str | None = field(default=None, metadata=_NETWORK_OR_PRESET)
+    """What the network rotates (``QNetworkConfig.rotate``); ``None``: the preset's. VPG's family fixes
+    ``"input"``, its own network; the ME-DQN family takes the preset's."""
     # -- agent (MEDQNConfig fields); the ME-DQN family keeps MEDQNConfig's defaults
     gamma: float = field(default=0.5, metadata=_AGENT)
     target_network: bool = field(default=True, metadata=_AGENT)
@@ -149,6 +154,7 @@ _VPG = {
     "separate_trunks": True,
     "dropout": 0.0,
     "interpolation": "nearest",
+    "rotate": "input",  # VPG rotates the heightmaps through its trunks
     "gamma": 0.5,
     "target_network": False,
     "optimizer": "sgd",

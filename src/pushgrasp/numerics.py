@@ -1,0 +1,22 @@
+"""The precisions a network can run at, by name, and the ``--precision`` option of the commands that load a
+model: a torch-free home, so command-line parsers list them without importing torch
+(``pushgrasp.models.resolve_precision`` says what each one runs as on a device)."""
+
+from __future__ import annotations
+
+import argparse
+
+PRECISIONS = ("fp32", "bf16", "auto")
+"""``fp32``; ``bf16`` (autocast, forced even where the device only emulates it); ``auto``: bfloat16 where the
+device computes it natively, fp32 elsewhere — on a CPU without AVX-512 BF16 or AMX, bf16 autocast is emulated
+and measured 7× slower than fp32."""
+
+
+def add_precision_argument(parser: argparse.ArgumentParser) -> None:
+    """``--precision``: the loaded model's numerics (``pushgrasp.training.loading.load_policy``)."""
+    parser.add_argument(
+        "--precision",
+        choices=PRECISIONS,
+        help="a checkpoint's network precision: fp32, bf16 (forced, even where only emulated) or auto (bf16 "
+        "where the device computes it natively); default: fp32 if saved so, else auto",
+    )

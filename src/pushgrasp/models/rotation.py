@@ -180,8 +180,9 @@ def _input_grid(
         return geometry.input_grid(_angles(ks, num_rotations, device))
 
 
-@lru_cache(maxsize=48)
-def _output_grid(
+@lru_cache(maxsize=96)
+def _cell_grid(
+    kind: str,
     geometry: CanvasGeometry,
     ks: tuple[int, ...],
     num_rotations: int,
@@ -190,22 +191,10 @@ def _output_grid(
     offset: float,
     device: torch.device,
 ) -> Tensor:
+    """:meth:`CanvasGeometry.output_grid` (``kind="output"``) or :meth:`~CanvasGeometry.feature_grid`, cached."""
+    build = geometry.output_grid if kind == "output" else geometry.feature_grid
     with torch.inference_mode(False):
-        return geometry.output_grid(_angles(ks, num_rotations, device), feature_size, stride, offset)
-
-
-@lru_cache(maxsize=48)
-def _feature_grid(
-    geometry: CanvasGeometry,
-    ks: tuple[int, ...],
-    num_rotations: int,
-    feature_size: tuple[int, int],
-    stride: float,
-    offset: float,
-    device: torch.device,
-) -> Tensor:
-    with torch.inference_mode(False):
-        return geometry.feature_grid(_angles(ks, num_rotations, device), feature_size, stride, offset)
+        return build(_angles(ks, num_rotations, device), feature_size, stride, offset)
 
 
 def rotate_in(
@@ -239,7 +228,9 @@ def rotate_out(
     if n == 0 or bn % n != 0:
         raise ValueError(f"maps batch {bn} is not a multiple of the {n} rotations given")
     key = tuple(int(k) for k in ks)
-    grid = _output_grid(geometry, key, num_rotations, (fh, fw), float(stride), float(offset), maps.device)
+    grid = _cell_grid(
+        "output", geometry, key, num_rotations, (fh, fw), float(stride), float(offset), maps.device
+    )
     grid = grid.repeat(bn // n, 1, 1, 1) if bn > n else grid
     # "border" keeps values near the canvas edge from fading towards the zeros beyond it.
     return F.grid_sample(maps, grid.to(maps.dtype), mode=mode, padding_mode="border", align_corners=False)
@@ -259,7 +250,9 @@ def rotate_features(
     :func:`rotate_out` takes them back. Rotation ``ks[i]`` of map ``b`` is index ``b·n + i``."""
     b, _, fh, fw = maps.shape
     key = tuple(int(k) for k in ks)
-    grid = _feature_grid(geometry, key, num_rotations, (fh, fw), float(stride), float(offset), maps.device)
+    grid = _cell_grid(
+        "feature", geometry, key, num_rotations, (fh, fw), float(stride), float(offset), maps.device
+    )
     n = grid.shape[0]
     src = maps.repeat_interleave(n, dim=0) if n > 1 else maps
     grid = grid.repeat(b, 1, 1, 1) if b > 1 else grid

@@ -2,7 +2,8 @@
 network and option, serial training iterations, and the replay figures (from bench_replay.py).
 
     python benchmarks/bench_learning.py [--presets fast,cpu,paper] [--variants preset,wide,features]
-        [--numerics configured] [--iterations 300] [--threads 1,2] [--quick] [--skip-replay] [--out FILE]
+        [--numerics configured] [--iterations 300] [--threads 1,2] [--network-threads N] [--quick]
+        [--skip-replay] [--out FILE]
 
 1. The machine's peak: an fp32 matmul (2048², as many repeats as fill ~1 s) at each thread count, and bf16
    where the CPU computes it natively — the ceiling "share of peak" is measured against, in the same run.
@@ -371,6 +372,9 @@ def main(argv: list[str] | None = None) -> int:
         "--iterations", type=int, default=300, help="the fast preset's training run (other options: a fifth)"
     )
     parser.add_argument("--threads", default="1,2", help="thread counts of the training runs")
+    parser.add_argument(
+        "--network-threads", type=int, help="torch threads of the network rows (default: torch's)"
+    )
     parser.add_argument("--quick", action="store_true", help="fewer repeats and iterations")
     parser.add_argument("--paper-train-step", action="store_true", help="also time the paper network's "
                         "input-rotating training step (minutes on a CPU)")  # fmt: skip
@@ -393,6 +397,10 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--threads must be integers >= 1, got {args.threads!r}")
     if args.iterations < 30:
         parser.error(f"--iterations must be >= 30, got {args.iterations}")
+    if args.network_threads is not None:
+        if args.network_threads < 1:
+            parser.error(f"--network-threads must be >= 1, got {args.network_threads}")
+        torch.set_num_threads(args.network_threads)
     load = os.getloadavg()[0]
     if load >= MAX_LOAD and not args.force:
         print(f"load average {load:.2f} ≥ {MAX_LOAD}: timings would be skewed; retry later or pass --force")

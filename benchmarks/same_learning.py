@@ -13,7 +13,9 @@ verdict (the candidate's mean inside the baseline runs' range), and ``OUT/curves
 grasp success (last 200 grasps, mean over each set's seeds with the per-seed range as a band) over the first
 ``--curve-iterations`` iterations, and ``summary.md`` tabulates each run's training grasp success per 100
 iterations over them. ``--also LABEL=LOG`` adds training logs to the curves and that table only (runs whose
-checkpoints are gone). The runs' ``config.json`` and ``log.csv.gz`` are copied beside.
+checkpoints are gone). The runs' ``config.json`` and ``log.csv.gz`` are copied beside, so a set can be completed
+in a later session: a run given as such a stored directory (``OUT/<run>``, holding ``clutter.json`` and
+``log.csv.gz``, no checkpoints) counts with its stored result.
 """
 
 from __future__ import annotations
@@ -34,8 +36,25 @@ from pushgrasp.evaluation.plots import read_training_log
 from pushgrasp.io import atomic_write_text
 
 
+def _stored(run: Path) -> bool:
+    """Whether ``run`` is a stored result directory (this script's ``OUT/<run>``) rather than a training run."""
+    return (
+        not (run / "checkpoints").is_dir()
+        and (run / "clutter.json").is_file()
+        and (run / "log.csv.gz").is_file()
+    )
+
+
+def _log_path(run: Path) -> Path:
+    return run / "log.csv.gz" if _stored(run) else run
+
+
 def evaluate_run(run: Path, out: Path, trials: int, seed: int) -> dict:
     """The final checkpoint's clutter result (evaluated once; reused when ``out`` has it)."""
+    if _stored(run):
+        if run.resolve() != out.resolve():
+            shutil.copytree(run, out, dirs_exist_ok=True)
+        return json.loads((run / "clutter.json").read_text())
     result_path = out / "clutter.json"
     if not result_path.is_file():
         out.mkdir(parents=True, exist_ok=True)
@@ -91,8 +110,11 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"--also takes LABEL=LOG with LOG a training log file, got {item!r}")
         also.append((label, Path(path)))
     for run in [*args.baseline, *args.candidate]:
-        if not (run / "checkpoints").is_dir():
-            parser.error(f"{run} is not a training run directory (no checkpoints/)")
+        if not (run / "checkpoints").is_dir() and not _stored(run):
+            parser.error(
+                f"{run} is neither a training run directory (no checkpoints/) nor a stored result "
+                "(clutter.json and log.csv.gz)"
+            )
     sets = {args.baseline_label: args.baseline, args.candidate_label: args.candidate}
     summary: dict = {"protocol": {"protocol": "clutter", "objects": 10, "object_set": "unknown-test",
                                   "trials": args.trials, "seed": args.seed, "repeat_radius": 0.0},
@@ -103,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
         rows = []
         for run in runs:
             result = evaluate_run(run, args.out / run.name, args.trials, args.seed)
-            log = read_training_log(run)
+            log = read_training_log(_log_path(run))
             iterations = len(log)
             rows.append({"run": run.name, "iterations": iterations, "completion": result["completion"],
                          "grasp_success": result["grasp_success"]})  # fmt: skip
@@ -129,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
         lines.append(f"| {label} | {_fmt(s['grasp_success'])} | {_fmt(s['completion'])} |")
     lines += ["", f"Verdict: {args.candidate_label}'s mean {'is' if inside else 'is NOT'} within (or above) "
               f"{args.baseline_label}'s range."]  # fmt: skip
-    logs = [(label, read_training_log(run)) for label, runs in sets.items() for run in runs]
+    logs = [(label, read_training_log(_log_path(run))) for label, runs in sets.items() for run in runs]
     for label, path in also:
         log = read_training_log(path)
         logs.append((label, log))

@@ -529,6 +529,23 @@ def test_state_dict_resume_is_bit_exact() -> None:
         torch.use_deterministic_algorithms(False)
 
 
+def test_optimizer_is_built_on_first_use_and_trains_alike() -> None:
+    # Acting never builds the optimizer (its construction imports torch._dynamo: seconds of the demo).
+    rng = np.random.default_rng(4)
+    actor = _agent(seed=5)
+    color, depth = _obs(rng, 1)
+    actor.act({"color": color[0], "depth": depth[0]}, rng, step=0, greedy=True)
+    assert actor._optimizer is None
+    early, late = _agent(seed=5), _agent(seed=5)
+    assert early.optimizer is early.optimizer  # built once, here before any step
+    batches = [_batch(rng, [[0, 1, 2, 3], [1, 2, 3, 4]]) for _ in range(3)]
+    _train(early, batches)
+    _train(late, batches)
+    assert late._optimizer is not None
+    a, b = early.online.state_dict(), late.online.state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
 def test_same_seed_same_init_different_seed_differs() -> None:
     a, b, c = _agent(seed=1), _agent(seed=1), _agent(seed=2)
     wa, wb, wc = (x.online.push_head.conv0.weight for x in (a, b, c))

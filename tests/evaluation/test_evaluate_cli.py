@@ -81,12 +81,10 @@ def assert_figures_match_the_trials(document: dict) -> None:
 
 def test_evaluate_clutter_writes_the_json_table_gif_and_vpg_logs(tmp_path):
     out, pictures, vpg = tmp_path / "r.json", tmp_path / "pictures", tmp_path / "vpg"
-    result = pushgrasp(
+    result = pushgrasp(  # no --protocol: clutter is the default
         "evaluate",
         "--agent",
         "heuristic",
-        "--protocol",
-        "clutter",
         "--trials",
         "2",
         "--objects",

@@ -5,8 +5,10 @@ import math
 from pathlib import Path
 
 import pytest
+import scipy.stats
 
 from pushgrasp.agents.rollout import EpisodeStats
+from pushgrasp.evaluation import intervals
 from pushgrasp.evaluation.intervals import (
     RATE_KEYS,
     TIME_KEYS,
@@ -93,6 +95,9 @@ def test_wilson_interval_known_values():
     assert wilson_interval(0, 0) is None
     with pytest.raises(ValueError):
         wilson_interval(3, 2)
+    # the default level's quantile is a constant (no scipy.stats import for it): scipy's own value, bit for bit
+    assert intervals.NORMAL_QUANTILE_95 == float(scipy.stats.norm.ppf(0.975))
+    assert wilson_interval(8, 10, confidence=0.9)[0] > lo  # other levels still ask scipy
 
 
 def test_t_interval_known_values_and_clipping():

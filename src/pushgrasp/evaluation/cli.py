@@ -72,7 +72,10 @@ def add_evaluate_parser(subparsers) -> argparse.ArgumentParser:
     who.add_argument(
         "--agent", help="a rule agent by name (heuristic, random); a learned one is evaluated by --checkpoint"
     )
-    parser.add_argument("--protocol", required=True, choices=PROTOCOL_CHOICES)
+    parser.add_argument(
+        "--protocol", default="clutter", choices=PROTOCOL_CHOICES,
+        help="what to evaluate on (default clutter: the paper's Table 4 and pushgrasp compare's default)",
+    )  # fmt: skip
     parser.add_argument(
         "--trials",
         type=positive_int_arg,

@@ -18,7 +18,6 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from scipy import stats as sstats
 
 from pushgrasp.agents.rollout import trial_action_efficiency, trial_grasp_success
 from pushgrasp.evaluation.metrics import (
@@ -44,13 +43,26 @@ FIGURE_KEYS = AGGREGATE_KEYS + WALL_KEYS
 """The plain numbers of a result; each has its interval in ``intervals`` and its rows in ``by_group``."""
 
 
+NORMAL_QUANTILE_95 = 1.959963984540054
+"""``scipy.stats.norm.ppf(0.975)``, bit for bit (a test checks it): the Wilson interval at the default confidence
+needs no scipy.stats, whose import (≈ 0.75 s on a 2-core AVX2 CPU) would otherwise come with the CLI's parser and
+cost ``pushgrasp demo`` a tenth of its time."""
+
+
+def _ppf(dist: str, q: float, *args: float) -> float:
+    """``scipy.stats.<dist>.ppf(q, *args)``, imported when first needed (see :data:`NORMAL_QUANTILE_95`)."""
+    from scipy import stats
+
+    return float(getattr(stats, dist).ppf(q, *args))
+
+
 def wilson_interval(successes: int, n: int, confidence: float = CONFIDENCE) -> tuple[float, float] | None:
     """Wilson score interval of a proportion, in percent; ``None`` for ``n == 0``."""
     if n < 0 or not 0 <= successes <= n:
         raise ValueError(f"need 0 <= successes <= n, got successes={successes}, n={n}")
     if n == 0:
         return None
-    z = float(sstats.norm.ppf(0.5 + confidence / 2))
+    z = NORMAL_QUANTILE_95 if confidence == CONFIDENCE else _ppf("norm", 0.5 + confidence / 2)
     p = successes / n
     denominator = 1 + z * z / n
     centre = (p + z * z / (2 * n)) / denominator
@@ -68,7 +80,7 @@ def mean_interval(
     x = np.asarray(values, dtype=np.float64)
     if x.size < 2:
         return None
-    half = float(sstats.t.ppf(0.5 + confidence / 2, x.size - 1)) * float(x.std(ddof=1)) / math.sqrt(x.size)
+    half = _ppf("t", 0.5 + confidence / 2, x.size - 1) * float(x.std(ddof=1)) / math.sqrt(x.size)
     lo, hi = float(x.mean()) - half, float(x.mean()) + half
     if low is not None:
         lo = max(lo, low)
@@ -96,7 +108,7 @@ def ratio_interval(
     ratio = y.sum() / x.sum()
     residual = y - ratio * x
     se = math.sqrt(float((residual**2).sum()) / ((y.size - 1) * y.size)) / float(x.mean())
-    half = float(sstats.t.ppf(0.5 + confidence / 2, y.size - 1)) * se
+    half = _ppf("t", 0.5 + confidence / 2, y.size - 1) * se
     return (scale * max(0.0, ratio - half), scale * (ratio + half))
 
 

@@ -10,7 +10,7 @@ pixels (a stride-2 3×3 conv centres output ``j`` on input ``2j``, not on ``2j +
   :func:`load_imagenet_weights` loads a torchvision checkpoint. CBAM modules live beside ``features`` (in
   ``attention``) so they never change those names.
 - ``fast``: a small residual network for CPUs (≈1.2 M parameters and stride 16 by default; the ``fast``
-  preset uses widths 32/64/128, blocks 1/2: stride 8).
+  preset uses widths 16/32/64, blocks 1/2: stride 8; the shipped model 32/64/128).
 
 Every trunk takes ``norm`` (:data:`NORMS`): ``"batch"`` (BatchNorm, torchvision's layout, needed for
 ImageNet weights) or ``"group"`` (``GroupNorm(1, C)``: per-image statistics, so acting, targets and

@@ -85,11 +85,12 @@ def _fast() -> TrainConfig:
     # ε that only picks the primitive (VPG's) reached ~75 % in the same budget.
     # precision "auto": bf16 where the CPU computes it natively (AVX-512 BF16 / AMX: 2.4-2.5× faster than fp32),
     # fp32 elsewhere (on an AVX2-only CPU bf16 is emulated: 7.1-7.8× slower; BENCHMARKS.md "Learning").
-    # widths 16/32/64: a decision is 5.2 GFLOP instead of 20.1 at widths 32/64/128 (16 rotations through both
-    # trunks), a training step 24.5 instead of 94 (the soft double target's four 16-rotation passes), and
-    # three seeds learned as the wider trunks' (BENCHMARKS.md, "A learning iteration ... cheaper"). Rotating
-    # the trunks' features instead of their input (network.rotate="features") costs less still but learns far
-    # slower: the network is no longer rotation-equivariant.
+    # widths 16/32/64 (issue 29): a decision is 5.2 GFLOP instead of 20.1 at widths 32/64/128 (16 rotations through
+    # both trunks), a training step 24.5 instead of 94.1 (the soft double target's four 16-rotation passes), an
+    # iteration ×2.2 cheaper on one thread of a 2-core AVX2 CPU. Their learning against the wide trunks' (3 seeds
+    # × 2,000 iterations each, clutter-10 at 30 trials): BENCHMARKS.md, "Issue 29" — the wide set is not complete
+    # yet. Rotating the trunks' features instead of their input (network.rotate="features") costs less still but
+    # learned far slower: the network is no longer rotation-equivariant.
     network = QNetworkConfig(
         trunk="fast",
         precision="auto",

@@ -78,21 +78,7 @@ class MEDQNAgent:
         if config.target_network:
             self.target = copy.deepcopy(self.online).eval()
             self.target.requires_grad_(False)
-        self.optimizer: torch.optim.Optimizer
-        if config.optimizer == "sgd":
-            self.optimizer = torch.optim.SGD(
-                self.online.parameters(),
-                lr=config.lr,
-                momentum=config.momentum,
-                weight_decay=config.weight_decay,
-            )
-        else:
-            self.optimizer = torch.optim.Adam(
-                self.online.parameters(),
-                lr=config.lr,
-                betas=config.adam_betas,
-                weight_decay=config.weight_decay,
-            )
+        self._optimizer: torch.optim.Optimizer | None = None  # built on first use: see optimizer
         self.epsilon_schedule = config.epsilon(run_steps)
         self.run_steps = run_steps
         """The run's length in iterations (drives ``lr_end``); ``None`` outside a training run."""
@@ -116,6 +102,25 @@ class MEDQNAgent:
     def eta(self) -> float:
         """Current temperature η."""
         return self.eta_tuner.eta if self.eta_tuner is not None else float(self.config.eta)
+
+    @property
+    def optimizer(self) -> torch.optim.Optimizer:
+        """The online network's optimizer (``config.optimizer``), built on first use: constructing a torch
+        optimizer imports ``torch._dynamo`` (≈ 2.4 s on a 2-core AVX2 CPU), which a policy that only acts
+        (``pushgrasp demo``, ``evaluate``) never needs."""
+        if self._optimizer is None:
+            config = self.config
+            if config.optimizer == "sgd":
+                self._optimizer = torch.optim.SGD(
+                    self.online.parameters(), lr=config.lr, momentum=config.momentum,
+                    weight_decay=config.weight_decay,
+                )  # fmt: skip
+            else:
+                self._optimizer = torch.optim.Adam(
+                    self.online.parameters(), lr=config.lr, betas=config.adam_betas,
+                    weight_decay=config.weight_decay,
+                )  # fmt: skip
+        return self._optimizer
 
     def set_precision(self, precision: str) -> None:
         """Run the online and target networks at ``precision`` (``QNetworkConfig.precision``: ``fp32``, ``bf16``,

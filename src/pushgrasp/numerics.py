@@ -12,6 +12,12 @@ device computes it natively, fp32 elsewhere — on a CPU without AVX-512 BF16 or
 and measured 7× slower than fp32."""
 
 
+def check_precision(precision: object) -> None:
+    """Raise ``ValueError`` naming ``precision`` unless it is one of :data:`PRECISIONS`."""
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+
+
 def add_precision_argument(parser: argparse.ArgumentParser) -> None:
     """``--precision``: the loaded model's numerics (``pushgrasp.training.loading.load_policy``)."""
     parser.add_argument(

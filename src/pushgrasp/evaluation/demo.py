@@ -31,7 +31,7 @@ from pushgrasp.evaluation.pictures import save_gif
 from pushgrasp.evaluation.protocols import EvalSettings, make_plan
 from pushgrasp.evaluation.report import build_result
 from pushgrasp.io import atomic_write_json
-from pushgrasp.numerics import PRECISIONS
+from pushgrasp.numerics import check_precision
 from pushgrasp.training.loading import load_policy
 
 
@@ -64,8 +64,8 @@ class DemoConfig:
             raise ValueError(f"objects must be 1..30, got {self.objects}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
-        if self.precision is not None and self.precision not in PRECISIONS:
-            raise ValueError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
+        if self.precision is not None:
+            check_precision(self.precision)
         if self.torch_threads is not None and (
             isinstance(self.torch_threads, bool) or self.torch_threads < 1
         ):

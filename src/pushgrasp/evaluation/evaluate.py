@@ -44,7 +44,7 @@ from pushgrasp.evaluation.protocols import EvalSettings, Plan, TrialSpec, make_p
 from pushgrasp.evaluation.qmaps import episode_gif, qmap_picture, save_picture
 from pushgrasp.evaluation.report import build_result, group_of
 from pushgrasp.geometry.workspace import Workspace, resolution_for_shape
-from pushgrasp.numerics import PRECISIONS
+from pushgrasp.numerics import check_precision
 from pushgrasp.perception.action_masks import check_action_mask
 from pushgrasp.sim.env import PushGraspEnv
 from pushgrasp.sim.robots import ROBOTS
@@ -270,8 +270,8 @@ def check_config(config: EvaluationConfig, policy_given: bool = False) -> None:
         raise ValueError(f"repeat_radius must be >= 0 metres, got {config.repeat_radius!r}")
     if config.action_mask is not None:
         check_action_mask(config.action_mask)
-    if config.precision is not None and config.precision not in PRECISIONS:
-        raise ValueError(f"precision must be one of {PRECISIONS}, got {config.precision!r}")
+    if config.precision is not None:
+        check_precision(config.precision)
     if config.resolution is not None and not config.resolution > 0:
         raise ValueError(f"resolution must be > 0 metres, got {config.resolution}")
     if config.heightmap is not None and config.heightmap not in HEIGHTMAP_SOURCES:

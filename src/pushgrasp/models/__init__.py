@@ -2,7 +2,6 @@
 
 from pushgrasp.models.attention import CBAM, ChannelAttention, SpatialAttention
 from pushgrasp.models.qnetwork import (
-    PRECISIONS,
     QNetwork,
     QNetworkConfig,
     QOutput,
@@ -19,6 +18,7 @@ from pushgrasp.models.rotation import (
     rotation_angle,
 )
 from pushgrasp.models.trunks import TRUNKS, Trunk, WeightLoadReport, load_imagenet_weights, make_trunk
+from pushgrasp.numerics import PRECISIONS
 
 __all__ = [
     "CBAM",

@@ -53,7 +53,7 @@ from pushgrasp.models.trunks import (
     make_trunk,
     norm_layer,
 )
-from pushgrasp.numerics import PRECISIONS
+from pushgrasp.numerics import check_precision
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -109,7 +109,7 @@ class QNetworkConfig:
     written before this field existed). ``"features"``: the trunks see the unrotated canvas once and their
     stride-``s`` output is rotated into the ``R`` frames, where each head runs a 3×3 conv with a learned
     per-rotation bias (:class:`~pushgrasp.models.feature_heads.FeatureHead`): the trunks' cost is paid once per
-    state instead of ``R`` times (a ``fast`` decision 2.2 GFLOP instead of 20.1), but the network is no longer
+    state instead of ``R`` times (a ``fast`` decision 1.27 GFLOP instead of 5.22), but the network is no longer
     rotation-equivariant and learns far slower (BENCHMARKS.md)."""
 
     def __post_init__(self) -> None:
@@ -125,8 +125,7 @@ class QNetworkConfig:
             raise ValueError(f"zoom must be an integer >= 1, got {self.zoom}")
         if self.canvas is not None and self.canvas < 1:
             raise ValueError(f"canvas must be None or >= 1 pixels, got {self.canvas}")
-        if self.precision not in PRECISIONS:
-            raise ValueError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
+        check_precision(self.precision)
         if self.rotate not in ROTATE_MODES:
             raise ValueError(f"rotate must be one of {ROTATE_MODES}, got {self.rotate!r}")
         if self.interpolation not in INTERPOLATIONS:
@@ -157,8 +156,7 @@ def native_bf16(device: str | torch.device) -> bool:
 def resolve_precision(precision: str, device: str | torch.device) -> str:
     """``precision`` as run on ``device``: ``"auto"`` becomes ``"bf16"`` where :func:`native_bf16`, else
     ``"fp32"``; ``"fp32"`` and ``"bf16"`` are kept."""
-    if precision not in PRECISIONS:
-        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+    check_precision(precision)
     if precision == "auto":
         return "bf16" if native_bf16(device) else "fp32"
     return precision

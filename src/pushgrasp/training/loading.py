@@ -35,7 +35,7 @@ from pushgrasp.agents.pretrained import (
     pretrained_path,
 )
 from pushgrasp.io import atomic_write
-from pushgrasp.numerics import PRECISIONS
+from pushgrasp.numerics import check_precision
 from pushgrasp.perception.action_masks import check_action_mask
 from pushgrasp.training.checkpoint import MANIFEST_NAME, CheckpointError, latest_checkpoint, verify_checkpoint
 from pushgrasp.training.config import EnvConfig, TrainConfig, config_from_dict
@@ -175,8 +175,8 @@ def load_policy(
     resolution, heightmap source and object set as ``env_defaults``."""
     if action_mask is not None:
         check_action_mask(action_mask)
-    if precision is not None and precision not in PRECISIONS:
-        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+    if precision is not None:
+        check_precision(precision)
     policy = _load_policy(checkpoint_path, device, repeat_radius)
     agent = policy.agent
     if action_mask is not None:

@@ -7,7 +7,7 @@ for the noise a RealSense and a checkerboard detector give, over many random dra
 A camera 0.55 m over VPG's workspace, tilted 12°, whose depth reads 3 % short; the board's centre at a
 4 × 4 × 3 grid (48 poses); per noise level (pixel σ, depth σ) and draw: the translation error (mm), the
 rotation error (°) and the depth-scale error of :func:`pushgrasp.real.calibration.fit_calibration`. The
-target (issue 13): within 1 mm and 0.1° at the expected noise (0.2 px, 0.5 mm).
+target (the real work cell's): within 1 mm and 0.1° at the expected noise (0.2 px, 0.5 mm).
 
 ``fake-cell``: the whole of ``pushgrasp real calibrate`` on the fake cell — the simulated UR5 carries the
 rendered 4 × 4 board through the default grid past the simulated D435, the corner detector finds it, the fit

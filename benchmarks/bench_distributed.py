@@ -42,7 +42,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import machine, pushgrasp, write_json
 from pushgrasp.distributed.runtime import local_cpus
-from pushgrasp.training.logging import read_csv_rows
+from pushgrasp.runs.logs import read_csv_rows
 
 WALL = ("wall_seconds", "wall_seconds_per_object", "wall_grasps_per_hour")
 TARGETS = {"profile": None, "evaluate": 1.7, "train": 1.5, "compare": 1.7}

@@ -49,13 +49,13 @@ from torch.utils.flop_counter import FlopCounterMode
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_replay
 from _common import machine, write_json
+from pushgrasp.config.presets import PRESETS, apply_overrides, preset
 from pushgrasp.models import native_bf16, resolve_precision
 from pushgrasp.replay import ReplaySample
-from pushgrasp.training.envs import make_env
+from pushgrasp.runs.logs import read_csv_rows
+from pushgrasp.sim.settings import env_from
 from pushgrasp.training.learners import build_agent
-from pushgrasp.training.logging import read_csv_rows
 from pushgrasp.training.loop import train
-from pushgrasp.training.presets import PRESETS, apply_overrides, preset
 
 ALL_NUMERICS = (("fp32", False), ("fp32", True), ("bf16", False), ("bf16", True))
 VARIANTS: dict[str, dict] = {
@@ -64,10 +64,12 @@ VARIANTS: dict[str, dict] = {
     "features": {"network.rotate": "features"},
 }
 """Network options compared per preset: the preset as configured; ``wide``, the ``fast`` trunks' widths before
-issue 29 (32/64/128; fast only); ``features``, the trunks once per state (``network.rotate="features"``)."""
+the cheaper learning iteration (32/64/128; fast only); ``features``, the trunks once per state
+(``network.rotate="features"``)."""
 MAX_LOAD = 1.5
 TARGETS_S = {1: 0.8, 2: 0.4}
-"""Issue 29's targets for the ``fast`` preset's median iteration, by thread count (2-core AVX2 CPU)."""
+"""Targets for the ``fast`` preset's median iteration, by thread count (2-core AVX2 CPU): BENCHMARKS.md,
+*A cheaper learning iteration*."""
 
 
 def _times(fn, repeats: int, warmup: int) -> dict:
@@ -108,7 +110,7 @@ def matmul_peak(threads: int, dtype: torch.dtype = torch.float32, n: int = 2048)
 
 def _observation(config) -> dict[str, np.ndarray]:
     """A real 10-object scene at the preset's resolution (what the network sees in training)."""
-    env = make_env(config)
+    env = env_from(config.env, config.network.rotations)
     try:
         obs, _ = env.reset(seed=0)
     finally:

@@ -30,8 +30,8 @@ from _common import time_calls, write_report
 from pushgrasp.agents import POLICIES, make_policy
 from pushgrasp.agents.policy import Action
 from pushgrasp.evaluation.evaluate import EvaluationConfig, evaluate
+from pushgrasp.runs.loading import load_policy
 from pushgrasp.sim.appearance import HELD_OUT, NOMINAL
-from pushgrasp.training.loading import load_policy
 
 WOOD = (150, 110, 70)
 """The brown of a wooden table (RGB), on which the model shipped before clears nothing."""

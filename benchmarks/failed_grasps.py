@@ -26,7 +26,7 @@ from _common import write_report
 from pushgrasp.agents.policy import GRASP
 from pushgrasp.evaluation.evaluate import make_policy_env, run_trial
 from pushgrasp.evaluation.protocols import EvalSettings, make_plan
-from pushgrasp.training.loading import load_policy
+from pushgrasp.runs.loading import load_policy
 
 
 def main() -> int:

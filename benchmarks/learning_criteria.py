@@ -1,4 +1,4 @@
-"""Issue 9's learning criteria, computed from training runs and evaluation results.
+"""The learning criteria (BENCHMARKS.md, *Learning that holds*), from training runs and evaluation results.
 
     python benchmarks/learning_criteria.py --runs RUN [RUN ...] [--results R.json ...] [--probes P.json ...]
         [--out benchmarks/results/learning_criteria.json]
@@ -15,7 +15,6 @@ Q exceeds the return bound. Prints a table of each and writes them as JSON.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import sys
 from pathlib import Path
@@ -26,6 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import machine, write_json
 from pushgrasp.evaluation.plots import grasps_seen, read_training_log, rolling_grasp_success
 from pushgrasp.evaluation.report import load_result
+from pushgrasp.runs.logs import read_csv_rows
 
 WINDOW = 200
 TAIL = 500
@@ -37,8 +37,7 @@ def run_figures(run: Path) -> dict:
     full = grasps_seen(log.primitive, log.grasp_success) >= WINDOW
     tail = slice(max(0, len(log) - TAIL), len(log))
     peak_at = int(np.nanargmax(np.where(full, rolling, np.nan))) if full.any() else -1
-    with open(log.path, newline="") as handle:
-        rows = list(csv.DictReader(handle))[tail]
+    rows = read_csv_rows(log.path)[tail]
     entropy = [float(r["policy_entropy"]) for r in rows if r.get("policy_entropy") not in (None, "")]
     pushes = sum(r["primitive"] == "push" for r in rows)
     figures = {

@@ -21,7 +21,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import write_report
-from pushgrasp.training.loading import load_policy
+from pushgrasp.runs.loading import load_policy
 
 TABLE, BLOCK = (71, 71, 76), (73, 113, 156)
 """The table's and a blue VPG block's colours in the simulator's orthographic heightmaps."""

@@ -1,4 +1,4 @@
-"""Issue 12's study: every method trained on one budget and seeds, evaluated on the same scenes, kept small.
+"""The paper's study: every method trained on one budget and seeds, evaluated on the same scenes, kept small.
 
     python benchmarks/paper_study.py --agents vpg,medqn,heuristic --seeds 1,2,3 [--jobs 2]
         [--iterations 2500] [--work-dir runs/paper] [--store docs/results/study] [--ray-address auto]
@@ -47,16 +47,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import machine
 from paper_tables import DEFAULT_STORE, write_tables
 from pushgrasp.agents.registry import RULE, get_agent, parse_agent_list
+from pushgrasp.config.presets import preset
+from pushgrasp.config.schema import save_config
 from pushgrasp.distributed.pool import map_ordered
 from pushgrasp.distributed.runtime import RayOptions, import_ray
 from pushgrasp.evaluation.report import RESULT_FORMAT
 from pushgrasp.io import atomic_write_json
 from pushgrasp.models.trunks import TRUNKS
+from pushgrasp.runs.checkpoint import latest_checkpoint
+from pushgrasp.runs.vpg_session import session_from_training_log, write_vpg_session
 from pushgrasp.sim.workcell import SIMULATOR_VERSION
-from pushgrasp.training.checkpoint import latest_checkpoint
-from pushgrasp.training.config import save_config
-from pushgrasp.training.presets import preset
-from pushgrasp.training.vpg_session import session_from_training_log, write_vpg_session
 
 PRESET = "fast"
 ITERATIONS = 2500
@@ -138,7 +138,7 @@ def _pushgrasp() -> list[str]:
 
 
 def checkpoint_of(run_dir: Path, iterations: int) -> Path:
-    """The run's checkpoint after ``iterations`` (``pushgrasp.training.checkpoint`` names them so)."""
+    """The run's checkpoint after ``iterations`` (``pushgrasp.runs.checkpoint`` names them so)."""
     return run_dir / "checkpoints" / f"ckpt-{iterations:08d}"
 
 

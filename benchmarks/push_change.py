@@ -9,7 +9,7 @@ VPG's learner gets):
   rotation: how often the primitive itself changes the scene, so a learner's rate has a floor to be read
   against. The simulator is whichever ``pushgrasp`` is imported (``PYTHONPATH`` picks an older one).
 
-    python benchmarks/push_change.py --logs docs/results/issue30/vpg-s1/log.csv.gz --bin 250
+    python benchmarks/push_change.py --logs docs/results/contact/vpg-s1/log.csv.gz --bin 250
     python benchmarks/push_change.py --probe 10 --start occupied --out benchmarks/results/push-probe.json
 """
 
@@ -62,12 +62,12 @@ def start_cells(depth: np.ndarray, start: str, occupied_height: float, radius_ce
 def probe(scenes: int, start: str, preset_name: str, seed: int) -> dict:
     import torch
 
-    from pushgrasp.training.envs import make_env
-    from pushgrasp.training.presets import preset
+    from pushgrasp.config.presets import preset
+    from pushgrasp.sim.settings import env_from
 
     torch.set_num_threads(1)
     config = preset(preset_name)
-    env = make_env(config, max_actions=1000)
+    env = env_from(config.env, config.network.rotations, max_actions=1000)
     push_radius = round(config.agent.push_mask_radius / config.env.resolution)
     rng = np.random.default_rng(seed)
     by_scene: dict[str, list[int]] = collections.defaultdict(lambda: [0, 0])

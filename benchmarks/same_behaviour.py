@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import machine, write_json
 from pushgrasp.evaluation.plots import log_rows
 from pushgrasp.evaluation.report import load_result
-from pushgrasp.training.logging import TIMING_COLUMNS
+from pushgrasp.runs.logs import TIMING_COLUMNS
 
 REPO = Path(__file__).resolve().parent.parent
 TRAININGS = {

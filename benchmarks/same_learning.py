@@ -3,7 +3,7 @@ evaluated on the same scenes, side by side, and their learning curves overlaid.
 
     python benchmarks/same_learning.py --baseline runs/old-s1 runs/old-s2 --candidate runs/new-s1 ... \
         [--baseline-label rotate=input] [--candidate-label rotate=features] [--trials 30] [--seed 7] \
-        [--curve-iterations 1000] --out docs/results/issue29
+        [--curve-iterations 1000] --out docs/results/cheaper-iteration
 
 Each run's final checkpoint plays ``pushgrasp evaluate --protocol clutter --objects 10 --trials N --seed S
 --repeat-radius 0`` (10 held-out unknown-test objects, the plain argmax) into ``OUT/<run>/clutter.json``

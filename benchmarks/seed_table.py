@@ -2,7 +2,7 @@
 result JSONs each run directory holds (``pushgrasp evaluate --out RUN/NAME.json``): VPG's cases by VPG's
 rules and the cases with a push, the tight packs, clutter at plain argmax and the 30 random blocks.
 
-    python benchmarks/seed_table.py docs/results/issue30 --out benchmarks/results/issue30-seeds.json
+    python benchmarks/seed_table.py docs/results/contact --out benchmarks/results/contact-seeds.json
 
 A run directory is ``AGENT-sSEED`` (the agent's name may hold dashes); results it lacks show as "–".
 """

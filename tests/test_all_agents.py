@@ -19,8 +19,8 @@ from pushgrasp.agents import POLICIES
 from pushgrasp.agents.medqn import MEDQN_VARIANTS
 from pushgrasp.agents.registry import AGENTS, agent_kind, get_agent, list_agents, parse_agent_list
 from pushgrasp.evaluation.report import validate_result
-from pushgrasp.training.checkpoint import list_checkpoints, verify_checkpoint
-from pushgrasp.training.logging import CSV_COLUMNS, TIMING_COLUMNS, read_csv_rows
+from pushgrasp.runs.checkpoint import list_checkpoints, verify_checkpoint
+from pushgrasp.runs.logs import CSV_COLUMNS, TIMING_COLUMNS, read_csv_rows
 
 ITERATIONS = 6  # TINY_TRAINING checkpoints every 4: checkpoints at 4 and 6 (the final one)
 EVAL = ["--protocol", "clutter", "--trials", "1", "--objects", "2", "--max-actions", "3", "--no-progress"]
@@ -169,8 +169,8 @@ def test_all_agents_timing_covers_their_logged_iterations(all_agents):
 
 
 def test_rule_agent_resume_is_exact(tmp_path):
+    from pushgrasp.config.presets import make_config
     from pushgrasp.training.loop import train_rule_agent
-    from pushgrasp.training.presets import make_config
 
     # a checkpoint every 3 iterations besides each run's final one
     overrides = tiny_training("training.checkpoint_every=3", "training.tensorboard=false")
@@ -201,9 +201,9 @@ def test_rule_agent_resume_is_exact(tmp_path):
 
 def test_rule_and_learned_runs_refuse_each_other(tmp_path, capsys):
     from pushgrasp.cli import main
+    from pushgrasp.config.presets import make_config
+    from pushgrasp.runs.directory import ResumeError
     from pushgrasp.training.loop import train_rule_agent
-    from pushgrasp.training.presets import make_config
-    from pushgrasp.training.run import ResumeError
 
     config = make_config("fast", overrides=[*TINY_TRAINING, "training.tensorboard=false"], iterations=2)
     train_rule_agent("heuristic", config, tmp_path / "h", progress=False)

@@ -15,14 +15,14 @@ import pytest
 
 from cli_helpers import TINY_TRAINING
 from pushgrasp.cli import main
+from pushgrasp.config.presets import make_config
+from pushgrasp.runs.checkpoint import list_checkpoints
+from pushgrasp.runs.directory import ResumeError
+from pushgrasp.runs.loading import load_policy
+from pushgrasp.runs.logs import read_csv_rows
 from pushgrasp.sim.objects import object_set_from_mesh_dir
 from pushgrasp.sim.testcases import TestCaseError, load_test_case
-from pushgrasp.training.checkpoint import list_checkpoints
-from pushgrasp.training.loading import load_policy
-from pushgrasp.training.logging import read_csv_rows
 from pushgrasp.training.loop import train, train_rule_agent
-from pushgrasp.training.presets import make_config
-from pushgrasp.training.run import ResumeError
 
 GOOD_CASE_LINE = "4.obj 0.5 0.5 0.5 -0.5 0.0 0.026 0 0 0"
 NOT_TORCH = bytes(range(256)) * 4

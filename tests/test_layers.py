@@ -2,7 +2,8 @@
 two packages import each other, no private name crosses a module, and no module outgrows 600 lines.
 
 Floors (docs/ARCHITECTURE.md): the simulator, perception, networks, replay and the shared pure helpers at
-the bottom; agents; training; evaluation (and the future distributed and real-robot packages); the CLI.
+the bottom; agents; the training configuration; runs on disk; training; evaluation, Ray and the real robot;
+the CLI.
 A new top-level package must be given a floor here before it can be imported.
 """
 
@@ -27,14 +28,16 @@ FLOORS = {
     "replay": 1,
     "sim": 1,
     "agents": 2,
-    "training": 3,
-    "distributed": 4,
-    "evaluation": 4,
-    "real": 4,
-    "cli": 5,
-    "entry": 6,  # the command's entry point: PyBullet imported quietly, then cli
-    "__init__": 6,
-    "__main__": 6,
+    "config": 3,  # the training configuration: sections and presets
+    "runs": 4,  # runs on disk: directories, checkpoints, logs, loading, VPG's sessions
+    "training": 5,
+    "distributed": 6,
+    "evaluation": 6,
+    "real": 6,
+    "cli": 7,
+    "entry": 8,  # the command's entry point: PyBullet imported quietly, then cli
+    "__init__": 8,
+    "__main__": 8,
 }
 MAX_LINES = 600
 
@@ -130,3 +133,17 @@ def test_the_checker_sees_function_level_and_relative_imports(tmp_path) -> None:
         ("sim/x.py", "pushgrasp.training.loop", ["train"]),
         ("sim/x.py", "pushgrasp.agents", ["_secret"]),
     ]
+
+
+def test_evaluation_imports_training_only_to_train_and_the_real_robot_not_at_all() -> None:
+    """Reading runs, loading models, building simulators and the value probe live below training
+    (``runs``, ``sim.settings``, ``agents.probe``): what is left of training for evaluation is the loop."""
+    allowed = {"evaluation": {"pushgrasp.training.loop"}, "real": set()}
+    found = [
+        f"{relative}:{line} imports {module}"
+        for relative, line, module, _names in IMPORTS
+        if _package(relative) in allowed
+        and module.startswith("pushgrasp.training")
+        and module not in allowed[_package(relative)]
+    ]
+    assert not found, "\n".join(found)

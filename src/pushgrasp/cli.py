@@ -163,8 +163,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 def _make_env(args: argparse.Namespace, scene: str):
     """The work cell ``pushgrasp run`` asks for, built where every simulator is (``training.envs``; imported
     here, not at the top, so that ``pushgrasp --help`` does not load torch)."""
-    from pushgrasp.training.config import EnvConfig
-    from pushgrasp.training.envs import env_from
+    from pushgrasp.sim.settings import EnvConfig, env_from
 
     settings = EnvConfig(
         robot=args.robot,

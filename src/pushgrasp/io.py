@@ -26,6 +26,9 @@ from typing import IO, Any
 
 import numpy as np
 
+INTERRUPTED = 130
+"""A command's exit status after Ctrl-C (128 + SIGINT), once what it was writing is saved."""
+
 
 def _temporary(path: Path) -> Path:
     return path.with_name(f".{path.name}.tmp-{os.getpid()}")

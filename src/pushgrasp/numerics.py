@@ -1,10 +1,14 @@
 """The precisions a network can run at, by name, and the ``--precision`` option of the commands that load a
 model: a torch-free home, so command-line parsers list them without importing torch
-(``pushgrasp.models.resolve_precision`` says what each one runs as on a device)."""
+(``pushgrasp.models.resolve_precision`` says what each one runs as on a device); and the discounted return,
+which training's logs, the value probe and the Ray actors all compute."""
 
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
+
+import numpy as np
 
 PRECISIONS = ("fp32", "bf16", "auto")
 """``fp32``; ``bf16`` (autocast, forced even where the device only emulates it); ``auto``: bfloat16 where the
@@ -19,10 +23,20 @@ def check_precision(precision: object) -> None:
 
 
 def add_precision_argument(parser: argparse.ArgumentParser) -> None:
-    """``--precision``: the loaded model's numerics (``pushgrasp.training.loading.load_policy``)."""
+    """``--precision``: the loaded model's numerics (``pushgrasp.runs.loading.load_policy``)."""
     parser.add_argument(
         "--precision",
         choices=PRECISIONS,
         help="a checkpoint's network precision: fp32, bf16 (forced, even where only emulated) or auto (bf16 "
         "where the device computes it natively); default: fp32 if saved so, else auto",
     )
+
+
+def discounted_returns(rewards: Sequence[float], gamma: float) -> np.ndarray:
+    """``G_t = Σ_{k ≥ 0} γ^k r_{t+k}`` over the given rewards (nothing after the last)."""
+    returns = np.zeros(len(rewards), dtype=np.float64)
+    running = 0.0
+    for t in range(len(rewards) - 1, -1, -1):
+        running = float(rewards[t]) + gamma * running
+        returns[t] = running
+    return returns

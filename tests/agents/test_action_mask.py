@@ -13,11 +13,11 @@ from torch import nn
 from pushgrasp.agents.greedy import GreedyAgentPolicy
 from pushgrasp.agents.medqn import MEDQNAgent, MEDQNConfig
 from pushgrasp.agents.policy import GRASP, PUSH
+from pushgrasp.config.presets import make_config, with_agent_variant
 from pushgrasp.models import QNetworkConfig
 from pushgrasp.perception.action_masks import MASKED_Q, mask_q, valid_actions
 from pushgrasp.replay.prioritized import ReplaySample
-from pushgrasp.training.loading import load_policy
-from pushgrasp.training.presets import make_config, with_agent_variant
+from pushgrasp.runs.loading import load_policy
 
 H = W = 16
 R = 4
@@ -208,7 +208,7 @@ def test_config_checks_the_action_set() -> None:
 
 
 def test_vpg_variants_keep_every_pixel_and_medqn_variants_keep_the_presets() -> None:
-    # The fast preset's action set (BENCHMARKS.md, issue 9); the other presets': every pixel.
+    # The fast preset's action set (BENCHMARKS.md, *Learning that holds*); the other presets': every pixel.
     masked = make_config("fast", "medqn")
     assert masked.agent.action_mask == "occupied"
     assert make_config("cpu", "medqn").agent.action_mask == "none"

@@ -14,7 +14,7 @@ from pushgrasp.agents.pretrained import (
     load_pretrained,
     pretrained_path,
 )
-from pushgrasp.training.loading import export_pretrained, load_policy, loaded_precision
+from pushgrasp.runs.loading import export_pretrained, load_policy, loaded_precision
 
 
 def _obs(shape, seed=0):
@@ -281,7 +281,7 @@ def test_repeat_radius_zero_is_the_agents_plain_argmax_which_repeats_itself(ship
 
 
 def test_a_run_can_start_from_pretrained_weights(trained_run, tmp_path):
-    from pushgrasp.training.checkpoint import list_checkpoints
+    from pushgrasp.runs.checkpoint import list_checkpoints
 
     donor = export_pretrained(trained_run, tmp_path / "donor.pt")
     run = tmp_path / "finetune"

@@ -6,9 +6,9 @@ import math
 import pytest
 
 from cli_helpers import TINY_TRAINING
+from pushgrasp.config.presets import make_config
 from pushgrasp.distributed.actors import ApexActor, actor_epsilon
 from pushgrasp.training.learners import build_agent
-from pushgrasp.training.presets import make_config
 
 
 def test_epsilon_spreads_from_the_schedule_to_near_greedy():

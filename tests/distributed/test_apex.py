@@ -7,10 +7,10 @@ import time
 import pytest
 
 from cli_helpers import TINY_TRAINING, pushgrasp
+from pushgrasp.config.presets import make_config
 from pushgrasp.distributed import RayOptions
 from pushgrasp.distributed.apex import actor_name, train_distributed
-from pushgrasp.training.logging import read_csv_rows
-from pushgrasp.training.presets import make_config
+from pushgrasp.runs.logs import read_csv_rows
 
 pytestmark = pytest.mark.slow  # real actor processes and training runs
 

@@ -8,11 +8,11 @@ from pathlib import Path
 import pytest
 
 from cli_helpers import TINY_TRAINING, without_wall_times
+from pushgrasp.config.presets import make_config
 from pushgrasp.distributed import RayOptions
 from pushgrasp.distributed.apex import train_distributed
 from pushgrasp.evaluation.evaluate import EvaluationConfig, evaluate
-from pushgrasp.training.logging import read_csv_rows
-from pushgrasp.training.presets import make_config
+from pushgrasp.runs.logs import read_csv_rows
 
 pytestmark = pytest.mark.slow
 

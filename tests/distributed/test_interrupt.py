@@ -9,7 +9,7 @@ import time
 import pytest
 
 from cli_helpers import TINY_TRAINING, pushgrasp, pushgrasp_command
-from pushgrasp.training.cli import INTERRUPTED
+from pushgrasp.io import INTERRUPTED
 
 pytestmark = pytest.mark.slow  # a real Ray run in a subprocess
 

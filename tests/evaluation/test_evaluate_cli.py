@@ -10,9 +10,9 @@ import pytest
 from cli_helpers import pushgrasp
 from pushgrasp.evaluation.metrics import vpg_trial
 from pushgrasp.evaluation.report import RESULT_KEYS, TRIAL_KEYS, trial_stats, validate_result
+from pushgrasp.runs.vpg_session import read_vpg_session, vpg_session_figures
 from pushgrasp.sim.objects import BLOCKS_DIR
 from pushgrasp.sim.testcases import VPG_TEST_CASES_DIR
-from pushgrasp.training.vpg_session import read_vpg_session, vpg_session_figures
 
 CASES = VPG_TEST_CASES_DIR  # the package's own copies of VPG's test cases and blocks
 BLOCKS = BLOCKS_DIR
@@ -249,8 +249,8 @@ def test_the_trainers_log_reads_as_a_training_log(trained_run):
 def test_load_policy_from_a_checkpoint_dir_and_a_state_file(trained_run, tmp_path):
     import torch
 
-    from pushgrasp.training.checkpoint import list_checkpoints
-    from pushgrasp.training.loading import load_policy
+    from pushgrasp.runs.checkpoint import list_checkpoints
+    from pushgrasp.runs.loading import load_policy
 
     torch.set_num_threads(1)
     (_, newest), *_ = list_checkpoints(trained_run / "checkpoints")

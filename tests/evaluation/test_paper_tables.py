@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 
 from pushgrasp.agents.rollout import EpisodeStats
+from pushgrasp.config.presets import make_config, preset
 from pushgrasp.evaluation.report import build_result
 from pushgrasp.sim.workcell import SIMULATOR_VERSION
-from pushgrasp.training.presets import make_config, preset
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 from paper_tables import separable, spread, write_tables

@@ -18,7 +18,11 @@ from pushgrasp.io import atomic_write_json
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 OLD_RESULT = (
-    Path(__file__).resolve().parents[2] / "benchmarks" / "results" / "issue9" / "heuristic-clutter.json"
+    Path(__file__).resolve().parents[2]
+    / "benchmarks"
+    / "results"
+    / "learning-holds"
+    / "heuristic-clutter.json"
 )
 
 
@@ -138,7 +142,7 @@ def test_table5_credits_no_level_before_the_window_is_full(tmp_path):
 
 def test_rolling_success_of_a_steady_policy_does_not_ramp():
     # 97 % from the start: over the grasps that exist the curve is ~97 % throughout; VPG's fixed
-    # denominator would ramp it from 0 and put 60 % near grasp 124 (the artefact of issue 9)
+    # denominator would ramp it from 0 and put 60 % near grasp 124 (an artefact `pushgrasp plot` avoids)
     rng = np.random.default_rng(0)
     success = (rng.random(400) < 0.97).astype(float)
     primitive = np.ones(400, dtype=int)

@@ -36,7 +36,7 @@ from pushgrasp.evaluation.report import (
 )
 from pushgrasp.io import atomic_write_json
 
-OLD_RESULTS = Path(__file__).resolve().parents[2] / "benchmarks" / "results" / "issue9"
+OLD_RESULTS = Path(__file__).resolve().parents[2] / "benchmarks" / "results" / "learning-holds"
 
 
 def _trials() -> list[EpisodeStats]:

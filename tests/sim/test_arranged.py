@@ -22,9 +22,9 @@ from pushgrasp.sim.arranged import (
 from pushgrasp.sim.env import PushGraspEnv
 from pushgrasp.sim.objects import get_object_set, local_points
 from pushgrasp.sim.resting import resting_pose
+from pushgrasp.sim.settings import EnvConfig
 from pushgrasp.sim.testcases import quaternion_to_matrix
 from pushgrasp.sim.workcell import SCENES, WorkCell, WorkCellConfig
-from pushgrasp.training.config import EnvConfig
 
 KINDS = sorted(ARRANGEMENTS)
 BLOCKS = get_object_set("blocks")

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from pushgrasp.replay import PrioritizedReplay, StorageSpec
-from pushgrasp.training.checkpoint import (
+from pushgrasp.runs.checkpoint import (
     MANIFEST_NAME,
     PAUSE_ENV,
     CheckpointError,
@@ -156,7 +156,7 @@ _WRITER = textwrap.dedent(
     from pathlib import Path
     import numpy as np
     from pushgrasp.replay import PrioritizedReplay, StorageSpec
-    from pushgrasp.training.checkpoint import PAUSE_ENV, write_checkpoint
+    from pushgrasp.runs.checkpoint import PAUSE_ENV, write_checkpoint
 
     root, stage, flag = Path(sys.argv[1]), sys.argv[2], sys.argv[3]
     replay = PrioritizedReplay(root / "live", StorageSpec(capacity=500, height=32, width=32, num_rotations=4))

@@ -6,7 +6,15 @@ from pathlib import Path
 
 import pytest
 
-from pushgrasp.training.config import (
+from pushgrasp.config.presets import (
+    PRESETS,
+    apply_overrides,
+    describe_keys,
+    make_config,
+    preset,
+    with_agent_variant,
+)
+from pushgrasp.config.schema import (
     ConfigError,
     TrainConfig,
     config_from_dict,
@@ -14,14 +22,6 @@ from pushgrasp.training.config import (
     load_config,
     save_config,
     valid_keys,
-)
-from pushgrasp.training.presets import (
-    PRESETS,
-    apply_overrides,
-    describe_keys,
-    make_config,
-    preset,
-    with_agent_variant,
 )
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
@@ -45,9 +45,7 @@ def test_presets_hold_what_the_issue_asks_for():
 
 @pytest.mark.parametrize("name", sorted(PRESETS))
 def test_exported_preset_files_match_the_code(name):
-    stale = (
-        f"configs/{name}.json is stale: re-export with pushgrasp.training.presets.export_presets('configs')"
-    )
+    stale = f"configs/{name}.json is stale: re-export with pushgrasp.config.presets.export_presets('configs')"
     assert json.loads((CONFIGS / f"{name}.json").read_text()) == config_to_dict(preset(name)), stale
     assert load_config(CONFIGS / f"{name}.json") == preset(name)
     assert preset(str(CONFIGS / f"{name}.json")) == preset(name)  # --preset accepts a file too
@@ -186,7 +184,7 @@ def test_keys_are_self_documenting():
 
 
 def test_every_field_has_a_docstring():
-    from pushgrasp.training import config as module
+    from pushgrasp.config import schema as module
 
     text = describe_keys()
     for section, cls in module.SECTIONS.items():

@@ -3,7 +3,7 @@ with the new column (empty in its old rows) rather than refused."""
 
 import pytest
 
-from pushgrasp.training.logging import CSV_COLUMNS, CsvLog, read_csv_rows, truncate_csv
+from pushgrasp.runs.logs import CSV_COLUMNS, CsvLog, read_csv_rows, truncate_csv
 
 
 def test_a_log_from_before_a_column_was_added_gains_it(tmp_path):

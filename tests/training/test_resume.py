@@ -17,8 +17,8 @@ import pytest
 import torch
 
 from cli_helpers import RESUME_CHECKPOINT_EVERY, RESUME_TRAINING, pushgrasp, pushgrasp_command
-from pushgrasp.training.checkpoint import PAUSE_ENV, latest_checkpoint
-from pushgrasp.training.logging import TIMING_COLUMNS, read_csv_rows
+from pushgrasp.runs.checkpoint import PAUSE_ENV, latest_checkpoint
+from pushgrasp.runs.logs import TIMING_COLUMNS, read_csv_rows
 
 K = RESUME_CHECKPOINT_EVERY
 pytestmark = pytest.mark.slow  # every test here shares the `runs` fixture: three training runs

@@ -5,7 +5,7 @@ figures, and writes the same probe files as the run made straight through.
 
 The runs are :data:`cli_helpers.TINY_TRAINING` (56² heightmaps, 4 rotations, 2 objects, 3 actions an episode)
 called in-process. The probe's fixed scene set (10 scenes, ~130 greedy steps, ~17 s on the 2-core machine)
-is cut to one one-object scene here by wrapping :func:`pushgrasp.training.probe.probe_values`; the hook, its
+is cut to one one-object scene here by wrapping :func:`pushgrasp.agents.probe.probe_values`; the hook, its
 schedule and its files are the real ones.
 """
 
@@ -17,10 +17,10 @@ import json
 import pytest
 
 from cli_helpers import TINY_TRAINING
+from pushgrasp.config.presets import make_config
+from pushgrasp.runs.logs import TIMING_COLUMNS, read_csv_rows
 from pushgrasp.training import hooks
-from pushgrasp.training.logging import TIMING_COLUMNS, read_csv_rows
 from pushgrasp.training.loop import train
-from pushgrasp.training.presets import make_config
 
 ITERATIONS = 8
 HOOKS = [

@@ -4,15 +4,10 @@ from dataclasses import replace
 
 import pytest
 
-from pushgrasp.training.config import config_to_dict, save_config
-from pushgrasp.training.presets import make_config
-from pushgrasp.training.run import (
-    RESUMABLE_TRAINING_FIELDS,
-    ResumeError,
-    RunPaths,
-    config_diff,
-    resolve_learned_config,
-)
+from pushgrasp.config.presets import make_config
+from pushgrasp.config.schema import config_to_dict, save_config
+from pushgrasp.runs.directory import RESUMABLE_TRAINING_FIELDS, ResumeError, RunPaths, config_diff
+from pushgrasp.training.resume import resolve_learned_config
 
 
 def _saved_run(tmp_path):

@@ -9,10 +9,10 @@ import pytest
 
 from cli_helpers import SMOKE_TRAINING, TINY_TRAINING, pushgrasp
 from pushgrasp.cli import main
-from pushgrasp.training.checkpoint import list_checkpoints, verify_checkpoint
-from pushgrasp.training.config import load_config
-from pushgrasp.training.logging import CSV_COLUMNS, read_csv_rows
-from pushgrasp.training.vpg_session import read_vpg_session
+from pushgrasp.config.schema import load_config
+from pushgrasp.runs.checkpoint import list_checkpoints, verify_checkpoint
+from pushgrasp.runs.logs import CSV_COLUMNS, read_csv_rows
+from pushgrasp.runs.vpg_session import read_vpg_session
 
 
 def test_smoke_run_writes_log_tensorboard_config_and_checkpoints(tmp_path):
@@ -72,7 +72,7 @@ def test_smoke_run_writes_log_tensorboard_config_and_checkpoints(tmp_path):
     assert session.clearance.tolist() == ends and ends
     assert [p.name for p in (run_dir / "vpg" / "models").iterdir()] == ["pushgrasp.reinforcement.json"]
 
-    from pushgrasp.training.loading import load_agent
+    from pushgrasp.runs.loading import load_agent
 
     agent, saved = load_agent(run_dir / "checkpoints" / "ckpt-00000030")
     assert saved == config and agent.num_updates == 21

@@ -9,12 +9,13 @@ import numpy as np
 import pytest
 
 from cli_helpers import TINY_TRAINING, pushgrasp
+from pushgrasp.agents.probe import _summarise
+from pushgrasp.config.presets import make_config
+from pushgrasp.numerics import discounted_returns
 from pushgrasp.replay.prioritized import ReplaySample
 from pushgrasp.sim.rewards import StepBounds, make_reward, return_bounds
 from pushgrasp.training.episodes import LoopState, episode_value_error, reset_episode
 from pushgrasp.training.learners import with_value_bounds
-from pushgrasp.training.presets import make_config
-from pushgrasp.training.probe import _summarise, discounted_returns
 
 
 def test_return_bounds_of_the_paper_reward_by_hand():

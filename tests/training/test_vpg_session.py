@@ -8,7 +8,7 @@ import pytest
 from pushgrasp.agents.rollout import EpisodeStats
 from pushgrasp.evaluation.evaluate import write_vpg_logs
 from pushgrasp.evaluation.metrics import summarize_vpg, vpg_session, vpg_trial
-from pushgrasp.training.vpg_session import (
+from pushgrasp.runs.vpg_session import (
     VPGSession,
     read_vpg_session,
     session_from_training_log,

@@ -1,5 +1,5 @@
 """Trained models shipped inside the package, and their file format (the export that turns a
-training checkpoint into one is :func:`pushgrasp.training.loading.export_pretrained`).
+training checkpoint into one is :func:`pushgrasp.runs.loading.export_pretrained`).
 
 A pretrained file holds what acting needs and nothing of training's state (no target network, optimizer
 or replay): the online network's weights (fp32 by default, so the file acts exactly like its checkpoint; ``float16``
@@ -18,7 +18,7 @@ Names in :data:`PRETRAINED` (``default``) resolve to files in this package's ``w
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -65,9 +65,13 @@ def is_pretrained(obj: Any) -> bool:
 
 
 def load_pretrained(
-    source: str | os.PathLike[str] | dict[str, Any], device: str = "cpu", path: Path | None = None
+    source: str | os.PathLike[str] | dict[str, Any],
+    device: str = "cpu",
+    path: Path | None = None,
+    action_mask: str | None = None,
 ) -> Pretrained:
-    """The model of a pretrained file: a name of :data:`PRETRAINED`, a path, or the already-loaded dict."""
+    """The model of a pretrained file: a name of :data:`PRETRAINED`, a path, or the already-loaded dict;
+    its agent acts over the action set ``action_mask`` (``None``: the one it was trained with)."""
     if isinstance(source, dict):
         document = source
     else:
@@ -80,6 +84,8 @@ def load_pretrained(
     if not is_pretrained(document):
         raise ValueError(f"{where} is not a pretrained model (format {PRETRAINED_FORMAT!r})")
     config = MEDQNConfig.from_dict(document["agent_config"])
+    if action_mask is not None:
+        config = replace(config, action_mask=action_mask)
     shape = tuple(int(v) for v in document["heightmap_shape"])
     agent = MEDQNAgent(config, shape, device=device)
     reference = agent.online.state_dict()

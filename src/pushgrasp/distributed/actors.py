@@ -29,10 +29,10 @@ import torch
 
 from pushgrasp.agents.medqn import single_transition
 from pushgrasp.agents.policy import Action
-from pushgrasp.training.config import TrainConfig
+from pushgrasp.config.schema import TrainConfig
+from pushgrasp.numerics import discounted_returns
 from pushgrasp.training.episodes import open_scene
 from pushgrasp.training.learners import build_agent, replay_extras, with_value_bounds
-from pushgrasp.training.probe import discounted_returns
 
 __all__ = ["ActorChunk", "ActorStep", "ApexActor", "actor_epsilon"]
 

@@ -33,15 +33,16 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from pushgrasp.config.schema import TrainConfig
 from pushgrasp.distributed.actors import ActorChunk, ActorStep, ApexActor
 from pushgrasp.distributed.runtime import RayOptions, ray_session
-from pushgrasp.training.config import TrainConfig
+from pushgrasp.runs.directory import RunPaths, run_lock
+from pushgrasp.runs.loading import check_init_from
 from pushgrasp.training.episodes import LoopState, Step, end_episode, step_row, write_row
 from pushgrasp.training.hooks import EvalHook
 from pushgrasp.training.learners import AgentLearner
-from pushgrasp.training.loading import check_init_from
 from pushgrasp.training.loop import RunLogs, learner_hooks, open_run
-from pushgrasp.training.run import RunPaths, TrainResult, reporter, resolve_learned_config, run_lock
+from pushgrasp.training.resume import TrainResult, reporter, resolve_learned_config
 
 __all__ = ["actor_name", "train_distributed"]
 

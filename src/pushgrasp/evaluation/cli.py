@@ -219,8 +219,8 @@ def _check_agent_arguments(args: argparse.Namespace) -> None:
                 f"{args.agent} --run-dir DIR) and evaluate that run with --checkpoint DIR"
             )
     elif args.checkpoint is not None and args.checkpoint.is_dir():
-        from pushgrasp.training.config import ConfigError
-        from pushgrasp.training.run import read_rule_run
+        from pushgrasp.config.schema import ConfigError
+        from pushgrasp.runs.directory import read_rule_run
 
         for run_dir in (args.checkpoint, args.checkpoint.parent, args.checkpoint.parent.parent):
             try:
@@ -378,7 +378,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     check_outputs("compare", (args.out, "--out", True))
 
     from pushgrasp.evaluation.compare import CompareConfig, compare
-    from pushgrasp.training.run import ResumeError, RunLockedError
+    from pushgrasp.runs.directory import ResumeError, RunLockedError
 
     try:
         config = CompareConfig(
@@ -490,7 +490,7 @@ def add_export_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from pushgrasp.training.loading import export_pretrained
+    from pushgrasp.runs.loading import export_pretrained
 
     if not args.checkpoint.is_dir():
         raise SystemExit(f"pushgrasp export: checkpoint {str(args.checkpoint)!r} is not a directory")

@@ -65,8 +65,8 @@ from pushgrasp.evaluation.compare_tables import (
 from pushgrasp.evaluation.evaluate import EvaluationConfig, evaluate
 from pushgrasp.evaluation.report import load_result
 from pushgrasp.io import atomic_write_json, atomic_write_text, exclusive_lock
+from pushgrasp.runs.checkpoint import latest_checkpoint
 from pushgrasp.sim.workcell import SIMULATOR_VERSION
-from pushgrasp.training.checkpoint import latest_checkpoint
 from pushgrasp.training.loop import train, train_rule_agent
 
 __all__ = [

@@ -8,11 +8,11 @@ from pathlib import Path
 from typing import Any
 
 from pushgrasp.agents.registry import RULE, get_agent
+from pushgrasp.config.presets import make_config
+from pushgrasp.config.schema import ConfigError, config_to_dict, load_config
 from pushgrasp.evaluation.protocols import PROTOCOLS as REGISTERED_PROTOCOLS
 from pushgrasp.evaluation.protocols import EvalSettings, make_plan
-from pushgrasp.training.config import ConfigError, config_to_dict, load_config
-from pushgrasp.training.presets import make_config
-from pushgrasp.training.run import config_diff, read_rule_run
+from pushgrasp.runs.directory import config_diff, read_rule_run
 
 __all__ = [
     "COMPARE_FORMAT",
@@ -103,7 +103,7 @@ class RunJob:
     """``learned`` or ``rule``."""
     run_dir: Path
     config: Any
-    """Its :class:`~pushgrasp.training.config.TrainConfig`."""
+    """Its :class:`~pushgrasp.config.schema.TrainConfig`."""
 
     @property
     def name(self) -> str:

@@ -32,7 +32,7 @@ from pushgrasp.evaluation.protocols import EvalSettings, make_plan
 from pushgrasp.evaluation.report import build_result
 from pushgrasp.io import atomic_write_json
 from pushgrasp.numerics import check_precision
-from pushgrasp.training.loading import load_policy
+from pushgrasp.runs.loading import load_policy
 
 
 @dataclass(frozen=True)

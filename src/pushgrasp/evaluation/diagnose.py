@@ -1,4 +1,4 @@
-"""``pushgrasp diagnose``: are a model's Q-values honest? The value probe (:mod:`pushgrasp.training.probe`) on a
+"""``pushgrasp diagnose``: are a model's Q-values honest? The value probe (:mod:`pushgrasp.agents.probe`) on a
 checkpoint, with a line of progress on stderr per probe scene, or the probes a training run wrote."""
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ def add_diagnose_parser(subparsers) -> argparse.ArgumentParser:
     parser = subparsers.add_parser(
         "diagnose",
         help="are a model's Q-values honest? max Q against the achieved discounted return, by objects left",
-        description="Run the value probe (pushgrasp.training.probe): greedy episodes on a fixed set of sparse "
+        description="Run the value probe (pushgrasp.agents.probe): greedy episodes on a fixed set of sparse "
         "and cluttered scenes; per number of objects on the table, the mean greedy max Q, the discounted "
         "return then achieved, their difference and how often max Q exceeded the largest return any policy "
         "could collect. With --run, print the probes a training run wrote (training.probe_every) instead.",
@@ -53,10 +53,10 @@ def cmd_diagnose(args: argparse.Namespace) -> int:
     import json
 
     from pushgrasp.agents.medqn import MEDQN_VARIANTS
+    from pushgrasp.agents.probe import PROBE_OBJECTS, format_probe, probe_values
     from pushgrasp.io import atomic_write_json
-    from pushgrasp.training.config import EnvConfig, TrainConfig
-    from pushgrasp.training.loading import load_policy
-    from pushgrasp.training.probe import PROBE_OBJECTS, format_probe, probe_values
+    from pushgrasp.runs.loading import load_policy
+    from pushgrasp.sim.settings import EnvConfig
 
     if args.run is not None:
         files = sorted((args.run / "probe").glob("iter-*.json"))
@@ -96,13 +96,12 @@ def cmd_diagnose(args: argparse.Namespace) -> int:
             reward=variant.reward if variant is not None else "paper",  # the reward it was trained with
         )
         agent = policy.agent
-        config = TrainConfig(env=env, network=agent.config.network, agent=agent.config)
         objects = tuple(args.objects or PROBE_OBJECTS)
         print(f"  probing {len(objects) * args.scenes_per_size} scenes of {', '.join(map(str, objects))} objects "
               "greedily", file=sys.stderr, flush=True)  # fmt: skip
         result = probe_values(
             agent,
-            config,
+            env,
             objects=objects,
             scenes_per_size=args.scenes_per_size,
             seed=args.seed,

@@ -2,7 +2,7 @@
 
 :func:`evaluate` builds the protocol's plan (every setting checked before a simulator starts), the
 policy (``--agent`` by name, or a trained agent from ``--checkpoint`` via
-:func:`pushgrasp.training.loading.load_policy`, acting greedily), and a :class:`TrialRunner` (the policy
+:func:`pushgrasp.runs.loading.load_policy`, acting greedily), and a :class:`TrialRunner` (the policy
 and one environment) that runs the trials in order (:func:`run_trial`, on the shared
 :func:`pushgrasp.agents.rollout.run_episode`) with a progress bar on stderr — or, given Ray options
 (``--workers``), one runner per Ray actor taking the trials as they come
@@ -46,14 +46,13 @@ from pushgrasp.evaluation.report import build_result, group_of
 from pushgrasp.geometry.workspace import Workspace, resolution_for_shape
 from pushgrasp.numerics import check_precision
 from pushgrasp.perception.action_masks import check_action_mask
+from pushgrasp.runs.loading import load_policy
+from pushgrasp.runs.vpg_session import write_vpg_session
 from pushgrasp.sim.appearance import NOMINAL, get_appearance
 from pushgrasp.sim.env import PushGraspEnv
 from pushgrasp.sim.robots import ROBOTS
+from pushgrasp.sim.settings import EnvConfig, env_from
 from pushgrasp.sim.workcell import HEIGHTMAP_SOURCES
-from pushgrasp.training.config import EnvConfig
-from pushgrasp.training.envs import env_from
-from pushgrasp.training.loading import load_policy
-from pushgrasp.training.vpg_session import write_vpg_session
 
 
 @dataclass(frozen=True)
@@ -89,7 +88,7 @@ class EvaluationConfig:
     """A checkpoint's action set (``MEDQNConfig.action_mask``); ``None``: the one it was trained with."""
     precision: str | None = None
     """A checkpoint's network precision (``fp32``, ``bf16``, ``auto``); ``None``: fp32 if saved so, else auto
-    (``pushgrasp.training.loading.loaded_precision``)."""
+    (``pushgrasp.runs.loading.loaded_precision``)."""
     appearance: str = NOMINAL
     """The work cell's appearance by name (:data:`pushgrasp.sim.appearance.APPEARANCES`): ``none`` the
     simulator's own; a held-out one (``wood``, ``dark``, …) to measure a policy's transfer. The result's

@@ -51,7 +51,7 @@ from pushgrasp.agents.rollout import (
     outcome_code,
     summarize,
 )
-from pushgrasp.training.vpg_session import VPGSession, vpg_reward
+from pushgrasp.runs.vpg_session import VPGSession, vpg_reward
 
 VPG_NO_CHANGE_LIMIT = 10
 """VPG's ``main.py`` resets the scene once push + grasp no-change counters exceed this."""
@@ -174,7 +174,7 @@ def summarize_vpg(episodes: Sequence[EpisodeStats]) -> dict[str, float | None]:
 
 
 def vpg_session(episodes: Sequence[EpisodeStats]) -> VPGSession:
-    """``episodes`` as the session VPG's ``main.py`` would have logged (:mod:`pushgrasp.training.vpg_session`):
+    """``episodes`` as the session VPG's ``main.py`` would have logged (:mod:`pushgrasp.runs.vpg_session`):
     each trial cut where its no-change rule would have reset the scene (:func:`vpg_trial`), so VPG's
     ``evaluate.py`` on the logs prints :func:`summarize_vpg`'s figures. Every episode must carry its
     ``executed`` actions and ``outcomes``."""

@@ -1,7 +1,7 @@
 """Training curves (Figures 6, 10, 11), Table 5, and action-efficiency bars (Figure 12) as PNGs.
 
 **Reading a run** (:func:`read_training_log`). A run directory holds a per-iteration CSV written by the
-training loop (``pushgrasp.training.logging.CsvLog``). The first of :data:`LOG_NAMES` that exists is read,
+training loop (``pushgrasp.runs.logs.CsvLog``). The first of :data:`LOG_NAMES` that exists is read,
 else the only ``*.csv`` in the directory; a CSV path may be given directly. The reader is tolerant: a torn
 last line (a run killed mid-write) is dropped; column names are matched case-insensitively with aliases
 (:data:`COLUMN_ALIASES`); ``primitive`` may be ``push``/``grasp`` or ``0``/``1``; ``grasp_success`` may be
@@ -31,9 +31,6 @@ display) and written atomically.
 
 from __future__ import annotations
 
-import csv
-import gzip
-import io
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -43,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from pushgrasp.io import atomic_save, atomic_write_text
+from pushgrasp.runs.logs import read_csv_table
 
 LOG_NAMES = ("log.csv", "training.csv", "train.csv", "iterations.csv", "progress.csv")
 """CSV names tried, in order, inside a run directory."""
@@ -141,14 +139,7 @@ def find_log(run: str | Path) -> Path:
 
 
 def _rows(path: Path) -> tuple[list[str], list[list[str]]]:
-    if path.name.endswith(".gz"):
-        with gzip.open(path, "rt", encoding="utf-8", errors="replace") as handle:
-            text = handle.read()
-    else:
-        text = path.read_text(encoding="utf-8", errors="replace")
-    if text and not text.endswith("\n"):
-        text = text[: text.rfind("\n") + 1]  # a torn last line from a kill mid-write
-    rows = list(csv.reader(io.StringIO(text)))
+    rows = read_csv_table(path)
     if not rows:
         raise ValueError(f"training log {str(path)!r} is empty")
     header = [h.strip().lower() for h in rows[0]]

@@ -12,10 +12,9 @@ from pathlib import Path
 from typing import Any
 
 from pushgrasp.checks import positive_int_arg
-from pushgrasp.io import atomic_write_json, check_writable
+from pushgrasp.io import INTERRUPTED, atomic_write_json, check_writable
 from pushgrasp.numerics import add_precision_argument
 from pushgrasp.sim.appearance import TABLES
-from pushgrasp.training.cli import INTERRUPTED
 
 
 def add_real_parser(subparsers) -> argparse.ArgumentParser:
@@ -286,7 +285,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from pushgrasp.geometry.workspace import Workspace, resolution_for_shape
     from pushgrasp.real.cell import RealWorkCell
     from pushgrasp.real.env import RealPushGraspEnv
-    from pushgrasp.training.loading import load_policy
+    from pushgrasp.runs.loading import load_policy
 
     if not args.fake_hardware and not args.robot_ip:
         return _fail("run", "--robot-ip is required (or --fake-hardware)")

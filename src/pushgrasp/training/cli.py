@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from pushgrasp.checks import positive_int_arg, seed_arg
-from pushgrasp.io import check_writable
+from pushgrasp.io import INTERRUPTED, check_writable
 
 __all__ = ["add_train_parser", "cmd_train"]
 
@@ -100,14 +100,13 @@ def _fail(message: str) -> int:
     return 2
 
 
-INTERRUPTED = 130
 """The exit status after Ctrl-C (128 + SIGINT, as a shell reports it)."""
 
 
 def _interrupted(run_dir: Path) -> int:
     """Ctrl-C: the run stopped where it was (its logs closed, Ray's actors stopped); say which checkpoint a
     resume continues from."""
-    from pushgrasp.training.checkpoint import latest_checkpoint
+    from pushgrasp.runs.checkpoint import latest_checkpoint
 
     newest = latest_checkpoint(run_dir / "checkpoints", report=lambda _: None)
     where = (
@@ -130,8 +129,8 @@ actor–learner, which the top-level command line passes in (it lives above this
 def cmd_train(args: argparse.Namespace, distributed: DistributedTrainer | None = None) -> int:
     """Build the config, then train (or list keys / print the config); a config with
     ``distributed.actors`` > 0 (``--workers``) trains with ``distributed``."""
-    from pushgrasp.training.config import ConfigError, config_to_dict, load_config
-    from pushgrasp.training.presets import describe_keys, make_config
+    from pushgrasp.config.presets import describe_keys, make_config
+    from pushgrasp.config.schema import ConfigError, config_to_dict, load_config
 
     overrides = list(args.overrides) + list(args.positional_overrides)
     if args.workers is not None:
@@ -189,8 +188,8 @@ def cmd_train(args: argparse.Namespace, distributed: DistributedTrainer | None =
         return _fail("--run-dir is required to train")
 
     from pushgrasp.replay import InsufficientDiskSpaceError
+    from pushgrasp.runs.directory import ResumeError, RunLockedError
     from pushgrasp.training.loop import train
-    from pushgrasp.training.run import ResumeError, RunLockedError
 
     options = {"resume": args.resume, "progress": not args.no_progress, "from_scratch": args.from_scratch}
     if config.distributed.actors == 0 and args.ray_address is not None:
@@ -219,8 +218,8 @@ def _rule_agent(args: argparse.Namespace) -> str | int | None:
     """The rule agent this command runs (``--agent``, or the rule run being resumed), ``None`` for a learned
     agent, or an exit status after an error."""
     from pushgrasp.agents.registry import RULE, get_agent
-    from pushgrasp.training.config import ConfigError
-    from pushgrasp.training.run import read_rule_run
+    from pushgrasp.config.schema import ConfigError
+    from pushgrasp.runs.directory import read_rule_run
 
     if args.agent is not None:
         try:
@@ -244,8 +243,8 @@ def _cmd_train_rule(args: argparse.Namespace, overrides: list[str], agent: str) 
     """``pushgrasp train --agent heuristic|random``: the same config handling, the rule loop."""
     if args.workers is not None or args.ray_address is not None:
         return _fail(f"{agent!r} is a rule agent: it learns nothing, so it runs serially (drop --workers)")
-    from pushgrasp.training.presets import apply_overrides, describe_keys, make_config
-    from pushgrasp.training.run import read_rule_run, rule_run_to_dict
+    from pushgrasp.config.presets import apply_overrides, describe_keys, make_config
+    from pushgrasp.runs.directory import read_rule_run, rule_run_to_dict
 
     saved = read_rule_run(args.run_dir) if args.resume and args.run_dir is not None else None
     try:
@@ -272,8 +271,8 @@ def _cmd_train_rule(args: argparse.Namespace, overrides: list[str], agent: str) 
     if args.run_dir is None:
         return _fail("--run-dir is required to train")
 
+    from pushgrasp.runs.directory import ResumeError, RunLockedError
     from pushgrasp.training.loop import train_rule_agent
-    from pushgrasp.training.run import ResumeError, RunLockedError
 
     try:
         result = train_rule_agent(

@@ -23,11 +23,11 @@ import numpy as np
 from tqdm import tqdm
 
 from pushgrasp.agents.policy import Action
+from pushgrasp.config.schema import TrainConfig
+from pushgrasp.numerics import discounted_returns
+from pushgrasp.runs.logs import CsvLog, TensorBoardLog
 from pushgrasp.sim.env import PushGraspEnv
-from pushgrasp.training.config import TrainConfig
-from pushgrasp.training.envs import make_env
-from pushgrasp.training.logging import CsvLog, TensorBoardLog
-from pushgrasp.training.probe import discounted_returns
+from pushgrasp.sim.settings import env_from
 
 __all__ = [
     "LoopState",
@@ -305,7 +305,7 @@ def open_scene(
         if env is None or config.env.fresh_sim_per_episode:
             if env is not None:
                 env.close()
-            env = make_env(config)
+            env = env_from(config.env, config.network.rotations)
         obs, info = reset_episode(env, config, episode)
         if info["objects_left"] > 0:
             return env, obs, episode
@@ -329,7 +329,7 @@ def replay_episode(
 ) -> tuple[PushGraspEnv, dict[str, np.ndarray]]:
     """A fresh simulator in the state the open episode had reached: reset with its seed, actions re-run
     (a warning, and training goes on, if that does not reproduce the observation)."""
-    env = make_env(config)
+    env = env_from(config.env, config.network.rotations)
     obs, _ = reset_episode(env, config, state.episode)
     for action in state.episode_actions:
         obs, *_ = env.step(np.asarray(action, dtype=np.int64))

@@ -15,11 +15,11 @@ import torch
 
 from pushgrasp.agents.greedy import GreedyAgentPolicy
 from pushgrasp.agents.medqn import MEDQNAgent
+from pushgrasp.agents.probe import probe_values
 from pushgrasp.agents.rollout import run_episode, summarize
+from pushgrasp.config.schema import TrainConfig
 from pushgrasp.io import atomic_write_json
-from pushgrasp.training.config import TrainConfig
-from pushgrasp.training.envs import make_env
-from pushgrasp.training.probe import probe_values
+from pushgrasp.sim.settings import env_from
 
 __all__ = ["EvalContext", "EvalHook", "greedy_evaluation", "probe_hook"]
 
@@ -51,7 +51,7 @@ def greedy_evaluation(episodes: int, seed: int, max_actions: int) -> EvalHook:
         stats, returns = [], []
         with torch.random.fork_rng(devices=[]):  # whatever happens here, training's torch stream is untouched
             for index in range(episodes):
-                env = make_env(validation, max_actions=max_actions)
+                env = env_from(validation.env, validation.network.rotations, max_actions=max_actions)
                 rewards: list[float] = []
                 try:
                     episode, _ = run_episode(
@@ -72,11 +72,11 @@ def greedy_evaluation(episodes: int, seed: int, max_actions: int) -> EvalHook:
 
 
 def probe_hook() -> Callable[[EvalContext], None]:
-    """Run :func:`~pushgrasp.training.probe.probe_values` and write ``RUN_DIR/probe/iter-NNNNNN.json``
+    """Run :func:`~pushgrasp.agents.probe.probe_values` and write ``RUN_DIR/probe/iter-NNNNNN.json``
     (atomically; a resumed run that redoes an iteration rewrites it)."""
 
     def run(ctx: EvalContext) -> None:
-        result = {"iteration": ctx.iteration, **probe_values(ctx.agent, ctx.config)}
+        result = {"iteration": ctx.iteration, **probe_values(ctx.agent, ctx.config.env)}
         (ctx.run_dir / "probe").mkdir(exist_ok=True)
         atomic_write_json(ctx.run_dir / "probe" / f"iter-{ctx.iteration:06d}.json", result)
 

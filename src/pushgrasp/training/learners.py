@@ -25,14 +25,15 @@ import torch
 from pushgrasp.agents.medqn import MEDQNAgent, single_transition
 from pushgrasp.agents.policy import Action
 from pushgrasp.agents.registry import make_rule_policy
+from pushgrasp.config.schema import TrainConfig, config_to_dict, save_config
 from pushgrasp.io import atomic_write_json
 from pushgrasp.replay import PrioritizedReplay, PriorityConfig, ReplaySample, StorageSpec
+from pushgrasp.runs.checkpoint import LoadedCheckpoint
+from pushgrasp.runs.directory import RunPaths, rule_run_to_dict
+from pushgrasp.runs.loading import initialise_from, load_torch_file
 from pushgrasp.sim.rewards import make_reward, return_bounds
-from pushgrasp.training.checkpoint import LoadedCheckpoint
-from pushgrasp.training.config import TrainConfig, config_to_dict, save_config
 from pushgrasp.training.episodes import LoopState, Step, episode_value_error
-from pushgrasp.training.loading import initialise_from, load_torch_file
-from pushgrasp.training.run import RunPaths, read_trainer, rule_run_to_dict, write_trainer_checkpoint
+from pushgrasp.training.resume import read_trainer, write_trainer_checkpoint
 
 __all__ = [
     "RULE_TRAINER_FORMAT",

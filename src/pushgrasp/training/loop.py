@@ -36,8 +36,12 @@ from typing import Any
 from tqdm import tqdm
 
 from pushgrasp.agents.registry import RULE, get_agent
-from pushgrasp.training.checkpoint import remove_stale_temporaries
-from pushgrasp.training.config import TrainConfig
+from pushgrasp.config.schema import TrainConfig
+from pushgrasp.runs.checkpoint import remove_stale_temporaries
+from pushgrasp.runs.directory import RunPaths, newest_checkpoint, run_lock
+from pushgrasp.runs.loading import check_init_from
+from pushgrasp.runs.logs import CsvLog, TensorBoardLog
+from pushgrasp.runs.vpg_session import session_from_training_log, write_vpg_session
 from pushgrasp.training.episodes import (
     LoopState,
     Step,
@@ -54,21 +58,15 @@ from pushgrasp.training.episodes import (
 )
 from pushgrasp.training.hooks import EvalContext, EvalHook, greedy_evaluation, probe_hook
 from pushgrasp.training.learners import AgentLearner, Learner, RuleLearner
-from pushgrasp.training.loading import check_init_from
-from pushgrasp.training.logging import CsvLog, TensorBoardLog
-from pushgrasp.training.run import (
-    RunPaths,
+from pushgrasp.training.resume import (
     TrainResult,
     align_csv,
-    newest_checkpoint,
     open_logs,
     reporter,
     resolve_learned_config,
     resolve_rule_config,
     resume_point,
-    run_lock,
 )
-from pushgrasp.training.vpg_session import session_from_training_log, write_vpg_session
 
 __all__ = ["RunLogs", "learner_hooks", "open_run", "train", "train_rule_agent"]
 
@@ -91,7 +89,7 @@ def train(
 
     A resume refuses (``ResumeError``, nothing changed) a run without a usable checkpoint unless
     ``from_scratch`` (then it starts over from iteration 0) or the directory holds no run at all (then it is
-    a new run), and a run that already has the iterations (:func:`~pushgrasp.training.run.resume_point`).
+    a new run), and a run that already has the iterations (:func:`~pushgrasp.training.resume.resume_point`).
     ``config.json`` is written once the start succeeded: a failed start does not block the retry."""
     say = reporter(report)
     paths = RunPaths(Path(run_dir))

@@ -22,6 +22,7 @@ FLOORS = {
     "checks": 1,
     "geometry": 1,
     "io": 1,
+    "lazy": 1,  # lazy package exports: importlib only
     "numerics": 1,
     "models": 1,
     "perception": 1,

@@ -156,6 +156,8 @@ def test_evaluate_cases_on_two_copied_case_files(tmp_path):
     sessions = [tmp_path / "vpg" / name / "transitions" for name in ("test-10-obj-00", "test-10-obj-03")]
     assert all(path.is_dir() for path in sessions)
     assert f"2 sessions: {sessions[0]} … {sessions[1]}" in result.stdout
+    # one trial a case: VPG's evaluate.py cannot take them (np.loadtxt squeezes a one-line log), and it says so
+    assert "note: VPG's evaluate.py cannot read 2 of these sessions (1 trial(s)" in result.stdout
     assert all(t["actions"] <= 4 for t in document["trials"])
     assert list(document["by_group"]) == ["test-10-obj-00", "test-10-obj-03"]
     # the objects each file places inside the workspace (VPG parks its spares beside and below the table)

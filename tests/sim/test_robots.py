@@ -229,7 +229,7 @@ def test_ur5_forward_kinematics_matches_pybullet(ur5_scene):
     client, robot = ur5_scene
     rng = np.random.default_rng(3)
     for q in [HOME, *rng.uniform(-2.5, 2.5, size=(5, 6))]:
-        robot._set_arm(q)
+        robot._set_joints(q)
         state = client.getLinkState(robot.body_id, robot.tool_link, computeForwardKinematics=True)
         pose = robot.kinematics.tool_pose(q)
         np.testing.assert_allclose(pose[:3, 3], state[4], atol=1e-6)

@@ -10,8 +10,7 @@ section is :class:`pushgrasp.sim.settings.EnvConfig`. Names are imported lazily.
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from pushgrasp.lazy import lazy_exports
 
 _EXPORTS = {
     "PRESETS": "presets",
@@ -33,13 +32,4 @@ _EXPORTS = {
 
 __all__ = sorted(_EXPORTS)
 
-
-def __getattr__(name: str) -> Any:
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module 'pushgrasp.config' has no attribute {name!r}")
-    return getattr(importlib.import_module(f"pushgrasp.config.{module}"), name)
-
-
-def __dir__() -> list[str]:
-    return __all__
+__getattr__, __dir__ = lazy_exports("pushgrasp.config", _EXPORTS)

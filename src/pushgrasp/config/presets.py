@@ -85,11 +85,11 @@ def _fast() -> TrainConfig:
     # ε that only picks the primitive (VPG's) reached ~75 % in the same budget.
     # precision "auto": bf16 where the CPU computes it natively (AVX-512 BF16 / AMX: 2.4-2.5× faster than fp32),
     # fp32 elsewhere (on an AVX2-only CPU bf16 is emulated: 7.1-7.8× slower; BENCHMARKS.md "Learning").
-    # widths 16/32/64 (issue 29): a decision is 5.2 GFLOP instead of 20.1 at widths 32/64/128 (16 rotations through
+    # widths 16/32/64: a decision is 5.2 GFLOP instead of 20.1 at widths 32/64/128 (16 rotations through
     # both trunks), a training step 24.5 instead of 94.1 (the soft double target's four 16-rotation passes), an
     # iteration ×2.2 cheaper on one thread of a 2-core AVX2 CPU. Their learning against the wide trunks' (3 seeds
     # × 2,000 iterations each, clutter-10 at 30 trials): 93.8 ± 2.7 % grasp success against 95.2 ± 1.4, within the
-    # wide range (BENCHMARKS.md, "Issue 29"). Rotating the trunks' features instead of their input
+    # wide range (BENCHMARKS.md, "A cheaper learning iteration"). Rotating the trunks' features instead of their input
     # (network.rotate="features") costs less still but learned far slower: the network is no longer
     # rotation-equivariant.
     network = QNetworkConfig(
@@ -112,10 +112,10 @@ def _fast() -> TrainConfig:
         network=network,
         # lr 1e-3 falling to the paper's 1e-4 over the run: at a constant 1e-3 one seed of four ended at 72 %
         # (argmax) and a 4,000-iteration run's validation fell from 80 % to 62 %; with the decay the five
-        # seeds ended at 84.7-94.4 % (argmax) and that run's validation rose (BENCHMARKS.md, Issue 9 "lr decay").
+        # seeds ended at 84.7-94.4 % (argmax) and that run's validation rose (BENCHMARKS.md, "The learning rate falls over the run").
         # action_mask "occupied" (grasps on objects, pushes near them): on seeds 2-5 every final checkpoint
         # reached 91.4-95.4 % argmax grasp success and >= 96.7 % completion, where the decay alone gave
-        # 84.7-94.4 % and 90 % (BENCHMARKS.md, Issue 9 "The action set"); with env.object_set=mixed-train too it
+        # 84.7-94.4 % and 90 % (BENCHMARKS.md, "The action set"); with env.object_set=mixed-train too it
         # gained nothing, so the objects stay VPG's blocks.
         agent=MEDQNConfig(network=network, lr=1e-3, lr_end=1e-4, action_mask="occupied", **_CPU_EXPLORATION),
         replay=ReplayConfig(capacity=20_000, beta_steps=1000),

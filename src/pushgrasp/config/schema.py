@@ -219,24 +219,16 @@ def _convert(key: str, value: Any, annotation: Any) -> Any:
         if isinstance(value, str) and value.lower() in _TRUE | _FALSE:
             return value.lower() in _TRUE
         raise ConfigError(f"{key}: expected a bool (true/false), got {value!r}")
-    if annotation is int:
-        if isinstance(value, int) and not isinstance(value, bool):
-            return value
+    if annotation is int or annotation is float:
+        # A float key takes an int too; neither takes a bool.
+        if isinstance(value, int | annotation) and not isinstance(value, bool):
+            return annotation(value)
         if isinstance(value, str):
             try:
-                return int(value)
+                return annotation(value)
             except ValueError:
                 pass
-        raise ConfigError(f"{key}: expected an int, got {value!r}")
-    if annotation is float:
-        if isinstance(value, int | float) and not isinstance(value, bool):
-            return float(value)
-        if isinstance(value, str):
-            try:
-                return float(value)
-            except ValueError:
-                pass
-        raise ConfigError(f"{key}: expected a float, got {value!r}")
+        raise ConfigError(f"{key}: expected {'an int' if annotation is int else 'a float'}, got {value!r}")
     if annotation is str:
         if isinstance(value, str):
             return value

@@ -24,13 +24,22 @@ Result = TypeVar("Result")
 
 
 class WorkerHost(Generic[Item, Result]):
-    """The actor's body (wrapped with ``ray.remote`` when a job starts, so Ray stays optional):
-    ``factory()`` once, then ``work(item)`` per call."""
+    """The actor's body (wrapped with ``ray.remote`` when a job starts, so Ray stays optional): its worker
+    built by the first call from the factory that call brings, then ``work(item)`` per call.
 
-    def __init__(self, factory: Callable[[], Callable[[Item], Result]]) -> None:
-        self.work = factory()
+    The factory comes with each call, as a reference the driver keeps alive (in a list, so Ray does not
+    fetch it every time), not as a constructor argument: Ray warns, at error level, that a restart of an
+    actor whose constructor arguments live in its object store may fail — a restarted actor here simply
+    builds its worker again on its next call."""
 
-    def run(self, item: Item) -> Result:
+    def __init__(self) -> None:
+        self.work: Callable[[Item], Result] | None = None
+
+    def run(self, item: Item, factory: list[Any]) -> Result:
+        if self.work is None:
+            import ray
+
+            self.work = ray.get(factory[0])()
         return self.work(item)
 
     def pid(self) -> int:
@@ -56,7 +65,7 @@ def map_ordered(
                 num_cpus=options.cpus_per_worker,
                 max_restarts=options.max_restarts,
                 max_task_retries=options.max_restarts,
-            ).remote(factory_ref)
+            ).remote()
             for _ in range(min(options.workers, len(items)))
         ]
         queue = iter(enumerate(items))
@@ -65,7 +74,7 @@ def map_ordered(
         def give(host: Any) -> None:
             nxt = next(queue, None)
             if nxt is not None:
-                pending[host.run.remote(nxt[1])] = (host, nxt[0])
+                pending[host.run.remote(nxt[1], [factory_ref])] = (host, nxt[0])
 
         results: list[Any] = [None] * len(items)
         try:

@@ -196,11 +196,19 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.vpg_logs is not None:
         from pushgrasp.evaluation.evaluate import vpg_session_parts
         from pushgrasp.evaluation.report import trial_stats
+        from pushgrasp.runs.vpg_session import evaluate_py_cannot_read, read_vpg_session
 
         sessions = vpg_session_parts([trial_stats(t) for t in result["trials"]])
         where = [str(args.vpg_logs / name / "transitions") for name in sessions]
         shown = where[0] if len(where) == 1 else f"{len(where)} sessions: {where[0]} … {where[-1]}"
         print(f"VPG's session logs written to {shown}")
+        why = [evaluate_py_cannot_read(read_vpg_session(args.vpg_logs / name)) for name in sessions]
+        if any(why):
+            print(
+                f"note: VPG's evaluate.py cannot read {sum(map(bool, why))} of these sessions "
+                f"({next(w for w in why if w)}; np.loadtxt squeezes a one-line log, VPG's own included): "
+                "evaluate with --trials 2 or more for it; pushgrasp reads them all"
+            )
     return 0
 
 

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
@@ -83,6 +84,16 @@ __all__ = [
 
 def _stderr(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
+
+
+def _job_tag(done: int, total: int, start: float) -> str:
+    """``[k/N]`` of the job about to start, with the time so far and a guess at what is left (the mean
+    job so far: the first jobs, a learned agent's runs, are the long ones)."""
+    if done == 0:
+        return f"[1/{total}]"
+    elapsed = time.perf_counter() - start
+    left = elapsed / done * (total - done)
+    return f"[{done + 1}/{total}, {elapsed / 60:.1f} min so far, about {left / 60:.0f} min to go]"
 
 
 def _lock(out: Path):
@@ -314,8 +325,9 @@ def compare(
 
         if ray is None:
             runner = UnitRunner(plan, config.progress)
+            start = time.perf_counter()
             for index, unit in enumerate(units):
-                tag = f"[{index + 1}/{len(units)}]"
+                tag = _job_tag(index, len(units), start)
                 runner.say = lambda message, tag=tag: say(f"{tag} {message}")
                 finished(index, runner(unit))
         else:

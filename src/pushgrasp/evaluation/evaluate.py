@@ -47,7 +47,7 @@ from pushgrasp.geometry.workspace import Workspace, resolution_for_shape
 from pushgrasp.numerics import check_precision
 from pushgrasp.perception.action_masks import check_action_mask
 from pushgrasp.runs.loading import load_policy
-from pushgrasp.runs.vpg_session import write_vpg_session
+from pushgrasp.runs.vpg_session import evaluate_py_cannot_read, write_vpg_session
 from pushgrasp.sim.appearance import NOMINAL, get_appearance
 from pushgrasp.sim.env import PushGraspEnv
 from pushgrasp.sim.robots import ROBOTS
@@ -465,6 +465,7 @@ def write_vpg_logs(directory: str | Path, trials: list[EpisodeStats], result: di
     parts = vpg_session_parts(trials)
     for name, part in parts.items():
         objects = sorted({t.objects for t in part})
+        session = vpg_session(part)
         about = {
             "what": "pushgrasp evaluate",
             **{key: result[key] for key in ("protocol", "agent", "checkpoint", "seed")},
@@ -472,6 +473,7 @@ def write_vpg_logs(directory: str | Path, trials: list[EpisodeStats], result: di
             "objects_per_trial": objects,
             "vpg_evaluate": "python evaluate.py --session_directory DIR --method reinforcement "
             f"--num_obj_complete {objects[0] if len(objects) == 1 else 'N'}",
+            "vpg_evaluate_cannot_read": evaluate_py_cannot_read(session),
         }
-        write_vpg_session(Path(directory) / name, vpg_session(part), about)
+        write_vpg_session(Path(directory) / name, session, about)
     return [Path(directory) / name for name in parts]

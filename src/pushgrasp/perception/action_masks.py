@@ -6,7 +6,7 @@ close on), and a push must start within ``push_mask_radius`` of such a cell (som
 choice, the Boltzmann policy and ``V(s′)`` in the targets all range over the same set, so no target is a
 maximum over tens of thousands of empty-table pixels the network never learns about — under the plain argmax
 those were where it got stuck: 4 of 5 tables a seed failed to clear ended in 15–24 identical grasps 11–13 cm
-from every object (BENCHMARKS.md, issue 9). A heightmap with nothing above ``occupied_height`` allows
+from every object (BENCHMARKS.md, "The action set"). A heightmap with nothing above ``occupied_height`` allows
 everything (an empty-looking table must still get an action)."""
 
 from __future__ import annotations

@@ -33,13 +33,13 @@ from pushgrasp.agents.pretrained import (
     load_pretrained,
     pretrained_path,
 )
+from pushgrasp.config.schema import TrainConfig, config_from_dict
 from pushgrasp.io import atomic_write
 from pushgrasp.numerics import check_precision
 from pushgrasp.perception.action_masks import check_action_mask
-from pushgrasp.runs.logs import read_csv_rows
 from pushgrasp.runs.checkpoint import MANIFEST_NAME, CheckpointError, latest_checkpoint, verify_checkpoint
+from pushgrasp.runs.logs import read_csv_rows
 from pushgrasp.sim.settings import EnvConfig
-from pushgrasp.config.schema import TrainConfig, config_from_dict
 
 __all__ = [
     "ENV_DEFAULTS",
@@ -57,7 +57,12 @@ __all__ = [
 _MEDQN_FORMAT_PREFIX = "pushgrasp.medqn/"
 
 
-ENV_DEFAULTS = {"robot": "robot", "resolution": "resolution", "heightmap": "heightmap_source", "object_set": "object_set"}
+ENV_DEFAULTS = {
+    "robot": "robot",
+    "resolution": "resolution",
+    "heightmap": "heightmap_source",
+    "object_set": "object_set",
+}
 """What a trained policy carries of its training simulator (a pretrained file's ``env``; a policy's
 ``env_defaults``), by name → the :class:`EnvConfig` field it comes from."""
 
@@ -113,7 +118,9 @@ def load_agent(
     ``action_mask`` (``None``: the run's), and the run's config."""
     loaded = verify_checkpoint(checkpoint)
     config = config_from_dict(loaded.metadata["config"])
-    agent_config = config.agent if action_mask is None else dataclasses.replace(config.agent, action_mask=action_mask)
+    agent_config = (
+        config.agent if action_mask is None else dataclasses.replace(config.agent, action_mask=action_mask)
+    )
     agent = MEDQNAgent(agent_config, config.heightmap_shape, device=device)
     state = load_torch_file(loaded.path / "agent.pt", device)
     if not isinstance(state, dict) or not isinstance(state.get("agent"), dict):

@@ -36,6 +36,7 @@ __all__ = [
     "VPG_PUSH",
     "VPG_PUSH_REWARD",
     "VPGSession",
+    "evaluate_py_cannot_read",
     "read_vpg_session",
     "session_from_training_log",
     "vpg_reward",
@@ -103,6 +104,19 @@ class VPGSession:
         """The actions of each trial, as slices of :attr:`actions`."""
         starts = np.concatenate([[0], self.clearance[:-1]])
         return [slice(int(a), int(b)) for a, b in zip(starts, self.clearance, strict=True)]
+
+
+def evaluate_py_cannot_read(session: VPGSession) -> str | None:
+    """Why VPG's ``evaluate.py`` cannot read ``session`` as written, or ``None``. It loads each log with
+    ``np.loadtxt``, which squeezes a one-line file: a one-trial session's ``clearance.log.txt`` becomes a 0-d
+    array that ``len()`` refuses, a one-action session's ``executed-action.log.txt`` a 1-d one it cannot
+    slice by column. VPG's own writer (``np.savetxt``) gives the same files, so no layout helps: such a
+    session needs more trials (ours reads it: :func:`read_vpg_session`, :func:`vpg_session_figures`)."""
+    if len(session.clearance) < 2:
+        return f"{len(session.clearance)} trial(s): VPG's evaluate.py reads sessions of 2 or more"
+    if len(session.actions) < 2:
+        return f"{len(session.actions)} action(s): VPG's evaluate.py reads sessions of 2 or more"
+    return None
 
 
 def _rows(values: np.ndarray, fmt: str) -> str:

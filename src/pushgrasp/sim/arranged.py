@@ -87,6 +87,10 @@ class _Item:
     half: tuple[float, float]
 
 
+_Builder = Callable[[Sequence[ObjectSpec]], list[_Item]]
+"""Lays out a group's objects (in the group frame)."""
+
+
 def _footprint_size(spec: ObjectSpec, quarter: int) -> tuple[float, float]:
     sx, sy, _ = resting_pose(spec).size
     return (sy, sx) if quarter % 2 else (sx, sy)
@@ -253,7 +257,7 @@ def _place_group(
 
 
 def _add_group(
-    build: Callable[[Sequence[ObjectSpec]], list[_Item]],
+    build: _Builder,
     specs: list[ObjectSpec],
     placed: list[Placement],
     area: Workspace,
@@ -352,39 +356,46 @@ def _edge_row(
     return placed
 
 
-def _side_by_side(
-    pool: Sequence[ObjectSpec], count: int, ws: Workspace, rng: np.random.Generator
+def _groups(
+    count: int,
+    ws: Workspace,
+    rng: np.random.Generator,
+    clearance: tuple[float, float],
+    next_group: Callable[[int], tuple[_Builder, list[ObjectSpec]]],
 ) -> list[Placement]:
+    """Groups placed one after another until ``count`` objects were tried: ``next_group(left)`` gives the
+    next group's builder and objects (``left``: how many are still to go), each group set a clearance drawn
+    from the range ``clearance`` away from those placed (objects that do not fit are left out)."""
     placed: list[Placement] = []
     left = count
     while left > 0:
+        build, specs = next_group(left)
+        placed += _add_group(build, specs, placed, ws.shrunk(MARGIN), rng, rng.uniform(*clearance))
+        left -= len(specs)
+    return placed
+
+
+def _side_by_side(
+    pool: Sequence[ObjectSpec], count: int, ws: Workspace, rng: np.random.Generator
+) -> list[Placement]:
+    def row(left: int) -> tuple[_Builder, list[ObjectSpec]]:
         size = int(min(left, rng.integers(2, 4))) if left > 1 else 1
         specs = _pick(pool, size, rng, same=bool(rng.random() < 0.5))
-        group = _add_group(
-            partial(_row, rng=rng, along="narrow"),
-            specs,
-            placed,
-            ws.shrunk(MARGIN),
-            rng,
-            rng.uniform(*GROUP_CLEARANCE),
-        )
-        placed += group
-        left -= size
-    return placed
+        return partial(_row, rng=rng, along="narrow"), specs
+
+    return _groups(count, ws, rng, GROUP_CLEARANCE, row)
 
 
 def _mixed(
     pool: Sequence[ObjectSpec], count: int, ws: Workspace, rng: np.random.Generator
 ) -> list[Placement]:
-    placed: list[Placement] = []
-    left = count
-    while left > 0:
+    def row_or_grid(left: int) -> tuple[_Builder, list[ObjectSpec]]:
         size = int(min(left, rng.integers(1, 5)))
         specs = _pick(pool, size, rng, same=False)
         build = partial(_grid, rng=rng, cols=2) if size == 4 else partial(_row, rng=rng, along="any")
-        placed += _add_group(build, specs, placed, ws.shrunk(MARGIN), rng, rng.uniform(*MIXED_CLEARANCE))
-        left -= size
-    return placed
+        return build, specs
+
+    return _groups(count, ws, rng, MIXED_CLEARANCE, row_or_grid)
 
 
 def _tight_grid(spec: ObjectSpec, rng: np.random.Generator, most: int) -> tuple[int, int, int] | None:

@@ -210,7 +210,7 @@ MEDQN_VARIANTS: dict[str, MEDQNVariant] = {
         description="VPG's grasping-only baseline: greedy grasps, γ = 0, never pushes",
     ),
 }
-"""Every method, by name: the paper's ablations (Table 5), ``medqn-auto``, and the VPG baselines (issue 4);
+"""Every method, by name: the paper's ablations (Table 5), ``medqn-auto``, and the VPG baselines;
 ``docs/medqn.md``'s variants table says what each fixes."""
 
 

@@ -98,9 +98,18 @@ class Robot(Protocol):
 
 
 class GripperRobot:
-    """What both robots share: load state, step count and the finger drive (one level, no hierarchy)."""
+    """What both robots share: load state, step count, the driven joints (teleports, checked moves) and the
+    finger drive (one level, no hierarchy).
+
+    A robot sets ``joints`` (the joints that place the tool) and their drive limits ``forces`` when it
+    loads, and gives :meth:`_teleport_solution` and :meth:`_plan`.
+    """
 
     name = ""
+    joints: list[int]
+    """The joints that place the tool, as PyBullet indices (set by ``load``)."""
+    forces: list[float]
+    """Their drives' limits, in N or N·m."""
 
     def __init__(self, spec: GripperSpec) -> None:
         self.spec = spec
@@ -131,6 +140,66 @@ class GripperRobot:
     def gripper(self) -> ParallelGripper:
         return self._loaded()[2]
 
+    # -- the driven joints -----------------------------------------------------------------------------
+    def _joint_values(self) -> np.ndarray:
+        return np.array([s[0] for s in self.client.getJointStates(self.body_id, self.joints)])
+
+    def _set_joints(self, q: Sequence[float]) -> None:
+        """Put the driven joints at ``q`` instantly, their drives holding them there."""
+        for j, v in zip(self.joints, q):
+            self.client.resetJointState(self.body_id, j, float(v), 0.0)
+        gains = [0.3] * len(self.joints)
+        hold_joints(self.client, self.body_id, self.joints, [float(v) for v in q], self.forces, gains)
+
+    def _teleport_solution(self, position: Sequence[float], yaw: float) -> np.ndarray | None:
+        """Driven joint values placing the tool at ``position`` with ``yaw``, or None if it cannot be."""
+        raise NotImplementedError
+
+    def _plan(self, end: np.ndarray, yaw: float, speed: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """The straight move of the tool to the checked ``end``/``yaw`` at ``speed`` as (joint targets,
+        tool point targets), a row per step for :func:`track_joint_path`; None if it is unreachable."""
+        raise NotImplementedError
+
+    def teleport_tool(
+        self, position: Sequence[float], yaw: float, gripper_width: float | None = None
+    ) -> bool:
+        q = self._teleport_solution(position, yaw)
+        if q is None:
+            return False
+        self._set_joints(q)
+        if gripper_width is not None:
+            self.gripper.reset(gripper_width)
+        return True
+
+    def move_tool(
+        self,
+        position: Sequence[float],
+        yaw: float,
+        speed: float,
+        max_steps: int,
+        stop_force: float | None = None,
+    ) -> bool:
+        check_motion(speed, max_steps)
+        stop = self._force_guard(stop_force)
+        plan = self._plan(check_pose(position, yaw), yaw, speed)
+        if plan is None:
+            return False
+        path, targets = plan
+        ok, steps = track_joint_path(
+            self.client,
+            self.body_id,
+            self.joints,
+            path,
+            targets,
+            self.forces,
+            self.tool_position,
+            max_steps,
+            stop=stop,
+        )
+        self.steps += steps
+        return ok
+
+    # -- the fingers -----------------------------------------------------------------------------------
     def open_gripper(self, max_steps: int) -> float:
         width, steps = self.gripper.move(self.spec.stroke, max_steps)
         self.steps += steps
@@ -281,16 +350,7 @@ def track_joint_path(
         if (stop is not None and stop()) or (steps % 4 == 0 and error(i) > blocked_error):
             _hold_current(client, body, joints, forces, gains)
             return False, steps
-    final = path[-1].tolist()
-    client.setJointMotorControlArray(
-        body,
-        joints,
-        client.POSITION_CONTROL,
-        targetPositions=final,
-        targetVelocities=[0.0] * len(joints),
-        forces=forces,
-        positionGains=gains,
-    )
+    hold_joints(client, body, joints, path[-1].tolist(), forces, gains)
     err = error(-1)
     best, still = err, 0
     while err > tolerance and steps < max_steps:
@@ -310,10 +370,15 @@ def track_joint_path(
     return True, steps
 
 
-def _hold_current(
-    client: BulletClient, body: int, joints: list[int], forces: list[float], gains: list[float]
+def hold_joints(
+    client: BulletClient,
+    body: int,
+    joints: list[int],
+    q: list[float],
+    forces: list[float],
+    gains: list[float],
 ) -> None:
-    q = [s[0] for s in client.getJointStates(body, joints)]
+    """Servo ``joints`` of ``body`` to stand still at ``q``."""
     client.setJointMotorControlArray(
         body,
         joints,
@@ -323,3 +388,9 @@ def _hold_current(
         forces=forces,
         positionGains=gains,
     )
+
+
+def _hold_current(
+    client: BulletClient, body: int, joints: list[int], forces: list[float], gains: list[float]
+) -> None:
+    hold_joints(client, body, joints, [s[0] for s in client.getJointStates(body, joints)], forces, gains)

@@ -19,11 +19,9 @@ from pybullet_utils.bullet_client import BulletClient
 from pushgrasp.geometry.workspace import Workspace
 from pushgrasp.sim.robots.base import (
     GripperRobot,
-    check_motion,
     check_pose,
     line_profile,
     move_length,
-    track_joint_path,
     wrap_half_turn,
 )
 from pushgrasp.sim.robots.gripper import (
@@ -84,28 +82,12 @@ class FloatingGripper(GripperRobot):
         """Add the gripper to ``client``, parked, and return its body id."""
         body = client.loadURDF(floating_urdf_path(self.spec), useFixedBase=True)
         joints, _ = joint_and_link_indices(client, body)
-        self.axes = [joints[a] for a in AXES]
+        self.joints = [joints[a] for a in AXES]
         self._attach(client, workspace, body)
         self.park()
         return body
 
     # -- poses -----------------------------------------------------------------------------------------
-    def _joint_values(self) -> np.ndarray:
-        return np.array([s[0] for s in self.client.getJointStates(self.body_id, self.axes)])
-
-    def _set_joints(self, q: np.ndarray) -> None:
-        for j, v in zip(self.axes, q):
-            self.client.resetJointState(self.body_id, j, float(v), 0.0)
-        self.client.setJointMotorControlArray(
-            self.body_id,
-            self.axes,
-            self.client.POSITION_CONTROL,
-            targetPositions=[float(v) for v in q],
-            targetVelocities=[0.0] * 4,
-            forces=self.forces,
-            positionGains=[0.3] * 4,
-        )
-
     def park(self) -> None:
         """Beside the workspace on the robot-base side (+x), half a metre up."""
         ws = self.workspace
@@ -117,48 +99,21 @@ class FloatingGripper(GripperRobot):
         p = check_pose(position, yaw)
         return bool(np.all(np.abs(p[:2]) <= REACH) and -0.5 <= p[2] <= REACH)
 
-    def teleport_tool(
-        self, position: Sequence[float], yaw: float, gripper_width: float | None = None
-    ) -> bool:
+    def _teleport_solution(self, position: Sequence[float], yaw: float) -> np.ndarray | None:
         if not self.reachable(position, yaw):
-            return False
-        self._set_joints(np.array([*np.asarray(position, dtype=float), wrap_half_turn(yaw)]))
-        if gripper_width is not None:
-            self.gripper.reset(gripper_width)
-        return True
+            return None
+        return np.array([*np.asarray(position, dtype=float), wrap_half_turn(yaw)])
 
-    def move_tool(
-        self,
-        position: Sequence[float],
-        yaw: float,
-        speed: float,
-        max_steps: int,
-        stop_force: float | None = None,
-    ) -> bool:
-        check_motion(speed, max_steps)
-        stop = self._force_guard(stop_force)
-        if not self.reachable(position, yaw):
-            return False
+    def _plan(self, end: np.ndarray, yaw: float, speed: float) -> tuple[np.ndarray, np.ndarray] | None:
+        if not self.reachable(end, yaw):
+            return None
         start = self._joint_values()
         # Turn the short way to the nearest equivalent yaw (the gripper is symmetric under a half turn).
-        end = np.array([*np.asarray(position, dtype=float), start[3] + wrap_half_turn(yaw - start[3])])
-        delta = end - start
+        delta = np.array([*end, start[3] + wrap_half_turn(yaw - start[3])]) - start
         dt = self.client.getPhysicsEngineParameters()["fixedTimeStep"]
         s = line_profile(move_length(float(np.linalg.norm(delta[:3])), float(delta[3])), speed, dt)
         path = start + s[:, None] * delta
-        ok, steps = track_joint_path(
-            self.client,
-            self.body_id,
-            self.axes,
-            path,
-            path[:, :3],
-            self.forces,
-            self.tool_position,
-            max_steps,
-            stop=stop,
-        )
-        self.steps += steps
-        return ok
+        return path, path[:, :3]
 
     def tool_position(self) -> np.ndarray:
         return self._joint_values()[:3]

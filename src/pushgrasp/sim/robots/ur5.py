@@ -26,12 +26,10 @@ from pybullet_utils.bullet_client import BulletClient
 from pushgrasp.geometry.workspace import Workspace
 from pushgrasp.sim.robots.base import (
     GripperRobot,
-    check_motion,
     check_pose,
     down_quaternion,
     line_profile,
     move_length,
-    track_joint_path,
     wrap_half_turn,
 )
 from pushgrasp.sim.robots.gripper import (
@@ -208,7 +206,7 @@ class UR5(GripperRobot):
         path, self.kinematics = _model(self.spec)
         body = client.loadURDF(path, useFixedBase=True)
         joints, _ = joint_and_link_indices(client, body)
-        self.arm = [joints[name] for name in ARM_JOINTS]
+        self.joints = [joints[name] for name in ARM_JOINTS]
         self._attach(client, workspace, body)
         self.tool_link = self.gripper.tool_link
         limits = self.kinematics.limits
@@ -220,7 +218,7 @@ class UR5(GripperRobot):
             for i in range(client.getNumJoints(body))
             if client.getJointInfo(body, i)[2] != client.JOINT_FIXED
         ]
-        self._arm_dofs = [movable.index(j) for j in self.arm]
+        self._arm_dofs = [movable.index(j) for j in self.joints]
         self._damping = [1e-3] * len(movable)
         self.park()
         return body
@@ -266,22 +264,6 @@ class UR5(GripperRobot):
             and abs(wrap_half_turn(finger_yaw - yaw)) < ORIENTATION_TOLERANCE
         )
 
-    def _arm_state(self) -> np.ndarray:
-        return np.array([s[0] for s in self.client.getJointStates(self.body_id, self.arm)])
-
-    def _set_arm(self, q: Sequence[float]) -> None:
-        for j, v in zip(self.arm, q):
-            self.client.resetJointState(self.body_id, j, float(v), 0.0)
-        self.client.setJointMotorControlArray(
-            self.body_id,
-            self.arm,
-            self.client.POSITION_CONTROL,
-            targetPositions=[float(v) for v in q],
-            targetVelocities=[0.0] * 6,
-            forces=self.forces,
-            positionGains=[0.3] * 6,
-        )
-
     def _teleport_solution(self, position: Sequence[float], yaw: float) -> np.ndarray | None:
         p = check_pose(position, yaw)
         yaw = wrap_half_turn(yaw)
@@ -293,36 +275,15 @@ class UR5(GripperRobot):
         return q
 
     def park(self) -> None:
-        self._set_arm(PARK)
+        self._set_joints(PARK)
 
     def reachable(self, position: Sequence[float], yaw: float) -> bool:
         return self._teleport_solution(position, yaw) is not None
 
-    def teleport_tool(
-        self, position: Sequence[float], yaw: float, gripper_width: float | None = None
-    ) -> bool:
-        q = self._teleport_solution(position, yaw)
-        if q is None:
-            return False
-        self._set_arm(q)
-        if gripper_width is not None:
-            self.gripper.reset(gripper_width)
-        return True
-
-    def move_tool(
-        self,
-        position: Sequence[float],
-        yaw: float,
-        speed: float,
-        max_steps: int,
-        stop_force: float | None = None,
-    ) -> bool:
-        end = check_pose(position, yaw)
-        check_motion(speed, max_steps)
-        stop = self._force_guard(stop_force)
+    def _plan(self, end: np.ndarray, yaw: float, speed: float) -> tuple[np.ndarray, np.ndarray] | None:
         client = self.client
         start = self.tool_position()
-        q = self._arm_state()
+        q = self._joint_values()
         start_yaw = self.tool_yaw()
         turn = wrap_half_turn(yaw - start_yaw)
         delta = end - start
@@ -333,7 +294,7 @@ class UR5(GripperRobot):
         for f in fractions[1:]:
             nxt = self._ik(start + f * delta, start_yaw + f * turn, waypoints[-1])
             if nxt is None or np.max(np.abs(nxt - waypoints[-1])) > MAX_WAYPOINT_JUMP:
-                return False
+                return None
             waypoints.append(nxt)
         joints = np.array(waypoints)
         dt = client.getPhysicsEngineParameters()["fixedTimeStep"]
@@ -345,20 +306,7 @@ class UR5(GripperRobot):
         if ratio > 1.0:
             s = line_profile(length, speed / (1.05 * ratio), dt)
             path = self._joint_path(s, fractions, joints)
-        targets = start + s[:, None] * delta
-        ok, steps = track_joint_path(
-            client,
-            self.body_id,
-            self.arm,
-            path,
-            targets,
-            self.forces,
-            self.tool_position,
-            max_steps,
-            stop=stop,
-        )
-        self.steps += steps
-        return ok
+        return path, start + s[:, None] * delta
 
     @staticmethod
     def _joint_path(s: np.ndarray, fractions: np.ndarray, waypoints: np.ndarray) -> np.ndarray:

@@ -1,5 +1,6 @@
 """VPG's session layout: read as VPG writes it, figures as VPG's evaluate.py defines them, our trials in it."""
 
+import itertools
 import json
 
 import numpy as np
@@ -10,6 +11,7 @@ from pushgrasp.evaluation.evaluate import write_vpg_logs
 from pushgrasp.evaluation.metrics import summarize_vpg, vpg_session, vpg_trial
 from pushgrasp.runs.vpg_session import (
     VPGSession,
+    evaluate_py_cannot_read,
     read_vpg_session,
     session_from_training_log,
     vpg_session_figures,
@@ -191,3 +193,64 @@ def test_trials_without_their_actions_cannot_be_logged():
     trial.executed = []
     with pytest.raises(ValueError, match="need each of its 2 actions"):
         vpg_session([trial])
+
+
+def _evaluate_py(session_dir, num_obj_complete):
+    """The steps of VPG's evaluate.py (andyzeng/visual-pushing-grasping), in our words: each log read with
+    np.loadtxt as it reads them, cut to the actions taken, then its per-trial arithmetic."""
+    transitions = session_dir / "transitions"
+    actions = np.loadtxt(transitions / "executed-action.log.txt", delimiter=" ")
+    n = actions.shape[0]
+    actions = actions[0:n, :]
+    rewards = np.loadtxt(transitions / "reward-value.log.txt", delimiter=" ")[0:n]
+    clearance = np.loadtxt(transitions / "clearance.log.txt", delimiter=" ")
+    trials = len(clearance)  # a 0-d array (a one-line log) raises TypeError here, in VPG's script too
+    ends = np.concatenate((np.asarray([0]), clearance), axis=0).astype(int)
+    rate, done, length = [], [], []
+    for a, b in itertools.pairwise(ends):
+        grasps = np.argwhere(actions[a:b, 0] == 1)
+        successes = np.sum(rewards[a:b][grasps] >= 0.5)
+        rate.append(float(successes) / float(len(grasps)))
+        done.append(successes >= num_obj_complete)
+        length.append(b - a)
+    done = np.asarray(done)
+    return {
+        "completion": float(np.sum(done)) / float(trials) * 100,
+        "grasp_success": float(np.mean(np.asarray(rate)[done]) * 100),
+        "action_efficiency": float(
+            100 * np.mean(np.divide(float(num_obj_complete), np.asarray(length)[done]))
+        ),
+    }
+
+
+def test_vpgs_evaluate_py_reads_our_case_sessions_of_two_trials_and_gives_our_vpg_figures(tmp_path):
+    a = [_trial("GG", 2, scene="case-a"), _trial("GFpG", 2, scene="case-a")]
+    b = [
+        _trial("GpGG", 3, scene="case-b"),
+        _trial("FGGFG", 3, scene="case-b"),
+        _trial("GGG", 3, scene="case-b"),
+    ]
+    result = {"protocol": "cases", "agent": "heuristic", "checkpoint": None, "seed": 0}
+    write_vpg_logs(tmp_path / "vpg", a + b, result)
+    for name, trials, objects in (("case-a", a, 2), ("case-b", b, 3)):
+        figures, ours = _evaluate_py(tmp_path / "vpg" / name, objects), summarize_vpg(trials)
+        for key in ("completion", "grasp_success", "action_efficiency"):
+            assert figures[key] == pytest.approx(ours[f"vpg_{key}"]), (name, key)
+        note = json.loads((tmp_path / "vpg" / name / "models" / "pushgrasp.reinforcement.json").read_text())
+        assert note["vpg_evaluate_cannot_read"] is None
+
+
+def test_a_one_trial_session_is_one_vpgs_loading_rule_cannot_take_and_the_note_says_why(tmp_path):
+    trials = [_trial("GFpG", 2, scene="case-a"), _trial("GpGG", 3, scene="case-b")]
+    result = {"protocol": "cases", "agent": "heuristic", "checkpoint": None, "seed": 0}
+    write_vpg_logs(tmp_path / "vpg", trials, result)
+    session_dir = tmp_path / "vpg" / "case-a"
+    clearance = np.loadtxt(session_dir / "transitions" / "clearance.log.txt", delimiter=" ")
+    assert clearance.shape == ()  # VPG's np.savetxt of one trial gives the same one-line file
+    with pytest.raises(TypeError):
+        _evaluate_py(session_dir, 2)
+    note = json.loads((session_dir / "models" / "pushgrasp.reinforcement.json").read_text())
+    assert note["vpg_evaluate_cannot_read"].startswith("1 trial(s)")
+    ours = vpg_session_figures(read_vpg_session(session_dir), 2)  # our reader takes it
+    assert ours["completion"] == pytest.approx(summarize_vpg(trials[:1])["vpg_completion"])
+    assert evaluate_py_cannot_read(VPGSession([(1, 0, 0, 0)], [1.0], [1])) is not None

@@ -191,11 +191,11 @@ def test_training_draws_cover_their_ranges():
     looks = [RANDOMIZED.draw(np.random.default_rng(s), 4) for s in range(200)]
     assert {look.table_texture for look in looks} == set(RANDOMIZED.table_textures)
     intensity = [look.light.ambient / 0.6 for look in looks]
-    assert min(intensity) >= 0.6 and max(intensity) <= 1.45 and max(intensity) - min(intensity) > 0.6
+    assert min(intensity) >= 0.7 and max(intensity) <= 1.3 and max(intensity) - min(intensity) > 0.5
     assert all(0.7 <= look.mass_scale <= 1.5 for look in looks)
-    assert all(np.linalg.norm(look.camera_error[:3]) <= 0.0035 + 1e-12 for look in looks)
+    assert all(np.linalg.norm(look.camera_error[:3]) <= 0.002 + 1e-12 for look in looks)
     assert all(
-        isinstance(look.depth, DepthArtifacts) and 0.5 <= look.depth.noise_scale <= 2.2 for look in looks
+        isinstance(look.depth, DepthArtifacts) and 0.6 <= look.depth.noise_scale <= 1.25 for look in looks
     )
 
 

@@ -15,19 +15,15 @@ Where the training ranges come from:
   0.15–0.85, plain or a fine speckle (laminate, MDF). A wooden grain is held out (``wood``: a brown
   table, RGB (150, 110, 70), on which the model shipped before this cleared nothing).
 * **Light.** Overhead lab light (EN 12464-1 asks 500 lx of a laboratory; daylight and lamps vary it by a
-  third, a window or a desk lamp by more), after the camera's auto exposure: 0.6–1.45 × the simulator's
-  brightness, from 50–90° elevation, a warm/cool tint of ± 10 %; specular 0–0.6 (matte painted blocks to
-  varnished wood), up to 60 % of saturated pixels' depth missing above 250 of 255. ``dark`` is 0.35 ×,
-  ``bright-specular`` 1.6 × with specular 0.9 and 90 % of saturated pixels missing above 230.
-* **Camera.** A hand–eye calibration's residual and its drift until the next one: ≤ 3.5 mm and ≤ 0.8°.
-  ``pushgrasp real calibrate`` refuses a fit whose residual is over 5 mm (``--max-rmse``); on the fake cell
-  it fits the pose to 0.2 mm and 0.03°; a real cell, with the D435's depth noise and the UR5's ± 0.1 mm
-  repeatability (its data sheet), lies between, and a bumped camera mount moves it by millimetres. The
-  heightmap is always computed from the *nominal* pose, as on the real cell. ``camera-off`` is 5 mm, 1°.
-* **Depth.** The D435's own figures (:mod:`~pushgrasp.perception.depth_artifacts`): noise 0.5–2.2 × its
-  RMS formula (its sub-pixel 0.04–0.18: the tuning white paper's 0.05–0.1 on textured scenes, worse on
-  plain ones), bias ± 4 mm, up to 70 % of the pixels of an occlusion band and of a dark surface missing.
-  ``noisy-depth`` is 3 ×, + 5 mm, 90 % of those holes.
+  third), after the camera's auto exposure: 0.7–1.3 × the simulator's brightness, from 50–90° elevation, a warm/cool tint of ± 10 %;
+  specular 0–0.3 (matte painted blocks). ``dark`` is 0.35 ×, ``bright-specular`` 1.6 × with specular 0.9.
+* **Camera.** A hand–eye calibration's residual: ≤ 2 mm and ≤ 0.5°. ``pushgrasp real calibrate`` refuses a
+  fit whose residual is over 5 mm (``--max-rmse``); on the fake cell it fits the pose to 0.2 mm and 0.03°; a
+  real cell, with the D435's depth noise and the UR5's ± 0.1 mm repeatability (its data sheet), lies between.
+  The heightmap is always computed from the *nominal* pose, as on the real cell. ``camera-off`` is 5 mm, 1°.
+* **Depth.** The D435's own figures (:mod:`~pushgrasp.perception.depth_artifacts`): noise 0.6–1.25 × its
+  RMS formula (sub-pixel 0.05–0.1), bias ± 3 mm, up to half the pixels of an occlusion band, of a dark
+  surface and a third of saturated ones missing. ``noisy-depth`` is 3 ×, ± 5 mm, 90 % of those holes.
 * **Physics.** Wooden and plastic toy blocks of VPG's sizes, 40–150 g for a 5 cm cube (0.7–1.5 × the
   simulator's 100 g), friction 0.5–1.0 on a table of 0.5–1.0 (wood on wood 0.25–0.5 dry, rubberised
   laminate up to 1; Engineering ToolBox's friction table).
@@ -177,20 +173,20 @@ class Randomization:
     object_value: Range = (0.3, 1.0)
     random_object_colors: bool = True
     """``False``: the objects keep the scene's own colours (VPG's palette)."""
-    light_intensity: Range = (0.6, 1.45)
+    light_intensity: Range = (0.7, 1.3)
     light_elevation_deg: Range = (50.0, 90.0)
     light_tint: Range = (-0.1, 0.1)
-    specular: Range = (0.0, 0.6)
-    camera_shift: Range = (0.0, 0.0035)
+    specular: Range = (0.0, 0.3)
+    camera_shift: Range = (0.0, 0.002)
     """Metres the camera's true position is off its calibration (a random direction)."""
-    camera_turn_deg: Range = (0.0, 0.8)
+    camera_turn_deg: Range = (0.0, 0.5)
     """Degrees its true orientation is off (about a random axis)."""
-    depth_noise: Range = (0.5, 2.2)
-    depth_bias: Range = (-0.004, 0.004)
-    edge_hole_rate: Range = (0.0, 0.7)
-    dark_hole_rate: Range = (0.0, 0.7)
+    depth_noise: Range = (0.6, 1.25)
+    depth_bias: Range = (-0.003, 0.003)
+    edge_hole_rate: Range = (0.0, 0.5)
+    dark_hole_rate: Range = (0.0, 0.5)
     dark_below: float = 40.0
-    bright_hole_rate: Range = (0.0, 0.6)
+    bright_hole_rate: Range = (0.0, 0.3)
     bright_above: float = 250.0
     mass_scale: Range = (0.7, 1.5)
     object_friction: Range | None = (0.5, 1.0)

@@ -12,6 +12,7 @@ import shutil
 from pathlib import Path
 
 import pytest
+import torch
 
 from cli_helpers import TINY_TRAINING
 from pushgrasp.cli import main
@@ -95,6 +96,10 @@ def test_unwritable_outputs_are_refused_before_any_work(tmp_path, monkeypatch, c
         ("v 0 0 0\nv 0.05 0 0\nv 0 0.05 0\nv 0 0 0.05\nf 1 2 9\n", "a face has under 3 vertices"),
         ("v 0.01 0.01 0.01\nv 0.01 0.01 0.01\nv 0.01 0.01 0.01\nf 1 2 3\n", "zero extent"),
         ("v 0 0 0\nv 0.05 0 0\nv 0 0.05 0\nf 1 2 3\n", "zero extent along z"),
+        (
+            "v 0 0 0\nv 100 0 0\nv 0 100 0\nv 0 0 100\nf 1 2 3\nf 1 2 4\n",
+            "100 × 100 × 100 m at scale 1: larger than",
+        ),
     ],
 )
 def test_an_unusable_mesh_is_refused_naming_the_file(tmp_path, text, problem):
@@ -249,3 +254,196 @@ def test_resume_to_fewer_iterations_than_done_refuses_and_changes_nothing(learne
         assert f"already has 8 iterations (ckpt-00000008), at least the {iterations} asked for" in err
         assert "nan" not in err
     assert _snapshot(run) == before
+
+
+def test_a_replay_that_never_fills_to_learning_starts_is_refused_before_the_run_directory(tmp_path):
+    run = tmp_path / "run"
+    config = _config(14, "replay.capacity=4", "training.learning_starts=8")
+    with pytest.raises(
+        ValueError, match=r"replay.capacity=4 .* training.learning_starts=8: learning would never"
+    ):
+        train(config, run, progress=False, report=_quiet)
+    assert not run.exists()
+    small = _config(4, "replay.capacity=1", "training.learning_starts=0", "agent.batch_size=2")
+    with pytest.raises(ValueError, match=r"agent.batch_size=2"):
+        train(small, run, progress=False, report=_quiet)
+    code = main(["train", "--preset", "fast", "--iterations", "14", "--run-dir", str(run), "--no-progress",
+                 "--set", *TINY_TRAINING, "replay.capacity=4", "training.learning_starts=8"])  # fmt: skip
+    assert code == 2 and not run.exists()
+
+
+def test_a_case_with_no_object_on_the_table_is_refused_and_a_far_object_is_named(tmp_path, caplog):
+    empty = tmp_path / "empty.txt"
+    empty.write_text("4.obj 0.5 0.5 0.5 -0.9 0.0 0.026 0 0 0\n4.obj 0.5 0.5 0.5 -0.5 0.0 -700 0 0 0\n")
+    with pytest.raises(TestCaseError, match="none of its 2 objects lies inside the workspace"):
+        load_test_case(empty)
+    far = tmp_path / "far.txt"
+    far.write_text(GOOD_CASE_LINE + "\n4.obj 0.5 0.5 0.5 10.0 0.0 0.026 0 0 0\n")
+    with caplog.at_level("WARNING"):
+        assert len(load_test_case(far)) == 1
+    assert "far.txt:2: object '4.obj' at (x, y) = (10, 0) m lies 10.28 m outside the workspace" in caplog.text
+    cases = tmp_path / "cases"
+    cases.mkdir()
+    shutil.copy(empty, cases / "empty.txt")
+    with pytest.raises(SystemExit, match="none of its 2 objects"):
+        main(
+            [
+                "evaluate",
+                "--agent",
+                "heuristic",
+                "--protocol",
+                "cases",
+                "--cases",
+                str(cases),
+                "--no-progress",
+            ]
+        )
+
+
+@pytest.mark.parametrize(
+    ("device", "message"),
+    [("cuda", "torch sees no CUDA device"), ("bogus", "is not a torch device")],
+)
+def test_a_device_that_cannot_be_used_is_named_as_such(device, message, capsys):
+    if device == "cuda" and torch.cuda.is_available():
+        pytest.skip("this machine has CUDA")
+    with pytest.raises(ValueError, match=f"device {device!r}: |device {device!r} is not"):
+        load_policy("default", device=device)
+    with pytest.raises(SystemExit, match=message):
+        main(["evaluate", "--checkpoint", "default", "--device", device, "--trials", "1", "--no-progress"])
+
+
+def test_diagnose_run_names_a_missing_run_and_a_broken_probe_file(tmp_path):
+    with pytest.raises(SystemExit, match="is not a directory"):
+        main(["diagnose", "--run", str(tmp_path / "missing")])
+    probe = tmp_path / "run" / "probe"
+    probe.mkdir(parents=True)
+    (probe / "iter-00000010.json").write_text("garbage")
+    with pytest.raises(SystemExit, match=r"cannot read the probe file .*iter-00000010.json"):
+        main(["diagnose", "--run", str(tmp_path / "run")])
+    (probe / "iter-00000010.json").write_text('{"a": 1}')
+    with pytest.raises(SystemExit, match=r"is not a value-probe result \(it lacks iteration, rows"):
+        main(["diagnose", "--run", str(tmp_path / "run")])
+
+
+def test_export_of_the_shipped_model_says_it_is_one_already(tmp_path):
+    with pytest.raises(SystemExit, match="'default' is already an exported model"):
+        main(["export", "--checkpoint", "default", "--out", str(tmp_path / "m.pt")])
+    with pytest.raises(SystemExit, match="does not exist; export takes a training run"):
+        main(["export", "--checkpoint", str(tmp_path / "nothing"), "--out", str(tmp_path / "m.pt")])
+
+
+def test_a_replay_directory_that_cannot_be_made_is_refused_before_the_run_directory(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    run = tmp_path / "run"
+    with pytest.raises(ValueError, match=r"replay.directory .* is a file, so the path cannot be created"):
+        train(_config(4, f"replay.directory={blocker / 'replay'}"), run, progress=False, report=_quiet)
+    assert not run.exists()
+
+
+@pytest.mark.parametrize(
+    ("name", "text", "message"),
+    [
+        (
+            "calibration",
+            '{"format": "pushgrasp.calibration/1", "depth_scale": "x"}',
+            "'camera_pose' is missing",
+        ),
+        ("cell", b"\xff\xfe", "cannot read --cell"),
+        ("cell", '{"limits": "x"}', "its 'limits' must be a JSON object"),
+        ("cell", '{"speed": "fast"}', "'speed' must be a number"),
+        ("cell", '{"home": [0, 0]}', "'home' must be three numbers"),
+    ],
+)
+def test_a_bad_calibration_or_cell_file_is_refused_before_any_device_is_touched(
+    tmp_path, monkeypatch, capsys, name, text, message
+):
+    path = tmp_path / f"{name}.json"
+    path.write_bytes(text if isinstance(text, bytes) else text.encode())
+
+    def never(*args, **kwargs):
+        raise AssertionError("a device was opened although a file was bad")
+
+    monkeypatch.setattr("pushgrasp.real.cli._Devices", never)
+    code = main(["real", "run", "--fake-hardware", "--agent", "heuristic", "--out", str(tmp_path / "out"),
+                 "--yes", f"--{name}", str(path)])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code != 0 and message in err and str(path) in err and "Traceback" not in err
+
+
+def test_a_ray_address_where_nothing_listens_is_named_without_waiting_on_ray(monkeypatch):
+    pytest.importorskip("ray")
+    import ray
+
+    def never(*args, **kwargs):
+        raise AssertionError("ray.init was asked to join an address where nothing listens")
+
+    monkeypatch.setattr(ray, "init", never)
+    with pytest.raises(
+        SystemExit, match=r"cannot join the Ray cluster at '127.0.0.1:1': nothing answers there"
+    ):
+        main(["evaluate", "--agent", "heuristic", "--objects", "3", "--trials", "2", "--ray-address", "127.0.0.1:1",
+              "--no-progress"])  # fmt: skip
+
+
+def test_a_full_disk_at_a_checkpoint_is_a_message_and_keeps_the_earlier_checkpoints(
+    tmp_path, monkeypatch, capsys
+):
+    run = tmp_path / "run"
+    real_save, saves = torch.save, []
+
+    def save(obj, f, *args, **kwargs):
+        saves.append(1)
+        if list_checkpoints(run / "checkpoints"):  # the first checkpoint is written; the disk fills after it
+            raise RuntimeError(
+                "[enforce fail at inline_container.cc:778] . PytorchStreamWriter failed writing file"
+            )
+        return real_save(obj, f, *args, **kwargs)
+
+    monkeypatch.setattr(torch, "save", save)
+    code = main(["train", "--preset", "fast", "--iterations", "8", "--run-dir", str(run), "--no-progress",
+                 "--set", *TINY_TRAINING, "training.tensorboard=false"])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 1 and "cannot write checkpoint ckpt-00000008" in err and "Traceback" not in err
+    assert [iteration for iteration, _ in list_checkpoints(run / "checkpoints")] == [4]
+    assert not [p for p in (run / "checkpoints").iterdir() if p.name.startswith(".tmp-")]
+
+
+def test_a_cut_log_resumes_from_the_checkpoint_its_rows_still_reach_with_no_gap(learned_run, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(learned_run, run)
+    whole = read_csv_rows(run / "log.csv")
+    (run / "log.csv").write_text(
+        "".join((run / "log.csv").read_text().splitlines(keepends=True)[:7])  # header + 6 rows: ckpt 4 fits
+    )
+    said = []
+    train(_config(8), run, resume=True, progress=False, report=said.append)
+    rows = read_csv_rows(run / "log.csv")
+    assert [r["iteration"] for r in rows] == [r["iteration"] for r in whole]  # no gap: iterations 4-7 again
+    assert any("had written 8 rows of log.csv, which now holds 6" in line for line in said)
+    assert [iteration for iteration, _ in list_checkpoints(run / "checkpoints")][:1] == [8]
+
+
+def test_sigterm_stops_training_saying_how_to_resume(tmp_path):
+    import signal
+    import subprocess
+    import time
+
+    from cli_helpers import pushgrasp_command
+
+    run = tmp_path / "run"
+    command = pushgrasp_command("train", "--preset", "fast", "--iterations", "400", "--run-dir", run,
+                                "--no-progress", "--set", *TINY_TRAINING, "training.tensorboard=false")  # fmt: skip
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not list_checkpoints(run / "checkpoints") and time.monotonic() < deadline:
+            time.sleep(0.2)
+        process.send_signal(signal.SIGTERM)
+        _out, err = process.communicate(timeout=60)
+    finally:
+        process.kill()
+    assert process.returncode == 143, err
+    assert "pushgrasp train: terminated (SIGTERM);" in err and "--resume` continues from iteration" in err
+    assert "Traceback" not in err

@@ -16,6 +16,8 @@ from PIL import Image
 from pushgrasp.evaluation.pictures import save_gif
 from pushgrasp.evaluation.qmaps import save_picture
 from pushgrasp.io import (
+    TERMINATED,
+    Terminated,
     atomic_write,
     atomic_write_json,
     atomic_write_npy,
@@ -23,6 +25,7 @@ from pushgrasp.io import (
     check_writable,
     exclusive_lock,
     interrupts_deferred,
+    terminate_as_interrupt,
 )
 
 
@@ -151,3 +154,17 @@ def test_interrupts_deferred_is_a_no_op_outside_the_main_thread():
 def _deferred_in_thread() -> str:
     with interrupts_deferred():
         return "ran"
+
+
+def test_sigterm_stops_a_block_as_ctrl_c_would_and_waits_for_a_deferred_one():
+    before = signal.getsignal(signal.SIGTERM)  # another test's library (Ray) may have set one
+    done = []
+    with pytest.raises(Terminated), terminate_as_interrupt():
+        with interrupts_deferred():
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.05)  # recorded, not raised, until the checkpoint's block ends
+            done.append("the rest of the block")
+        done.append("never")
+    assert done == ["the rest of the block"]
+    assert signal.getsignal(signal.SIGTERM) == before  # put back
+    assert isinstance(Terminated(), KeyboardInterrupt) and TERMINATED == 143

@@ -28,6 +28,7 @@ import numpy as np
 
 INTERRUPTED = 130
 """A command's exit status after Ctrl-C (128 + SIGINT), once what it was writing is saved."""
+_STOPS = (signal.SIGINT, signal.SIGTERM)
 
 
 def _temporary(path: Path) -> Path:
@@ -95,20 +96,52 @@ def atomic_write_npy(path: str | os.PathLike[str], array: np.ndarray) -> Path:
 
 @contextmanager
 def interrupts_deferred() -> Iterator[None]:
-    """Ctrl-C (SIGINT) during the block takes effect when it ends: a ``KeyboardInterrupt`` raised inside
-    ``torch.save``'s writer comes out as an opaque ``RuntimeError`` (and a half-written part), so a
+    """Ctrl-C (SIGINT) and SIGTERM during the block take effect when it ends: a ``KeyboardInterrupt`` raised
+    inside ``torch.save``'s writer comes out as an opaque ``RuntimeError`` (and a half-written part), so a
     checkpoint is written whole first. Outside the main thread (where no signal handler can be set) a no-op."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     caught: list[int] = []
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    previous = {sig: signal.signal(sig, lambda signum, frame: caught.append(signum)) for sig in _STOPS}
     try:
         yield
     finally:  # None: a handler not set from Python, which cannot be put back; the default is the nearest
-        signal.signal(signal.SIGINT, signal.SIG_DFL if previous is None else previous)
-    if caught and callable(previous):
-        previous(signal.SIGINT, None)  # Python's default handler raises KeyboardInterrupt here
+        for sig, handler in previous.items():
+            signal.signal(sig, signal.SIG_DFL if handler is None else handler)
+    if caught:
+        handler = previous[caught[0]]
+        if callable(handler):
+            handler(caught[0], None)  # Python's SIGINT handler (or terminate_as_interrupt's) raises here
+        elif handler in (None, signal.SIG_DFL):
+            signal.raise_signal(caught[0])  # the default action, now that the block is done
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where Ctrl-C's ``KeyboardInterrupt`` would be, so a stop is handled as one."""
+
+
+TERMINATED = 128 + signal.SIGTERM
+"""A command's exit status after SIGTERM, once what it was writing is saved."""
+
+
+@contextmanager
+def terminate_as_interrupt() -> Iterator[None]:
+    """SIGTERM (``kill``, a scheduler's stop) raises :class:`Terminated` in the block, so it stops as Ctrl-C
+    does — where it was, its checkpoints whole, saying how to resume — rather than silently. Outside the main
+    thread a no-op."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def stop(signum: int, frame: Any) -> None:
+        raise Terminated(f"signal {signum}")
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)
 
 
 @contextmanager

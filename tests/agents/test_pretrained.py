@@ -94,7 +94,7 @@ def test_export_cli_writes_a_file_evaluate_accepts(trained_run, tmp_path):
     )  # fmt: skip
     assert "Table 4" in evaluated.stdout
     missing = pushgrasp("export", "--checkpoint", tmp_path / "none", "--out", out, check=False)
-    assert missing.returncode != 0 and "is not a directory" in missing.stderr
+    assert missing.returncode != 0 and "does not exist; export takes a training run" in missing.stderr
 
 
 # -- the shipped model ---------------------------------------------------------------------------------

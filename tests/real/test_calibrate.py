@@ -114,7 +114,7 @@ def test_a_mis_measured_board_offset_is_fitted(board_world):
 
 def test_a_poor_fit_is_refused(board_world):
     arm, camera = _devices(board_world)
-    with pytest.raises(CalibrationError, match=r"residual .* nothing was written"):
+    with pytest.raises(CalibrationError, match=r"residual .* \(limit 0\.0001 mm\).* nothing was written"):
         calibrate(arm, camera, CalibrationPlan(BOARD_OFFSET, grid=(2, 2, 2), max_rmse=1e-7))
 
 

@@ -134,3 +134,41 @@ def test_a_file_without_a_board_offset_still_loads(tmp_path):
     del data["board_offset"]
     path.write_text(json.dumps(data))
     assert Calibration.load(path).board_offset == ()
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"camera_pose": [[float("nan")] * 4] * 4}, "'camera_pose' must be a 4×4 matrix of finite numbers"),
+        ({"camera_pose": [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}, r"got shape \(3, 3\)"),
+        ({"camera_pose": [[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}, "not a rigid transform"),
+        ({"intrinsics": None}, "'intrinsics' must be a 3×3 matrix"),
+        ({"depth_scale": "x"}, r"'depth_scale' must be a number in \[0.5, 2\], got 'x'"),
+        ({"created": "garbage"}, "'created' must be an ISO 8601 time"),
+        ({"created": "2099-01-01T00:00:00+00:00"}, "lies in the future"),
+        ({"points": -1}, "'points' must be a whole number"),
+        ({"board_offset": [1, 2]}, "'board_offset' must be three finite numbers"),
+        ({"extra": 1}, r"unknown keys \['extra'\]"),
+    ],
+)
+def test_every_field_of_a_calibration_file_is_checked_on_loading(tmp_path, change, message):
+    rng = np.random.default_rng(3)
+    path = fit_calibration(*_observations(_camera_pose(), 1.0, rng), K).save(tmp_path / "c.json")
+    data = {**json.loads(path.read_text()), **change}
+    path.write_text(json.dumps(data))
+    with pytest.raises(CalibrationError, match=message) as error:
+        Calibration.load(path)
+    assert str(path) in str(error.value)
+
+
+def test_a_missing_field_and_bytes_that_are_not_text_are_named(tmp_path):
+    rng = np.random.default_rng(3)
+    path = fit_calibration(*_observations(_camera_pose(), 1.0, rng), K).save(tmp_path / "c.json")
+    data = json.loads(path.read_text())
+    del data["intrinsics"]
+    path.write_text(json.dumps(data))
+    with pytest.raises(CalibrationError, match="'intrinsics' is missing"):
+        Calibration.load(path)
+    path.write_bytes(b"\xff\xfe{")
+    with pytest.raises(CalibrationError, match="cannot read calibration"):
+        Calibration.load(path)

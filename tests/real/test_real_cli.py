@@ -46,12 +46,17 @@ def test_run_clears_the_fake_table_and_writes_what_evaluate_writes(tmp_path):
     assert "trial 1:" in result.stdout and "grasped" in result.stderr  # one line per action
 
 
-def test_a_dry_run_prints_the_motions_and_moves_nothing(tmp_path):
+def test_a_dry_run_prints_the_motions_moves_nothing_and_writes_nothing_over_a_real_result(tmp_path):
+    out = tmp_path / "run"
+    pushgrasp("real", "run", "--fake-hardware", "--agent", "heuristic", "--objects", 3, "--out", out, "--yes")
+    real = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    assert json.loads(real["result.json"])["trials"][0]["cleared"]
     result = pushgrasp("real", "run", "--fake-hardware", "--agent", "heuristic", "--objects", 3, "--max-actions", 2,
-                       "--out", tmp_path / "dry", "--dry-run")  # fmt: skip
+                       "--out", out, "--dry-run")  # fmt: skip
     assert "dry run: moveL(" in result.stderr and "dry run: SET POS" in result.stderr
-    (trial,) = json.loads((tmp_path / "dry" / "result.json").read_text())["trials"]
-    assert trial["grasp_successes"] == 0 and trial["actions"] == 2  # nothing moved, so nothing was grasped
+    assert "trial 1 (dry run): 2 actions planned, nothing moved" in result.stdout
+    assert f"dry run: nothing written to {out}" in result.stdout
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == real  # the real result stands
 
 
 @pytest.mark.parametrize(

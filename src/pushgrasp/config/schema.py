@@ -29,7 +29,7 @@ from typing import Any
 
 from pushgrasp.agents.medqn import MEDQN_VARIANTS, MEDQNConfig
 from pushgrasp.config.sections import DistributedConfig, ReplayConfig, TrainingConfig
-from pushgrasp.io import atomic_write_json
+from pushgrasp.io import atomic_write_json, check_writable
 from pushgrasp.models.qnetwork import QNetworkConfig
 from pushgrasp.sim.settings import EnvConfig
 
@@ -108,6 +108,22 @@ class TrainConfig:
         for key, value, valid in checks:
             if value not in valid:
                 raise ValueError(f"{key} must be one of {sorted(valid)}, got {value!r}")
+
+    def check_learning(self) -> None:
+        """``ValueError`` for a learned run that could never take a gradient step — its replay keeps fewer
+        transitions than learning waits for, or than one batch — or whose ``replay.directory`` cannot be
+        written."""
+        if self.replay.directory:
+            check_writable(self.replay.directory, "replay.directory", directory=True)
+        need = max(self.training.learning_starts, self.agent.batch_size)
+        if self.replay.capacity < need:
+            which = (
+                "training.learning_starts" if need == self.training.learning_starts else "agent.batch_size"
+            )
+            raise ValueError(
+                f"replay.capacity={self.replay.capacity} keeps fewer transitions than {which}={need}: "
+                f"learning would never start; set replay.capacity >= {need}"
+            )
 
 
 SECTIONS: dict[str, type] = {

@@ -77,6 +77,7 @@ def train_distributed(
         raise ValueError(f"Ray options ask for {ray.workers} workers, distributed.actors is {actors}")
     say = reporter(report)
     paths = RunPaths(Path(run_dir))
+    config.check_learning()
     if config.training.init_from is not None and not resume:
         check_init_from(config.training.init_from)
     # Ray first: more actors than CPUs is refused before the run directory is touched.

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import importlib
 import os
+import socket
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -76,6 +77,24 @@ def import_ray() -> ModuleType:
         ) from error
 
 
+def check_reachable(address: str, timeout: float = 5.0) -> None:
+    """``ValueError`` naming ``address`` (``HOST:PORT`` of ``ray start --head``) unless something listens
+    there: Ray itself would wait, then blame its token authentication. ``auto`` is left to Ray."""
+    if address == "auto" or address.startswith("ray://"):
+        return
+    host, _, port = address.rpartition(":")
+    if not host or not port.isdigit():
+        raise ValueError(f"--ray-address {address!r}: expected auto or HOST:PORT of `ray start --head`")
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout):
+            pass
+    except OSError as error:
+        raise ValueError(
+            f"cannot join the Ray cluster at {address!r}: nothing answers there ({error.strerror or error}); "
+            "is `ray start --head` running on that machine, and is the port the one it printed?"
+        ) from error
+
+
 @contextmanager
 def ray_session(options: RayOptions) -> Iterator[ModuleType]:
     """Ray, started or joined for ``options`` (see the module docstring); yields the ``ray`` module."""
@@ -96,6 +115,7 @@ def ray_session(options: RayOptions) -> Iterator[ModuleType]:
                 _system_config={"worker_niceness": 0},
             )
         else:
+            check_reachable(options.address)
             try:
                 ray.init(address=options.address, log_to_driver=False, configure_logging=False)
             except ConnectionError as error:

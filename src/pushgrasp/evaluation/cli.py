@@ -497,11 +497,37 @@ def add_export_parser(subparsers) -> argparse.ArgumentParser:
     return parser
 
 
+def _is_pretrained_file(path: Path) -> bool:
+    from pushgrasp.agents.pretrained import is_pretrained
+    from pushgrasp.runs.loading import load_torch_file
+
+    try:
+        return bool(is_pretrained(load_torch_file(path)))
+    except (OSError, ValueError):
+        return False
+
+
 def cmd_export(args: argparse.Namespace) -> int:
     from pushgrasp.runs.loading import export_pretrained
 
     if not args.checkpoint.is_dir():
-        raise SystemExit(f"pushgrasp export: checkpoint {str(args.checkpoint)!r} is not a directory")
+        from pushgrasp.agents.pretrained import PRETRAINED, pretrained_path
+
+        name = str(args.checkpoint)
+        if name in PRETRAINED or (args.checkpoint.is_file() and _is_pretrained_file(args.checkpoint)):
+            where = (
+                pretrained_path(name)
+                if name in PRETRAINED and not args.checkpoint.exists()
+                else args.checkpoint
+            )
+            raise SystemExit(
+                f"pushgrasp export: {name!r} is already an exported model ({str(where)!r}); export writes one "
+                "from a training run: pass its run or checkpoint directory"
+            )
+        what = "does not exist" if not args.checkpoint.exists() else "is a file, not a directory"
+        raise SystemExit(
+            f"pushgrasp export: checkpoint {name!r} {what}; export takes a training run or checkpoint directory"
+        )
     check_outputs("export", (args.out, "--out", False))
     try:
         path = export_pretrained(args.checkpoint, args.out, dtype=args.dtype, command=args.train_command)

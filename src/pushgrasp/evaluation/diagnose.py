@@ -50,7 +50,6 @@ def add_diagnose_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def cmd_diagnose(args: argparse.Namespace) -> int:
-    import json
 
     from pushgrasp.agents.medqn import MEDQN_VARIANTS
     from pushgrasp.agents.probe import PROBE_OBJECTS, format_probe, probe_values
@@ -59,15 +58,18 @@ def cmd_diagnose(args: argparse.Namespace) -> int:
     from pushgrasp.sim.settings import EnvConfig
 
     if args.run is not None:
+        if not args.run.is_dir():
+            raise SystemExit(
+                f"pushgrasp diagnose: --run {str(args.run)!r} is not a directory (a training run)"
+            )
         files = sorted((args.run / "probe").glob("iter-*.json"))
         if not files:
             raise SystemExit(
                 f"pushgrasp diagnose: no probe/iter-*.json in {str(args.run)!r} (training.probe_every)"
             )
-        for path in files:
-            result = json.loads(path.read_text())
-            print(f"iteration {result['iteration']}:")
-            print(format_probe(result))
+        tables = [_probe_table(path) for path in files]  # all read whole before one is printed
+        for table in tables:
+            print(table)
             print()
         return 0
     check_outputs("diagnose", (args.out, "--out", False))
@@ -115,3 +117,30 @@ def cmd_diagnose(args: argparse.Namespace) -> int:
         atomic_write_json(args.out, {"checkpoint": str(args.checkpoint), **result})
         print(f"result: {args.out}")
     return 0
+
+
+PROBE_KEYS = ("iteration", "rows", "steps", "mean_error", "mean_abs_error", "above_bound")
+"""What a probe file (``probe/iter-*.json``, the training hook's) holds at the least."""
+
+
+def _probe_table(path: Path) -> str:
+    """One probe file as its table, checked whole; ``SystemExit`` naming the file and what is wrong."""
+    import json
+
+    from pushgrasp.agents.probe import format_probe
+
+    try:
+        result = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise SystemExit(f"pushgrasp diagnose: cannot read the probe file {str(path)!r}: {error}") from error
+    missing = [key for key in PROBE_KEYS if not isinstance(result, dict) or key not in result]
+    if missing:
+        raise SystemExit(
+            f"pushgrasp diagnose: {str(path)!r} is not a value-probe result (it lacks {', '.join(missing)})"
+        )
+    try:
+        return f"iteration {result['iteration']}:\n{format_probe(result)}"
+    except (KeyError, TypeError, ValueError) as error:
+        raise SystemExit(
+            f"pushgrasp diagnose: {str(path)!r}: a malformed value-probe row ({error!r})"
+        ) from error

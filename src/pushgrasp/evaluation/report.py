@@ -308,8 +308,10 @@ def load_result(path: str | Path) -> dict[str, Any]:
         document = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ValueError(f"result file {str(path)!r} does not exist") from None
-    except json.JSONDecodeError as error:
-        raise ValueError(f"result file {str(path)!r} is not JSON: {error}") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise ValueError(f"result file {str(path)!r} is not JSON text: {error}") from None
+    except OSError as error:
+        raise ValueError(f"cannot read result file {str(path)!r}: {error}") from None
     return validate_result(document, source=str(path))
 
 

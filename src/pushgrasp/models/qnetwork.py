@@ -162,6 +162,21 @@ def resolve_precision(precision: str, device: str | torch.device) -> str:
     return precision
 
 
+def check_device(device: str) -> str:
+    """``device`` if torch can run a network on it; ``ValueError`` naming it otherwise — an unknown name, or
+    CUDA on a machine (or a torch build) without it — before any file is read."""
+    try:
+        kind = torch.device(device).type
+    except (RuntimeError, TypeError) as error:
+        raise ValueError(f"device {device!r} is not a torch device (expected cpu, cuda or cuda:N)") from error
+    if kind == "cuda" and not torch.cuda.is_available():
+        build = (
+            "a CPU-only build" if torch.version.cuda is None else f"CUDA {torch.version.cuda}, no GPU visible"
+        )
+        raise ValueError(f"device {device!r}: torch sees no CUDA device ({build}); use --device cpu")
+    return device
+
+
 @dataclass(frozen=True)
 class QOutput:
     """A forward pass, in parts. ``B`` images, ``n`` rotations."""

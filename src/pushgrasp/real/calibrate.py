@@ -168,8 +168,8 @@ def calibrate(
         )
     if result.rmse > plan.max_rmse:
         raise CalibrationError(
-            f"the fit's residual is {1000 * result.rmse:.1f} mm over {result.points} poses (limit "
-            f"{1000 * plan.max_rmse:.1f} mm): check that the board is flat and firm and that the camera did not "
+            f"the fit's residual is {1000 * result.rmse:.3g} mm over {result.points} poses (limit "
+            f"{1000 * plan.max_rmse:.3g} mm): check that the board is flat and firm and that the camera did not "
             "move; nothing was written"
         )
     return result

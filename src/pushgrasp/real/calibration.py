@@ -16,8 +16,9 @@ import datetime as dt
 import json
 import math
 import os
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.optimize import minimize, minimize_scalar
@@ -106,18 +107,17 @@ class Calibration:
         return atomic_write_json(path, asdict(self))
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str]) -> Calibration:
+    def load(cls, path: str | os.PathLike[str], now: dt.datetime | None = None) -> Calibration:
+        """The calibration in ``path``, every field checked (:class:`CalibrationError` naming the file and the
+        field) before a command touches a device."""
         try:
-            data = json.loads(Path(path).read_text())
-        except (OSError, json.JSONDecodeError) as error:
+            data = json.loads(Path(path).read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
             raise CalibrationError(f"cannot read calibration {str(path)!r}: {error}") from error
         if not isinstance(data, dict) or data.get("format") != CALIBRATION_FORMAT:
             got = data.get("format") if isinstance(data, dict) else type(data).__name__
             raise CalibrationError(f"{str(path)!r} is not a {CALIBRATION_FORMAT} file (format {got!r})")
-        data["camera_pose"] = tuple(tuple(row) for row in data["camera_pose"])
-        data["intrinsics"] = tuple(tuple(row) for row in data["intrinsics"])
-        data["board_offset"] = tuple(data.get("board_offset", ()))
-        return cls(**data)
+        return _checked(data, str(path), now or dt.datetime.now(dt.timezone.utc))
 
     def check(
         self,
@@ -144,6 +144,85 @@ class Calibration:
             raise CalibrationError(
                 f"the calibration is {age:.0f} days old (limit {max_age_days:g}): run `pushgrasp real calibrate`"
             )
+
+
+def _matrix(data: dict[str, Any], key: str, shape: tuple[int, int], where: str) -> np.ndarray:
+    try:
+        value = np.asarray(data[key], dtype=np.float64)
+    except KeyError:
+        raise CalibrationError(f"{where}: {key!r} is missing") from None
+    except (TypeError, ValueError):
+        raise CalibrationError(
+            f"{where}: {key!r} must be a {shape[0]}×{shape[1]} matrix of numbers"
+        ) from None
+    if value.shape != shape or not np.isfinite(value).all():
+        raise CalibrationError(
+            f"{where}: {key!r} must be a {shape[0]}×{shape[1]} matrix of finite numbers, got shape "
+            f"{value.shape}{'' if np.isfinite(value).all() else ' with NaN or inf'}"
+        )
+    return value
+
+
+def _number(data: dict[str, Any], key: str, where: str, low: float, high: float) -> float:
+    value = data.get(key)
+    if isinstance(value, bool) or not isinstance(value, int | float) or not low <= value <= high:
+        raise CalibrationError(f"{where}: {key!r} must be a number in [{low:g}, {high:g}], got {value!r}")
+    return float(value)
+
+
+def _checked(data: dict[str, Any], where: str, now: dt.datetime) -> Calibration:
+    """A :class:`Calibration` from a loaded file's dict, every field checked."""
+    known = {f.name for f in fields(Calibration)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise CalibrationError(f"{where}: unknown keys {unknown}; a calibration has {sorted(known)}")
+    pose = _matrix(data, "camera_pose", (4, 4), where)
+    if not np.allclose(pose[3], (0, 0, 0, 1)) or not np.allclose(
+        pose[:3, :3] @ pose[:3, :3].T, np.eye(3), atol=1e-4
+    ):
+        raise CalibrationError(f"{where}: 'camera_pose' is not a rigid transform (rotation and translation)")
+    k = _matrix(data, "intrinsics", (3, 3), where)
+    if not (k[0, 0] > 0 and k[1, 1] > 0):
+        raise CalibrationError(
+            f"{where}: 'intrinsics' must have positive focal lengths, got {k[0, 0]:g}, {k[1, 1]:g}"
+        )
+    scale = _number(data, "depth_scale", where, 0.5, 2.0)  # a D4xx's depth is off by a few % at most
+    rmse = _number(data, "rmse", where, 0.0, 1.0)
+    points = data.get("points")
+    if isinstance(points, bool) or not isinstance(points, int) or points < 0:
+        raise CalibrationError(f"{where}: 'points' must be a whole number >= 0, got {points!r}")
+    for key in ("robot_serial", "camera_serial", "created"):
+        if not isinstance(data.get(key, ""), str):
+            raise CalibrationError(f"{where}: {key!r} must be a string, got {data[key]!r}")
+    try:
+        created = dt.datetime.fromisoformat(data.get("created", ""))
+    except ValueError:
+        raise CalibrationError(
+            f"{where}: 'created' must be an ISO 8601 time (pushgrasp real calibrate writes one), "
+            f"got {data.get('created')!r}"
+        ) from None
+    if created.tzinfo is None:
+        created = created.replace(tzinfo=dt.timezone.utc)
+    if created > now + dt.timedelta(days=1):
+        raise CalibrationError(f"{where}: 'created' {data['created']!r} lies in the future; check the file")
+    offset = data.get("board_offset", ())
+    try:
+        offset = tuple(float(v) for v in offset)
+    except (TypeError, ValueError):
+        raise CalibrationError(f"{where}: 'board_offset' must be three numbers, got {offset!r}") from None
+    if offset and (len(offset) != 3 or not all(math.isfinite(v) for v in offset)):
+        raise CalibrationError(f"{where}: 'board_offset' must be three finite numbers, got {offset!r}")
+    return Calibration(
+        camera_pose=tuple(tuple(float(v) for v in row) for row in pose),
+        depth_scale=scale,
+        rmse=rmse,
+        points=points,
+        intrinsics=tuple(tuple(float(v) for v in row) for row in k),
+        robot_serial=data.get("robot_serial", ""),
+        camera_serial=data.get("camera_serial", ""),
+        created=data.get("created", ""),
+        board_offset=offset,
+    )
 
 
 def pose_error(pose: np.ndarray, truth: np.ndarray) -> tuple[float, float]:

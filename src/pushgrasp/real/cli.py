@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from dataclasses import fields, replace
 from pathlib import Path
@@ -71,7 +72,8 @@ def add_real_parser(subparsers) -> argparse.ArgumentParser:
     run.add_argument("--trials", type=positive_int_arg, default=1)
     add_precision_argument(run)
     run.add_argument("--max-actions", type=positive_int_arg, default=30)
-    run.add_argument("--out", type=Path, required=True, help="directory: result.json, trial GIFs and Q-maps")
+    run.add_argument("--out", type=Path, required=True,
+                     help="directory: result.json, trial GIFs and Q-maps (a --dry-run writes nothing there)")  # fmt: skip
     run.add_argument(
         "--dry-run", action="store_true", help="print every arm and gripper command; move nothing"
     )
@@ -131,9 +133,12 @@ def _cell_settings(path: Path | None) -> tuple[Any, Any]:
     if path is None:
         return RealCellConfig(), SafetyLimits()
     try:
-        data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as error:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
         raise ValueError(f"cannot read --cell {str(path)!r}: {error}") from error
+    if not isinstance(data, dict) or not isinstance(data.get("limits", {}), dict):
+        part = "the file" if not isinstance(data, dict) else "its 'limits'"
+        raise ValueError(f"--cell {str(path)!r}: {part} must be a JSON object of settings")
     limit_keys = {f.name for f in fields(SafetyLimits)}
     cell_keys = {"home", "bin", "speed", "descend_speed", "push_speed", "lift_speed"}
     unknown = sorted(set(data) - cell_keys - {"limits"}) + sorted(set(data.get("limits", {})) - limit_keys)
@@ -144,6 +149,17 @@ def _cell_settings(path: Path | None) -> tuple[Any, Any]:
         **{k: tuple(v) if isinstance(v, list) else v for k, v in data.get("limits", {}).items()}
     )
     cell = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items() if k in cell_keys}
+    for key, value in cell.items():
+        point = key in ("home", "bin")
+        numbers = value if point else (value,)
+        if (point and (not isinstance(value, tuple) or len(value) != 3)) or not all(
+            isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in numbers
+        ):
+            raise ValueError(
+                f"--cell {str(path)!r}: {key!r} must be {'three numbers (x, y, z metres)' if point else 'a number (m/s)'}, got {value!r}"
+            )
+        if not point and not value > 0:
+            raise ValueError(f"--cell {str(path)!r}: {key!r} must be > 0 m/s, got {value!r}")
     return RealCellConfig(**cell), limits
 
 
@@ -158,9 +174,9 @@ class _Devices:
         confirm: Any,
         objects: int = 10,
         board_offset: Any = None,
+        calibration: Any = None,
     ) -> None:
         from pushgrasp.real.arms import make_arm
-        from pushgrasp.real.calibration import Calibration
         from pushgrasp.real.camera import RealSenseCamera
         from pushgrasp.real.robotiq import RobotiqGripper
 
@@ -180,9 +196,8 @@ class _Devices:
         gripper_host = args.gripper_host or ip
         self.gripper = RobotiqGripper(gripper_host, dry_run=dry_run, report=_say, **gripper_port)
         self.camera = RealSenseCamera(serial=args.camera_serial, rs=rs)
-        path = getattr(args, "calibration", None)
-        if path is not None:
-            self.calibration = Calibration.load(path)
+        if calibration is not None:  # read and checked whole before any device was touched
+            self.calibration = calibration
         elif self.world is not None:  # the fake world's exact one, for whichever arm drives it
             self.calibration = replace(self.world.calibration, robot_serial=self.arm.serial)
         else:  # on hardware `run` refuses to start without --calibration
@@ -283,6 +298,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from pushgrasp.evaluation.qmaps import episode_gif
     from pushgrasp.evaluation.report import build_result
     from pushgrasp.geometry.workspace import Workspace, resolution_for_shape
+    from pushgrasp.real.calibration import Calibration
     from pushgrasp.real.cell import RealWorkCell
     from pushgrasp.real.env import RealPushGraspEnv
     from pushgrasp.runs.loading import load_policy
@@ -291,26 +307,26 @@ def cmd_run(args: argparse.Namespace) -> int:
         return _fail("run", "--robot-ip is required (or --fake-hardware)")
     if not args.fake_hardware and args.calibration is None:
         return _fail("run", "--calibration is required on hardware (pushgrasp real calibrate writes it)")
-    try:
+    try:  # every file and setting read and checked whole before a device is touched
         check_writable(args.out, "--out", directory=True)
         cell_config, limits = _cell_settings(args.cell)
+        calibration = None if args.calibration is None else Calibration.load(args.calibration)
         if args.checkpoint is not None:
             policy = load_policy(args.checkpoint, precision=args.precision)
             resolution = resolution_for_shape(policy.heightmap_shape)
         else:
             resolution = 0.002
             policy = make_policy(args.agent, resolution=resolution)
-    except ValueError as error:
+        cell_config = replace(cell_config, workspace=Workspace(resolution=resolution))
+    except ValueError as error:  # CalibrationError included
         return _fail("run", str(error))
     confirm = None if args.yes else (lambda prompt: input(prompt).strip().lower() == "yes")
     errors = _device_errors()
     try:
-        devices = _Devices(args, limits, args.dry_run, confirm)
+        devices = _Devices(args, limits, args.dry_run, confirm, calibration=calibration)
         devices.calibration.check(devices.arm.serial, devices.camera.serial)
         devices.gripper.activate()
-        workspace = Workspace(resolution=resolution)
-        cell = RealWorkCell(devices.arm, devices.gripper, devices.camera, devices.calibration,
-                            replace(cell_config, workspace=workspace))  # fmt: skip
+        cell = RealWorkCell(devices.arm, devices.gripper, devices.camera, devices.calibration, cell_config)
         env = RealPushGraspEnv(
             cell, args.objects, args.max_actions, int(getattr(policy, "num_rotations", 16))
         )
@@ -328,12 +344,15 @@ def cmd_run(args: argparse.Namespace) -> int:
             frames, qmaps = [], []
             spec = TrialSpec(index, "real", {}, args.seed + index, args.seed + index)
             trials.append(run_trial(env, policy, spec, frames=frames, qmaps=qmaps, on_step=_said))
+            t = trials[-1]
+            if args.dry_run:  # nothing moved, so nothing was grasped: its figures are no result, and kept out
+                print(f"trial {index + 1} (dry run): {t.actions} actions planned, nothing moved")
+                continue
             episode_gif(frames, out / f"trial-{index:03d}.gif")
             if qmaps:
                 save_qmap_pictures(qmaps, out / f"trial-{index:03d}-qmaps")
             atomic_write_json(out / "result.json", build_result("real", name, args.checkpoint and str(args.checkpoint),
                                                                 args.seed, trials))  # fmt: skip
-            t = trials[-1]
             print(f"trial {index + 1}: {t.grasp_successes}/{t.grasp_attempts} grasps, {t.actions} actions, "
                   f"{'cleared' if t.cleared else 'not cleared'}")  # fmt: skip
     except KeyboardInterrupt:
@@ -344,5 +363,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         return 1
     finally:
         devices.close()
-    print(f"wrote {out / 'result.json'}")
+    if args.dry_run:
+        print(f"dry run: nothing written to {out} (a dry run's trials move nothing and score nothing)")
+    else:
+        print(f"wrote {out / 'result.json'}")
     return 0

@@ -48,6 +48,7 @@ __all__ = [
     "CHECKPOINT_FORMAT",
     "MANIFEST_NAME",
     "CheckpointError",
+    "CheckpointWriteError",
     "LoadedCheckpoint",
     "checkpoint_name",
     "data_end",
@@ -77,6 +78,10 @@ class CheckpointError(Exception):
         super().__init__(f"checkpoint {str(path)!r} is unusable: {reason}")
         self.path = path
         self.reason = reason
+
+
+class CheckpointWriteError(RuntimeError):
+    """A checkpoint could not be written (a full disk, an unwritable directory); nothing of it was kept."""
 
 
 @dataclass(frozen=True)
@@ -260,6 +265,15 @@ def write_checkpoint(
         os.replace(tmp, final)
         fsync_path(root)
         _pause_if_asked("after-rename")
+    except (OSError, RuntimeError) as error:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if isinstance(error, RuntimeError) and "writ" not in str(error):
+            raise  # not a failed write: a bug, shown as such
+        # torch.save reports a full disk as a RuntimeError ("file write failed")
+        raise CheckpointWriteError(
+            f"cannot write checkpoint {final.name} in {str(root)!r}: {error}; the unfinished one was removed and "
+            "the earlier checkpoints are kept (free some disk space, then --resume)"
+        ) from error
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

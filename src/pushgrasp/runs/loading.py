@@ -35,6 +35,7 @@ from pushgrasp.agents.pretrained import (
 )
 from pushgrasp.config.schema import TrainConfig, config_from_dict
 from pushgrasp.io import atomic_write
+from pushgrasp.models import check_device
 from pushgrasp.numerics import check_precision
 from pushgrasp.perception.action_masks import check_action_mask
 from pushgrasp.runs.checkpoint import MANIFEST_NAME, CheckpointError, latest_checkpoint, verify_checkpoint
@@ -189,6 +190,7 @@ def load_policy(
     (``fp32``, ``bf16``, ``auto``; ``None``: :func:`loaded_precision` of the saved one). A checkpoint's or
     pretrained file's training config names the policy (the agent variant) and supplies the training robot,
     resolution, heightmap source and object set as ``env_defaults``."""
+    check_device(device)
     if action_mask is not None:
         check_action_mask(action_mask)
     if precision is not None:

@@ -28,6 +28,7 @@ import numpy as np
 import pybullet
 from pybullet_utils.bullet_client import BulletClient
 
+from pushgrasp.geometry.workspace import VPG_WORKSPACE
 from pushgrasp.sim.meshes import matrix_to_quaternion, read_obj_vertices, rotation_matrix
 
 logger = logging.getLogger(__name__)
@@ -385,6 +386,17 @@ def get_object_set(name: str) -> ObjectSet:
     return OBJECT_SETS[name]()
 
 
+def _check_size(path: Path, extent: np.ndarray, scale: float) -> None:
+    """A mesh larger than the table area the heightmaps cover could be neither seen whole nor grasped (the
+    gripper opens 85 mm): refused, naming its size — a mesh in millimetres loaded at ``scale`` 1 is 1,000×."""
+    side = min(VPG_WORKSPACE.x_max - VPG_WORKSPACE.x_min, VPG_WORKSPACE.y_max - VPG_WORKSPACE.y_min)
+    if float(extent.max()) > side:
+        raise ValueError(
+            f"mesh {str(path)!r} is {' × '.join(f'{v:.3g}' for v in extent)} m at scale {scale:g}: larger than "
+            f"the {side:.3f} m workspace; give its units with the mesh directory's scale (metres per unit)"
+        )
+
+
 def object_set_from_mesh_dir(
     path: str | Path,
     scale: float = 1.0,
@@ -418,7 +430,7 @@ def object_set_from_mesh_dir(
         own_collision = directory / "collision" / p.name
         collision: str | None = None
         if is_mesh:  # an unusable mesh is refused here, not built into an invisible or unclearable object
-            read_obj_vertices(p, check=True)
+            _check_size(p, np.ptp(read_obj_vertices(p, check=True), axis=0) * scale, scale)
         if is_mesh and own_collision.is_file():
             read_obj_vertices(own_collision, check=True)
             collision = str(own_collision.resolve())

@@ -8,8 +8,9 @@ One object per line, ten whitespace-separated fields::
 object's position in metres (robot base frame, table top z = 0) and ``rx ry rz`` its orientation in
 radians with V-REP's convention R = Rx(rx)·Ry(ry)·Rz(rz) (intrinsic x, then y, then z). Blank lines
 and ``#`` comments are allowed. VPG parks unused objects far below the table (z ≈ -686 or -1000)
-and some beside it (x ≈ -0.9); objects outside the workspace are dropped on loading, and one above it
-(z > ``Workspace.z_max``), which VPG never writes and no episode could clear, is refused.
+and some beside it (x ≈ -0.9); objects outside the workspace are dropped on loading (with a warning when
+one lies farther out than VPG's spares), and one above it (z > ``Workspace.z_max``), which VPG never writes
+and no episode could clear, is refused, as is a file that leaves no object on the table.
 """
 
 from __future__ import annotations
@@ -148,6 +149,17 @@ def _parse_line(path: Path, lineno: int, text: str, mesh_names: set[str] | None)
     return TestCaseObject(mesh=mesh, rgb=rgb, position=tuple(values[3:6]), euler_xyz=tuple(values[6:9]))
 
 
+SPARE_MARGIN = 0.25
+"""Metres beside the workspace where VPG parks spare objects (x ≈ −0.9 against the workspace's −0.724):
+skipped quietly there, with a warning farther out."""
+
+
+def _distance_outside(workspace: Workspace, x: float, y: float) -> float:
+    dx = max(workspace.x_min - x, 0.0, x - workspace.x_max)
+    dy = max(workspace.y_min - y, 0.0, y - workspace.y_max)
+    return float((dx * dx + dy * dy) ** 0.5)
+
+
 def load_test_case(
     path: str | Path,
     mesh_names: set[str] | None = None,
@@ -159,7 +171,8 @@ def load_test_case(
     whose (x, y) lies outside ``workspace`` or whose z < -0.1 are VPG's parked spares: skipped.
     An object above the workspace volume (z > ``workspace.z_max``) is refused with a
     :class:`TestCaseError` naming its file and line (at z = 1e9 it would stay counted and the table
-    could never be cleared).
+    could never be cleared), and so is a file none of whose objects is inside (an empty table is not a case:
+    it would count as cleared).
     """
     path = Path(path)
     try:
@@ -168,7 +181,7 @@ def load_test_case(
         raise TestCaseError(f"{path}: test case file not found") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise TestCaseError(f"{path}: cannot read test case file: {exc}") from None
-    parsed: list[TestCaseObject] = []
+    parsed: list[tuple[int, TestCaseObject]] = []
     for lineno, raw in enumerate(text.splitlines(), start=1):
         line = raw.split("#", 1)[0].strip()
         if line:
@@ -178,16 +191,28 @@ def load_test_case(
                     f"{path}:{lineno}: object {obj.mesh!r} at z = {obj.position[2]:g} m lies above the "
                     f"workspace (z_max {workspace.z_max:g} m); a case's objects must start inside it"
                 )
-            parsed.append(obj)
+            parsed.append((lineno, obj))
     if not parsed:
         raise TestCaseError(f"{path}: no objects in test case file")
-    kept = [
-        o for o in parsed if workspace.contains(o.position[0], o.position[1]) and o.position[2] >= PARKED_Z
-    ]
+    kept = []
+    for lineno, obj in parsed:
+        x, y, z = obj.position
+        if workspace.contains(x, y) and z >= PARKED_Z:
+            kept.append(obj)
+        elif z >= PARKED_Z and _distance_outside(workspace, x, y) > SPARE_MARGIN:
+            # VPG parks spares below the table or just beside it; this one is neither: most likely a typo
+            logger.warning(
+                "%s:%d: object %r at (x, y) = (%g, %g) m lies %.2f m outside the workspace: skipped",
+                path, lineno, obj.mesh, x, y, _distance_outside(workspace, x, y),
+            )  # fmt: skip
     if len(kept) < len(parsed):
         logger.debug("%s: skipped %d objects outside the workspace", path, len(parsed) - len(kept))
     if not kept:
-        logger.warning("%s: no object lies inside the workspace", path)
+        raise TestCaseError(
+            f"{path}: none of its {len(parsed)} objects lies inside the workspace (x {workspace.x_min:g} … "
+            f"{workspace.x_max:g}, y {workspace.y_min:g} … {workspace.y_max:g} m): a case must place at "
+            "least one object on the table"
+        )
     return kept
 
 

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from pushgrasp.checks import positive_int_arg, seed_arg
-from pushgrasp.io import INTERRUPTED, check_writable
+from pushgrasp.io import INTERRUPTED, TERMINATED, Terminated, check_writable, terminate_as_interrupt
 
 __all__ = ["add_train_parser", "cmd_train"]
 
@@ -100,12 +100,9 @@ def _fail(message: str) -> int:
     return 2
 
 
-"""The exit status after Ctrl-C (128 + SIGINT, as a shell reports it)."""
-
-
-def _interrupted(run_dir: Path) -> int:
-    """Ctrl-C: the run stopped where it was (its logs closed, Ray's actors stopped); say which checkpoint a
-    resume continues from."""
+def _interrupted(run_dir: Path, stop: KeyboardInterrupt) -> int:
+    """Ctrl-C or SIGTERM: the run stopped where it was (its logs closed, Ray's actors stopped); say which
+    checkpoint a resume continues from."""
     from pushgrasp.runs.checkpoint import latest_checkpoint
 
     newest = latest_checkpoint(run_dir / "checkpoints", report=lambda _: None)
@@ -115,10 +112,11 @@ def _interrupted(run_dir: Path) -> int:
         else "from the start (no checkpoint yet)"
     )
     print(
-        f"pushgrasp train: interrupted; `pushgrasp train --run-dir {run_dir} --resume` continues {where}",
+        f"pushgrasp train: {'terminated (SIGTERM)' if isinstance(stop, Terminated) else 'interrupted'}; "
+        f"`pushgrasp train --run-dir {run_dir} --resume` continues {where}",
         file=sys.stderr,
     )
-    return INTERRUPTED
+    return TERMINATED if isinstance(stop, Terminated) else INTERRUPTED
 
 
 DistributedTrainer = Callable[..., Any]
@@ -188,6 +186,7 @@ def cmd_train(args: argparse.Namespace, distributed: DistributedTrainer | None =
         return _fail("--run-dir is required to train")
 
     from pushgrasp.replay import InsufficientDiskSpaceError
+    from pushgrasp.runs.checkpoint import CheckpointWriteError
     from pushgrasp.runs.directory import ResumeError, RunLockedError
     from pushgrasp.training.loop import train
 
@@ -198,13 +197,18 @@ def cmd_train(args: argparse.Namespace, distributed: DistributedTrainer | None =
         if config.distributed.actors > 0:
             if distributed is None:
                 return _fail("distributed.actors > 0 trains on Ray: run it as `pushgrasp train --workers N`")
-            result = distributed(config, args.run_dir, ray_address=args.ray_address, **options)
+            with terminate_as_interrupt():
+                result = distributed(config, args.run_dir, ray_address=args.ray_address, **options)
         else:
-            result = train(config, args.run_dir, **options)
+            with terminate_as_interrupt():
+                result = train(config, args.run_dir, **options)
     except (FileExistsError, RunLockedError, ResumeError, InsufficientDiskSpaceError, ValueError) as error:
         return _fail(str(error))
-    except KeyboardInterrupt:
-        return _interrupted(args.run_dir)
+    except CheckpointWriteError as error:
+        print(f"pushgrasp train: {error}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt as stop:  # Ctrl-C, or SIGTERM (Terminated)
+        return _interrupted(args.run_dir, stop)
     print(
         f"trained {result.iterations} iterations ({result.episodes} episodes) in {result.run_dir}"
         + (f", resumed from {result.resumed_from}" if result.resumed_from is not None else "")
@@ -271,22 +275,27 @@ def _cmd_train_rule(args: argparse.Namespace, overrides: list[str], agent: str) 
     if args.run_dir is None:
         return _fail("--run-dir is required to train")
 
+    from pushgrasp.runs.checkpoint import CheckpointWriteError
     from pushgrasp.runs.directory import ResumeError, RunLockedError
     from pushgrasp.training.loop import train_rule_agent
 
     try:
-        result = train_rule_agent(
-            agent,
-            config,
-            args.run_dir,
-            resume=args.resume,
-            progress=not args.no_progress,
-            from_scratch=args.from_scratch,
-        )
+        with terminate_as_interrupt():
+            result = train_rule_agent(
+                agent,
+                config,
+                args.run_dir,
+                resume=args.resume,
+                progress=not args.no_progress,
+                from_scratch=args.from_scratch,
+            )
     except (FileExistsError, RunLockedError, ResumeError) as error:
         return _fail(str(error))
-    except KeyboardInterrupt:
-        return _interrupted(args.run_dir)
+    except CheckpointWriteError as error:
+        print(f"pushgrasp train: {error}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt as stop:  # Ctrl-C, or SIGTERM (Terminated)
+        return _interrupted(args.run_dir, stop)
     print(
         f"ran {agent} for {result.iterations} iterations ({result.episodes} episodes, no learning) in "
         f"{result.run_dir}"

@@ -93,8 +93,9 @@ def train(
     ``config.json`` is written once the start succeeded: a failed start does not block the retry."""
     say = reporter(report)
     paths = RunPaths(Path(run_dir))
+    config.check_learning()  # before the run directory (and its lock) is made
     if config.training.init_from is not None and not resume:
-        check_init_from(config.training.init_from)  # before the run directory (and its lock) is made
+        check_init_from(config.training.init_from)
     with run_lock(paths):
         config = resolve_learned_config(config, paths, resume)
         config.check_names()

@@ -33,7 +33,7 @@ from pushgrasp.runs.directory import (
     read_rule_run,
     refuse_existing_run,
 )
-from pushgrasp.runs.logs import CSV_COLUMNS, CsvLog, TensorBoardLog, truncate_csv
+from pushgrasp.runs.logs import CSV_COLUMNS, CsvLog, TensorBoardLog, read_csv_rows, truncate_csv
 from pushgrasp.training.episodes import LoopState
 
 __all__ = ["TrainResult", "resolve_learned_config", "resolve_rule_config", "resume_point"]
@@ -188,8 +188,14 @@ def latest_usable(
     """The newest checkpoint that verifies and that ``parse`` reads without one of ``errors`` (or a JSON
     error), with what it read; nothing is moved (:func:`resume_point` moves the newer, unusable ones aside)."""
     parsed: dict[Path, _Parsed] = {}
+    logged = len(read_csv_rows(paths.csv))
 
     def usable(ckpt: LoadedCheckpoint) -> None:
+        wrote = ckpt.metadata.get("csv_rows")
+        if isinstance(wrote, int) and wrote > logged:  # a cut log: resume where its rows still reach
+            raise CheckpointError(
+                ckpt.path, f"it had written {wrote} rows of log.csv, which now holds {logged}"
+            )
         try:
             parsed[ckpt.path] = parse(ckpt.path)
         except (*errors, json.JSONDecodeError) as error:

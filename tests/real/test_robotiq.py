@@ -94,6 +94,19 @@ def test_waits_time_out_and_faults_are_reported():
             gripper.status()
 
 
+def test_a_spoilt_link_is_a_named_error_not_a_hang():
+    with FakeRobotiq(time_scale=FAST, link_fault=("garbage", 1)) as fake, _gripper(fake) as gripper:
+        with pytest.raises(
+            RobotiqError, match=r"the gripper answered .*noise' to 'GET STA', expected 'STA <n>'"
+        ):
+            gripper.status()
+    with FakeRobotiq(time_scale=FAST, link_fault=("drop", 1)) as fake, _gripper(fake) as gripper:
+        with pytest.raises(RobotiqError, match="closed the connection after 'GET STA'"):
+            gripper.status()
+    with pytest.raises(ValueError, match="link_fault must be"):
+        FakeRobotiq(link_fault=("melt", 1))
+
+
 def test_bad_requests_are_refused_before_anything_is_sent():
     with FakeRobotiq(time_scale=FAST) as fake, _gripper(fake) as gripper:
         with pytest.raises(RobotiqError, match="not active"):

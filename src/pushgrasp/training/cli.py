@@ -185,32 +185,41 @@ def cmd_train(args: argparse.Namespace, distributed: DistributedTrainer | None =
     if args.run_dir is None:
         return _fail("--run-dir is required to train")
 
-    from pushgrasp.replay import InsufficientDiskSpaceError
-    from pushgrasp.runs.checkpoint import CheckpointWriteError
-    from pushgrasp.runs.directory import ResumeError, RunLockedError
     from pushgrasp.training.loop import train
 
     options = {"resume": args.resume, "progress": not args.no_progress, "from_scratch": args.from_scratch}
     if config.distributed.actors == 0 and args.ray_address is not None:
         return _fail("--ray-address needs --workers N (or a run with distributed.actors > 0)")
+    if config.distributed.actors > 0:
+        if distributed is None:
+            return _fail("distributed.actors > 0 trains on Ray: run it as `pushgrasp train --workers N`")
+        return _run_and_report(
+            lambda: distributed(config, args.run_dir, ray_address=args.ray_address, **options),
+            args.run_dir,
+            "trained",
+        )
+    return _run_and_report(lambda: train(config, args.run_dir, **options), args.run_dir, "trained")
+
+
+def _run_and_report(work: Callable[[], Any], run_dir: Path, did: str) -> int:
+    """Run a training ``work``, SIGTERM stopping it as Ctrl-C does; what it did, or why it stopped, and the
+    exit status: 2 for a request it refused, 1 for a checkpoint it could not write, 130/143 when stopped."""
+    from pushgrasp.replay import InsufficientDiskSpaceError
+    from pushgrasp.runs.checkpoint import CheckpointWriteError
+    from pushgrasp.runs.directory import ResumeError, RunLockedError
+
     try:
-        if config.distributed.actors > 0:
-            if distributed is None:
-                return _fail("distributed.actors > 0 trains on Ray: run it as `pushgrasp train --workers N`")
-            with terminate_as_interrupt():
-                result = distributed(config, args.run_dir, ray_address=args.ray_address, **options)
-        else:
-            with terminate_as_interrupt():
-                result = train(config, args.run_dir, **options)
+        with terminate_as_interrupt():
+            result = work()
     except (FileExistsError, RunLockedError, ResumeError, InsufficientDiskSpaceError, ValueError) as error:
         return _fail(str(error))
     except CheckpointWriteError as error:
         print(f"pushgrasp train: {error}", file=sys.stderr)
         return 1
     except KeyboardInterrupt as stop:  # Ctrl-C, or SIGTERM (Terminated)
-        return _interrupted(args.run_dir, stop)
+        return _interrupted(run_dir, stop)
     print(
-        f"trained {result.iterations} iterations ({result.episodes} episodes) in {result.run_dir}"
+        f"{did} {result.iterations} iterations ({result.episodes} episodes) in {result.run_dir}"
         + (f", resumed from {result.resumed_from}" if result.resumed_from is not None else "")
         + f"; {result.mean_seconds_per_iteration:.3f} s per iteration; last checkpoint "
         + (str(result.last_checkpoint) if result.last_checkpoint else "none")
@@ -275,32 +284,17 @@ def _cmd_train_rule(args: argparse.Namespace, overrides: list[str], agent: str) 
     if args.run_dir is None:
         return _fail("--run-dir is required to train")
 
-    from pushgrasp.runs.checkpoint import CheckpointWriteError
-    from pushgrasp.runs.directory import ResumeError, RunLockedError
     from pushgrasp.training.loop import train_rule_agent
 
-    try:
-        with terminate_as_interrupt():
-            result = train_rule_agent(
-                agent,
-                config,
-                args.run_dir,
-                resume=args.resume,
-                progress=not args.no_progress,
-                from_scratch=args.from_scratch,
-            )
-    except (FileExistsError, RunLockedError, ResumeError) as error:
-        return _fail(str(error))
-    except CheckpointWriteError as error:
-        print(f"pushgrasp train: {error}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt as stop:  # Ctrl-C, or SIGTERM (Terminated)
-        return _interrupted(args.run_dir, stop)
-    print(
-        f"ran {agent} for {result.iterations} iterations ({result.episodes} episodes, no learning) in "
-        f"{result.run_dir}"
-        + (f", resumed from {result.resumed_from}" if result.resumed_from is not None else "")
-        + f"; {result.mean_seconds_per_iteration:.3f} s per iteration; last checkpoint "
-        + (str(result.last_checkpoint) if result.last_checkpoint else "none")
+    return _run_and_report(
+        lambda: train_rule_agent(
+            agent,
+            config,
+            args.run_dir,
+            resume=args.resume,
+            progress=not args.no_progress,
+            from_scratch=args.from_scratch,
+        ),
+        args.run_dir,
+        f"ran {agent} (no learning) for",
     )
-    return 0

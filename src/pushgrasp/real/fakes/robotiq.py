@@ -5,7 +5,8 @@ The fingers move at the 2F-85's speeds (20–150 mm/s by ``SPE``), stop on an ob
 (``object_width``: metres, or a callable asked as each close starts — the simulator's answer in an
 end-to-end run) with ``OBJ`` = 2, and at the request otherwise (``OBJ`` = 3); activation takes ``activation_seconds``.
 ``freeze()`` stops it answering (a cable pulled) and ``fault(code)`` raises a fault, for the timeout and
-error paths.
+error paths; ``link_fault=("garbage" | "drop", n)`` spoils the link at the ``n``-th line received (an answer
+of noise, or the connection closed), for the soak of the real path (``benchmarks/soak_real.py``).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from pushgrasp.real.robotiq import STROKE
 __all__ = ["FakeRobotiq"]
 
 _MIN_SPEED, _MAX_SPEED = 0.020, 0.150  # m/s of the finger gap, SPE 0 … 255
+LINK_FAULTS = ("garbage", "drop")
 
 
 class FakeRobotiq:
@@ -32,7 +34,11 @@ class FakeRobotiq:
         time_scale: float = 1.0,
         closed_position: int = 228,
         on_open: Callable[[], None] | None = None,
+        link_fault: tuple[str, int] | None = None,
     ) -> None:
+        if link_fault is not None and (link_fault[0] not in LINK_FAULTS or int(link_fault[1]) < 1):
+            raise ValueError(f"link_fault must be (one of {LINK_FAULTS}, n >= 1), got {link_fault!r}")
+        self.link_fault = link_fault
         self.object_width = object_width
         self.on_open = on_open  # asked as each opening starts (the simulated fingers open too)
         self.activation_seconds = activation_seconds
@@ -174,5 +180,10 @@ class FakeRobotiq:
                     line = raw.decode("ascii", errors="replace").strip()
                     self.lines.append(line)
                     if self._frozen.is_set():
+                        continue
+                    if self.link_fault is not None and len(self.lines) >= self.link_fault[1]:
+                        if self.link_fault[0] == "drop":
+                            return  # the connection closes with the block
+                        connection.sendall(b"\x15#?~ noise\n")
                         continue
                     connection.sendall(self._answer(line).encode("ascii") + b"\n")

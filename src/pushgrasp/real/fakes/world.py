@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import datetime as dt
 import math
+import os
 from collections.abc import Sequence
 
 import numpy as np
@@ -36,6 +37,20 @@ BOARD_SQUARE = 0.02
 BOARD_OFFSET = (-0.12, 0.0, 0.0)
 """The fake board's centre from the tool point (base frame, tool at yaw 0): on the side away from the arm, so
 the camera above the table sees it past the gripper."""
+
+
+LINK_FAULT_ENV = "PUSHGRASP_FAKE_GRIPPER_FAULT"
+"""``garbage:N`` or ``drop:N``: the fake gripper's link spoilt at the N-th line (the real path's soak)."""
+
+
+def _link_fault() -> tuple[str, int] | None:
+    value = os.environ.get(LINK_FAULT_ENV)
+    if not value:
+        return None
+    kind, _, n = value.partition(":")
+    if not n.isdigit():
+        raise ValueError(f"{LINK_FAULT_ENV}={value!r}: expected garbage:N or drop:N")
+    return kind, int(n)
 
 
 class FakeWorld:
@@ -67,7 +82,7 @@ class FakeWorld:
         self.drivers = {"ur": self.ur.modules(), "jaka": self.jaka}
         """Each arm's fake SDK by the name in ``pushgrasp.real.arms.ARMS``, all driving the same simulated arm."""
         self.robotiq = FakeRobotiq(object_width=self._close, on_open=self._open, time_scale=50.0,
-                                   activation_seconds=0.02)  # fmt: skip
+                                   activation_seconds=0.02, link_fault=_link_fault())  # fmt: skip
         camera = self.cell.camera
         k = camera.intrinsics
         self.board_offset = None if board_offset is None else np.asarray(board_offset, np.float64)

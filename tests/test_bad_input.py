@@ -447,3 +447,13 @@ def test_sigterm_stops_training_saying_how_to_resume(tmp_path):
     assert process.returncode == 143, err
     assert "pushgrasp train: terminated (SIGTERM);" in err and "--resume` continues from iteration" in err
     assert "Traceback" not in err
+
+
+def test_a_log_that_is_not_text_is_named_on_resume_and_left_as_it_is(learned_run, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(learned_run, run)
+    (run / "log.csv").write_bytes(b"\xff\xfe" + (run / "log.csv").read_bytes())
+    spoilt = (run / "log.csv").read_bytes()
+    with pytest.raises(ValueError, match=r"log .*log\.csv' is not UTF-8 text"):
+        train(_config(12), run, resume=True, progress=False, report=_quiet)
+    assert (run / "log.csv").read_bytes() == spoilt

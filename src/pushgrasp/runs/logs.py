@@ -86,25 +86,33 @@ def _cell(value: Any) -> str:
     return str(value)
 
 
-def _complete_text(path: Path) -> str:
-    """A log's text (``.gz``: decompressed) up to its last complete line: a kill mid-write tears the last."""
-    if path.name.endswith(".gz"):
-        with gzip.open(path, "rt", encoding="utf-8", errors="replace") as handle:
-            text = handle.read()
-    else:
-        text = path.read_text(encoding="utf-8", errors="replace")
+def _complete_text(path: Path, errors: str = "strict") -> str:
+    """A log's text (``.gz``: decompressed) up to its last complete line: a kill mid-write tears the last.
+    ``errors="strict"``: ``ValueError`` naming the file for bytes that are not UTF-8."""
+    try:
+        if path.name.endswith(".gz"):
+            with gzip.open(path, "rt", encoding="utf-8", errors=errors) as handle:
+                text = handle.read()
+        else:
+            text = path.read_text(encoding="utf-8", errors=errors)
+    except UnicodeDecodeError as error:
+        raise ValueError(
+            f"log {str(path)!r} is not UTF-8 text ({error}): not a log this package wrote"
+        ) from None
     if text and not text.endswith("\n"):
         text = text[: text.rfind("\n") + 1]
     return text
 
 
 def read_csv_table(path: str | os.PathLike[str]) -> list[list[str]]:
-    """Every complete line of a CSV log (``.gz`` or not) as a list of cells, the header first."""
-    return list(csv.reader(io.StringIO(_complete_text(Path(path)))))
+    """Every complete line of a CSV log (``.gz`` or not) as a list of cells, the header first; bytes that are
+    not UTF-8 read as replacement characters (a plot of another tool's log still draws)."""
+    return list(csv.reader(io.StringIO(_complete_text(Path(path), errors="replace"))))
 
 
 def read_csv_rows(path: str | os.PathLike[str]) -> list[dict[str, str]]:
-    """All complete data rows of a log (``.gz`` or not) as dicts by its header; ``[]`` if there is no file."""
+    """All complete data rows of a log (``.gz`` or not) as dicts by its header; ``[]`` if there is no file;
+    ``ValueError`` naming the file if it is not UTF-8 text (a resume must not rewrite what it cannot read)."""
     path = Path(path)
     if not path.exists():
         return []

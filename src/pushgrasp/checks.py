@@ -63,3 +63,11 @@ def positive_int_arg(text: str) -> int:
 def seed_arg(text: str) -> int:
     """argparse ``type=`` for a random seed (an integer >= 0)."""
     return _int_arg(text, 0, "an integer seed >= 0")
+
+
+def add_overrides_argument(parser: argparse.ArgumentParser, help: str) -> None:
+    """``--set KEY=VALUE ...`` (repeatable) into ``args.overrides``: training-config overrides, checked when
+    the config is built (``pushgrasp.config.presets.apply_overrides``)."""
+    parser.add_argument(
+        "--set", dest="overrides", nargs="+", action="extend", default=[], metavar="KEY=VALUE", help=help
+    )

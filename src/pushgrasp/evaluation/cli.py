@@ -7,7 +7,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from pushgrasp.checks import positive_int_arg, seed_arg
+from pushgrasp.checks import add_overrides_argument, positive_int_arg, seed_arg
 from pushgrasp.distributed.runtime import RayNotInstalledError, RayOptions
 from pushgrasp.evaluation.protocols import PROTOCOLS
 from pushgrasp.io import check_writable
@@ -320,14 +320,8 @@ def add_compare_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument(
         "--preset", default="fast", help="training preset (paper, cpu, fast) or a config .json"
     )
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        nargs="+",
-        action="extend",
-        default=[],
-        metavar="KEY=VALUE",
-        help="training config overrides shared by every run (see pushgrasp train --list-keys)",
+    add_overrides_argument(
+        parser, "training config overrides shared by every run (see pushgrasp train --list-keys)"
     )
     parser.add_argument(
         "--trials", type=positive_int_arg, help="evaluation trials (cases: runs per case file)"

@@ -22,7 +22,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from pushgrasp.checks import positive_int_arg, seed_arg
+from pushgrasp.checks import add_overrides_argument, positive_int_arg, seed_arg
 from pushgrasp.io import INTERRUPTED, TERMINATED, Terminated, check_writable, terminate_as_interrupt
 
 __all__ = ["add_train_parser", "cmd_train"]
@@ -65,15 +65,7 @@ def add_train_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
         "log.csv and config.json are rewritten) instead of refusing",
     )
     train.add_argument("--seed", type=seed_arg, help="training.seed")
-    train.add_argument(
-        "--set",
-        dest="overrides",
-        nargs="+",
-        action="extend",
-        default=[],
-        metavar="KEY=VALUE",
-        help="config overrides, e.g. agent.lr=3e-4 env.num_objects=5 (see --list-keys)",
-    )
+    add_overrides_argument(train, "config overrides, e.g. agent.lr=3e-4 env.num_objects=5 (see --list-keys)")
     train.add_argument("positional_overrides", nargs="*", metavar="KEY=VALUE", help="more overrides")
     train.add_argument("--list-keys", action="store_true", help="print every config key and exit")
     train.add_argument(

@@ -126,11 +126,16 @@ def test_a_mis_measured_board_offset_is_fitted_when_the_tool_turns():
         fit_board_offset(pixels, depths, tools, np.zeros(len(tools)), K, measured)
 
 
-def test_a_file_without_a_board_offset_still_loads(tmp_path):
-    """Files written before the offset was recorded (the same format) load with an empty one."""
+def _saved(tmp_path):
+    """A fitted calibration saved to ``tmp_path/c.json``: its path and its JSON."""
     rng = np.random.default_rng(3)
     path = fit_calibration(*_observations(_camera_pose(), 1.0, rng), K).save(tmp_path / "c.json")
-    data = json.loads(path.read_text())
+    return path, json.loads(path.read_text())
+
+
+def test_a_file_without_a_board_offset_still_loads(tmp_path):
+    """Files written before the offset was recorded (the same format) load with an empty one."""
+    path, data = _saved(tmp_path)
     del data["board_offset"]
     path.write_text(json.dumps(data))
     assert Calibration.load(path).board_offset == ()
@@ -152,19 +157,15 @@ def test_a_file_without_a_board_offset_still_loads(tmp_path):
     ],
 )
 def test_every_field_of_a_calibration_file_is_checked_on_loading(tmp_path, change, message):
-    rng = np.random.default_rng(3)
-    path = fit_calibration(*_observations(_camera_pose(), 1.0, rng), K).save(tmp_path / "c.json")
-    data = {**json.loads(path.read_text()), **change}
-    path.write_text(json.dumps(data))
+    path, data = _saved(tmp_path)
+    path.write_text(json.dumps({**data, **change}))
     with pytest.raises(CalibrationError, match=message) as error:
         Calibration.load(path)
     assert str(path) in str(error.value)
 
 
 def test_a_missing_field_and_bytes_that_are_not_text_are_named(tmp_path):
-    rng = np.random.default_rng(3)
-    path = fit_calibration(*_observations(_camera_pose(), 1.0, rng), K).save(tmp_path / "c.json")
-    data = json.loads(path.read_text())
+    path, data = _saved(tmp_path)
     del data["intrinsics"]
     path.write_text(json.dumps(data))
     with pytest.raises(CalibrationError, match="'intrinsics' is missing"):

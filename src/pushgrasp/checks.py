@@ -15,10 +15,15 @@ def is_int(value: Any) -> bool:
     return not isinstance(value, bool) and isinstance(value, int | np.integer)
 
 
+def is_number(value: Any) -> bool:
+    """A finite real number (Python or numpy), not a bool."""
+    real = isinstance(value, int | float | np.floating | np.integer) and not isinstance(value, bool)
+    return real and math.isfinite(value)
+
+
 def finite(name: str, value: Any, low: float | None = None, high: float | None = None) -> None:
     """``value`` is a finite real number within ``[low, high]`` (either end open when ``None``)."""
-    ok = isinstance(value, int | float | np.floating | np.integer) and not isinstance(value, bool)
-    ok = ok and math.isfinite(value)
+    ok = is_number(value)
     if ok and low is not None:
         ok = value >= low
     if ok and high is not None:

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import minimize, minimize_scalar
 
+from pushgrasp.checks import is_number
 from pushgrasp.io import atomic_write_json
 
 __all__ = [
@@ -165,7 +166,7 @@ def _matrix(data: dict[str, Any], key: str, shape: tuple[int, int], where: str) 
 
 def _number(data: dict[str, Any], key: str, where: str, low: float, high: float) -> float:
     value = data.get(key)
-    if isinstance(value, bool) or not isinstance(value, int | float) or not low <= value <= high:
+    if not is_number(value) or not low <= value <= high:
         raise CalibrationError(f"{where}: {key!r} must be a number in [{low:g}, {high:g}], got {value!r}")
     return float(value)
 

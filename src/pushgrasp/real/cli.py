@@ -6,13 +6,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from dataclasses import fields, replace
 from pathlib import Path
 from typing import Any
 
-from pushgrasp.checks import positive_int_arg
+from pushgrasp.checks import is_number, positive_int_arg
 from pushgrasp.io import INTERRUPTED, atomic_write_json, check_writable
 from pushgrasp.numerics import add_precision_argument
 from pushgrasp.sim.appearance import TABLES
@@ -150,16 +149,14 @@ def _cell_settings(path: Path | None) -> tuple[Any, Any]:
     )
     cell = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items() if k in cell_keys}
     for key, value in cell.items():
-        point = key in ("home", "bin")
-        numbers = value if point else (value,)
-        if (point and (not isinstance(value, tuple) or len(value) != 3)) or not all(
-            isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in numbers
-        ):
-            raise ValueError(
-                f"--cell {str(path)!r}: {key!r} must be {'three numbers (x, y, z metres)' if point else 'a number (m/s)'}, got {value!r}"
-            )
-        if not point and not value > 0:
-            raise ValueError(f"--cell {str(path)!r}: {key!r} must be > 0 m/s, got {value!r}")
+        where = f"--cell {str(path)!r}: {key!r}"
+        if key in ("home", "bin"):
+            if not (isinstance(value, tuple) and len(value) == 3 and all(map(is_number, value))):
+                raise ValueError(f"{where} must be three numbers (x, y, z metres), got {value!r}")
+        elif not is_number(value):
+            raise ValueError(f"{where} must be a number (m/s), got {value!r}")
+        elif not value > 0:
+            raise ValueError(f"{where} must be > 0 m/s, got {value!r}")
     return RealCellConfig(**cell), limits
 
 

@@ -199,11 +199,11 @@ def load_test_case(
         x, y, z = obj.position
         if workspace.contains(x, y) and z >= PARKED_Z:
             kept.append(obj)
-        elif z >= PARKED_Z and _distance_outside(workspace, x, y) > SPARE_MARGIN:
+        elif z >= PARKED_Z and (outside := _distance_outside(workspace, x, y)) > SPARE_MARGIN:
             # VPG parks spares below the table or just beside it; this one is neither: most likely a typo
             logger.warning(
                 "%s:%d: object %r at (x, y) = (%g, %g) m lies %.2f m outside the workspace: skipped",
-                path, lineno, obj.mesh, x, y, _distance_outside(workspace, x, y),
+                path, lineno, obj.mesh, x, y, outside,
             )  # fmt: skip
     if len(kept) < len(parsed):
         logger.debug("%s: skipped %d objects outside the workspace", path, len(parsed) - len(kept))

@@ -1,4 +1,4 @@
-"""Helpers shared by the tests that run the ``pushgrasp`` command line (on ``sys.path`` through pytest's
+"""Helpers shared by the tests that run the ``pushgrasp`` command line (importable through pytest's
 ``pythonpath`` setting in pyproject.toml): one way to run the command, and the tiny training configs.
 
 Every test that trains starts from :data:`TINY_TRAINING`; a test that needs another value for a key takes a

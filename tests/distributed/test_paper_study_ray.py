@@ -1,12 +1,10 @@
-"""benchmarks/paper_study.py's units on Ray actors: the same store as local threads, a failed unit reported
+"""benchmarks/study/paper_study.py's units on Ray actors: the same store as local threads, a failed unit reported
 beside the others."""
 
 import json
-import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
-import paper_study
+from benchmarks.study import paper_study
 
 # One trial of one object, one action: what a unit does, at a test's cost.
 TINY = {"clutter": ("--protocol", "clutter", "--trials", "1", "--objects", "1", "--max-actions", "1")}

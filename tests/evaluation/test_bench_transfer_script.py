@@ -1,4 +1,4 @@
-"""benchmarks/bench_transfer.py: a policy across held-out appearances, the painted table and the depth-only block."""
+"""benchmarks/transfer/bench_transfer.py: a policy across held-out appearances, the painted table and the depth-only block."""
 
 import json
 import subprocess
@@ -7,11 +7,12 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
-from bench_transfer import WOOD, BrownTable, depth_only_block
+from benchmarks.transfer.bench_transfer import WOOD, BrownTable, depth_only_block
 from pushgrasp.agents.policy import Action
 
-SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_transfer.py"
+REPO = Path(__file__).resolve().parents[2]
+SCRIPT = [sys.executable, "-m", "benchmarks.transfer.bench_transfer"]
+"""The script, run as a module from the repository root (``cwd=REPO``)."""
 
 
 class _Looks:
@@ -55,9 +56,9 @@ def test_the_depth_only_block_is_in_the_depth_map_alone_and_scored_by_distance()
 def test_the_script_runs_a_rule_agent_across_appearances(tmp_path):
     out = tmp_path / "transfer.json"
     done = subprocess.run(
-        [sys.executable, SCRIPT, "--checkpoint", "heuristic", "--appearances", "none", "wood", "--trials", "1",
+        [*SCRIPT, "--checkpoint", "heuristic", "--appearances", "none", "wood", "--trials", "1",
          "--objects", "2", "--resolution", "0.008", "--out", out],
-        capture_output=True, text=True, check=True,
+        cwd=REPO, capture_output=True, text=True, check=True,
     )  # fmt: skip
     assert "| wood | " in done.stdout and "| brown table pixels | " in done.stdout
     report = json.loads(out.read_text())
@@ -81,11 +82,11 @@ def test_summarize_puts_runs_side_by_side(tmp_path):
     a = _report(tmp_path / "a.json", "run-a", 90.0, 80.0, True)
     b = _report(tmp_path / "b.json", "run-b", 94.0, 90.0, False)
     out = tmp_path / "summary.json"
-    done = subprocess.run([sys.executable, SCRIPT, "--summarize", f"two={a},{b}", "--out", out],
-                          capture_output=True, text=True, check=True)  # fmt: skip
+    done = subprocess.run([*SCRIPT, "--summarize", f"two={a},{b}", "--out", out],
+                          cwd=REPO, capture_output=True, text=True, check=True)  # fmt: skip
     assert "| wood | 8 / 10 | 80.0 ± 0.0 | 85.0 ± 7.1 | -7.0 ± 4.2 |" in done.stdout
     assert "depth-only block grasped by 1 of 2" in done.stdout
     group = json.loads(out.read_text())["groups"]["two"]
     assert group["runs"] == ["run-a", "run-b"] and group["settings"]["none"]["cleared"] == 10
-    bad = subprocess.run([sys.executable, SCRIPT, "--summarize", "nothing"], capture_output=True, text=True)
+    bad = subprocess.run([*SCRIPT, "--summarize", "nothing"], cwd=REPO, capture_output=True, text=True)
     assert bad.returncode != 0 and "NAME=REPORT" in bad.stderr

@@ -273,7 +273,11 @@ def test_load_policy_from_a_checkpoint_dir_and_a_state_file(trained_run, tmp_pat
     from pushgrasp.evaluation.evaluate import EvaluationConfig, evaluate
 
     with pytest.raises(ValueError, match=r"agent takes \(56, 56\)"):
-        evaluate(EvaluationConfig("clutter", checkpoint=str(trained_run), resolution=0.004, progress=False))
+        evaluate(
+            EvaluationConfig(
+                protocol="clutter", checkpoint=str(trained_run), resolution=0.004, progress=False
+            )
+        )
     (tmp_path / "junk.pt").write_bytes(b"not a torch file")
     with pytest.raises(ValueError, match="is not a pushgrasp checkpoint/agent file"):
         load_policy(tmp_path / "junk.pt")

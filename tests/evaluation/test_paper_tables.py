@@ -1,19 +1,16 @@
-"""benchmarks/paper_tables.py: the study's tables from a hand-made store, and the verdict rule."""
+"""benchmarks/study/paper_tables.py: the study's tables from a hand-made store, and the verdict rule."""
 
 import gzip
 import json
-import sys
 from pathlib import Path
 
 import pytest
 
+from benchmarks.study.paper_tables import separable, spread, write_tables
 from pushgrasp.agents.rollout import EpisodeStats
 from pushgrasp.config.presets import make_config, preset
 from pushgrasp.evaluation.report import build_result
 from pushgrasp.sim.workcell import SIMULATOR_VERSION
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
-from paper_tables import separable, spread, write_tables
 
 
 def _trial(successes: int) -> EpisodeStats:
@@ -103,7 +100,7 @@ def test_the_value_probes_are_tabulated_over_seeds(tmp_path):
 
 
 def test_the_study_reuses_a_probe_of_the_same_checkpoint_and_names_what_it_cannot_add(tmp_path, monkeypatch):
-    import paper_study
+    from benchmarks.study import paper_study
 
     def no_subprocess(command, log):
         raise AssertionError(f"ran {command}")
@@ -122,7 +119,7 @@ def test_the_study_reuses_a_probe_of_the_same_checkpoint_and_names_what_it_canno
 
 
 def test_a_stored_unit_gets_only_the_evaluations_it_lacks(tmp_path, monkeypatch):
-    import paper_study
+    from benchmarks.study import paper_study
 
     ran = []
 
@@ -152,7 +149,7 @@ def test_a_stored_unit_gets_only_the_evaluations_it_lacks(tmp_path, monkeypatch)
 def test_a_result_is_reused_only_from_the_same_checkpoint_arguments_format_and_simulator(
     tmp_path, monkeypatch
 ):
-    import paper_study
+    from benchmarks.study import paper_study
 
     checkpoint = tmp_path / "runs" / "vpg-s1" / "checkpoints" / "ckpt-00002500"
     arguments = paper_study.EVALUATIONS["clutter"]
@@ -206,7 +203,7 @@ def test_table2_gives_each_class_over_seeds_beside_the_papers_trunks(tmp_path):
 
 
 def test_trunk_units_change_only_the_trunk_and_are_tabulated_apart(tmp_path):
-    import paper_study
+    from benchmarks.study import paper_study
 
     study = preset(paper_study.PRESET)
     for trunk in ("densenet169", study.network.trunk):
@@ -263,7 +260,7 @@ def test_trunk_units_change_only_the_trunk_and_are_tabulated_apart(tmp_path):
 
 
 def test_the_study_refuses_a_bad_trunk_before_any_work(tmp_path, capsys):
-    import paper_study
+    from benchmarks.study import paper_study
 
     for argv, expected in ((["--trunks", "densenet99,fast"], "unknown 'densenet99'"),
                            (["--trunks", "fast", "--tables-only"], "--trunks plans units to train"),

@@ -1,4 +1,4 @@
-"""benchmarks/push_change.py: per-bin push change rates from a training log, and a random-push probe."""
+"""benchmarks/physics/push_change.py: per-bin push change rates from a training log, and a random-push probe."""
 
 import gzip
 import json
@@ -6,11 +6,12 @@ import subprocess
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
-from push_change import log_bins
+from benchmarks.physics.push_change import log_bins
 from pushgrasp.evaluation.plots import log_rows
 
-SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "push_change.py"
+REPO = Path(__file__).resolve().parents[2]
+SCRIPT = [sys.executable, "-m", "benchmarks.physics.push_change"]
+"""The script, run as a module from the repository root (``cwd=REPO``)."""
 HEADER = "iteration,primitive,explored,push_changed_scene\n"
 
 
@@ -30,15 +31,13 @@ def test_the_script_reads_logs_probes_and_refuses_nothing_to_do(tmp_path):
     log = tmp_path / "log.csv"
     log.write_text(HEADER + "0,push,1,1\n")
     out = tmp_path / "probe.json"
-    command = [sys.executable, str(SCRIPT), "--logs", str(log), "--probe", "1", "--out", str(out)]
-    done = subprocess.run(command, capture_output=True, text=True, timeout=600, check=False)
+    command = [*SCRIPT, "--logs", str(log), "--probe", "1", "--out", str(out)]
+    done = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=600, check=False)
     assert done.returncode == 0, done.stderr
     report = json.loads(out.read_text())
     assert report["logs"][str(log)] == [{"start": 0, "pushes": 1, "changed": 1}]
     probe = report["probe"]
     assert 0 < probe["pushes"] <= 8 and 0 <= probe["changed"] <= probe["pushes"]
     assert sum(v["pushes"] for v in probe["by_scene"].values()) == probe["pushes"]
-    refused = subprocess.run(
-        [sys.executable, str(SCRIPT)], capture_output=True, text=True, timeout=120, check=False
-    )
+    refused = subprocess.run(SCRIPT, cwd=REPO, capture_output=True, text=True, timeout=120, check=False)
     assert refused.returncode == 2 and "nothing to do" in refused.stderr

@@ -1,14 +1,15 @@
-"""benchmarks/pushed_out.py runs end to end and traces every block its trials push out."""
+"""benchmarks/physics/pushed_out.py runs end to end and traces every block its trials push out."""
 
 import json
 import subprocess
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
-from pushed_out import how_it_left, summarize
+from benchmarks.physics.pushed_out import how_it_left, summarize
 
-SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "pushed_out.py"
+REPO = Path(__file__).resolve().parents[2]
+SCRIPT = [sys.executable, "-m", "benchmarks.physics.pushed_out"]
+"""The script, run as a module from the repository root (``cwd=REPO``)."""
 
 
 def test_a_lost_block_is_classed_by_how_it_left_rising_first():
@@ -27,16 +28,16 @@ def test_a_lost_block_is_classed_by_how_it_left_rising_first():
 
 def test_the_script_replays_trials_and_accounts_for_every_block_pushed_out(tmp_path):
     out = tmp_path / "lost.json"
-    command = [sys.executable, str(SCRIPT), "--agent", "heuristic", "--objects", "3", "--trials", "2",
+    command = [*SCRIPT, "--agent", "heuristic", "--objects", "3", "--trials", "2",
                "--max-actions", "3", "--out", str(out)]  # fmt: skip
-    done = subprocess.run(command, capture_output=True, text=True, timeout=600, check=False)
+    done = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=600, check=False)
     assert done.returncode == 0, done.stderr
     document = json.loads(out.read_text())
     assert [t["trial"] for t in document["trials"]] == [0, 1]
     assert all(t["traced"] == t["pushed_out"] for t in document["trials"])
     assert document["summary"]["traced"] == document["summary"]["pushed_out"] == len(document["lost"])
     assert all(len(t["outcomes"]) == t["actions"] <= 3 for t in document["trials"])
-    again = subprocess.run([sys.executable, str(SCRIPT), "--summarize", str(out)], capture_output=True, text=True,
+    again = subprocess.run([*SCRIPT, "--summarize", str(out)], cwd=REPO, capture_output=True, text=True,
                            timeout=120, check=False)  # fmt: skip
     assert again.returncode == 0, again.stderr
     assert json.loads(out.read_text())["summary"] == document["summary"]

@@ -1,16 +1,14 @@
-"""benchmarks/same_learning.py on stored results: a set completed in a later session, the verdict rule."""
+"""benchmarks/study/same_learning.py on stored results: a set completed in a later session, the verdict rule."""
 
 from __future__ import annotations
 
 import gzip
 import json
-import sys
 from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
-import same_learning
+from benchmarks.study import same_learning
 
 
 def _stored(root: Path, name: str, grasp_success: float, iterations: int = 300) -> Path:

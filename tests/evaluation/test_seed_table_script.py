@@ -1,14 +1,15 @@
-"""benchmarks/seed_table.py: each run's figures and their spread over seeds, from its result JSONs."""
+"""benchmarks/study/seed_table.py: each run's figures and their spread over seeds, from its result JSONs."""
 
 import json
 import subprocess
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
-from seed_table import markdown, read_runs
+from benchmarks.study.seed_table import markdown, read_runs
 
-SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "seed_table.py"
+REPO = Path(__file__).resolve().parents[2]
+SCRIPT = [sys.executable, "-m", "benchmarks.study.seed_table"]
+"""The script, run as a module from the repository root (``cwd=REPO``)."""
 
 
 def _cases(completion, gs, efficiency, pushes):
@@ -40,12 +41,12 @@ def test_runs_read_per_seed_and_spread_over_seeds(tmp_path):
 def test_the_script_writes_its_json_and_refuses_a_folder_without_runs(tmp_path):
     (tmp_path / "medqn-s3").mkdir()
     out = tmp_path / "seeds.json"
-    done = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path), "--out", str(out)], capture_output=True,
+    done = subprocess.run([*SCRIPT, str(tmp_path), "--out", str(out)], cwd=REPO, capture_output=True,
                           text=True, timeout=120, check=False)  # fmt: skip
     assert done.returncode == 0, done.stderr
     assert json.loads(out.read_text())["runs"]["medqn"]["3"]["tight completion"] is None
     empty = tmp_path / "empty"
     empty.mkdir()
-    refused = subprocess.run([sys.executable, str(SCRIPT), str(empty)], capture_output=True, text=True, timeout=120,
+    refused = subprocess.run([*SCRIPT, str(empty)], cwd=REPO, capture_output=True, text=True, timeout=120,
                              check=False)  # fmt: skip
     assert refused.returncode == 2 and "no AGENT-sSEED run folders" in refused.stderr

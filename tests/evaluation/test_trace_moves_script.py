@@ -1,18 +1,20 @@
-"""benchmarks/trace_moves.py replays an evaluation's trials action by action: what moved, and how fast."""
+"""benchmarks/physics/trace_moves.py replays an evaluation's trials action by action: what moved, and how fast."""
 
 import json
 import subprocess
 import sys
 from pathlib import Path
 
-SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "trace_moves.py"
+REPO = Path(__file__).resolve().parents[2]
+SCRIPT = [sys.executable, "-m", "benchmarks.physics.trace_moves"]
+"""The script, run as a module from the repository root (``cwd=REPO``)."""
 
 
 def test_the_script_replays_a_trial_and_records_each_actions_top_speed(tmp_path):
     out = tmp_path / "trace.json"
-    command = [sys.executable, str(SCRIPT), "--checkpoint", "default", "--protocol", "cases", "--trace", "0",
+    command = [*SCRIPT, "--checkpoint", "default", "--protocol", "cases", "--trace", "0",
                "--max-actions", "3", "--out", str(out)]  # fmt: skip
-    done = subprocess.run(command, capture_output=True, text=True, timeout=600, check=False)
+    done = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=600, check=False)
     assert done.returncode == 0, done.stderr
     report = json.loads(out.read_text())
     actions = report["actions"]
@@ -24,6 +26,6 @@ def test_the_script_replays_a_trial_and_records_each_actions_top_speed(tmp_path)
         a["top_sideways"] <= a["top_speed"] + 1e-9 and a["top_fall"] <= a["top_speed"] + 1e-9 for a in actions
     )
     assert f"{len(actions)} actions in 1 trial(s)" in done.stdout
-    bad = subprocess.run([sys.executable, str(SCRIPT), "--checkpoint", "default", "--protocol", "cases", "--trace",
-                          "x"], capture_output=True, text=True, timeout=600, check=False)  # fmt: skip
+    bad = subprocess.run([*SCRIPT, "--checkpoint", "default", "--protocol", "cases", "--trace",
+                          "x"], cwd=REPO, capture_output=True, text=True, timeout=600, check=False)  # fmt: skip
     assert bad.returncode == 2 and "--trace must be" in bad.stderr

@@ -233,6 +233,51 @@ def test_nan_depth_is_zero(net: QNetwork) -> None:
     np.testing.assert_allclose(net.q_maps(color, holes), net.q_maps(color, depth), rtol=1e-5, atol=1e-6)
 
 
+def test_median_filter_takes_the_median_of_the_cells_depth_reached() -> None:
+    """The lower middle of each window's valid cells (border cells repeated outwards), 0 where none is valid:
+    checked cell by cell against numpy."""
+    rng = np.random.default_rng(3)
+    image = rng.random((2, 1, 9, 8)).astype(np.float32)
+    valid = rng.random(image.shape) > 0.4
+    valid[0, 0, :4, :4] = False  # a patch with no valid cell near its corner
+    out = qnetwork.median_filter(torch.from_numpy(image), 3, torch.from_numpy(valid)).numpy()
+    padded = np.pad(np.where(valid, image, np.nan), ((0, 0), (0, 0), (1, 1), (1, 1)), mode="edge")
+    for b, i, j in np.ndindex(2, 9, 8):
+        window = padded[b, 0, i : i + 3, j : j + 3].ravel()
+        window = np.sort(window[~np.isnan(window)])
+        assert out[b, 0, i, j] == (window[(len(window) - 1) // 2] if len(window) else 0.0)
+    assert out[0, 0, 0, 0] == 0.0
+    plain = qnetwork.median_filter(torch.from_numpy(image), 3).numpy()
+    np.testing.assert_array_equal(plain[0, 0, 4, 4], np.median(image[0, 0, 3:6, 3:6]))
+    tensor = torch.from_numpy(image)
+    assert qnetwork.median_filter(tensor, 1) is tensor
+
+
+def test_depth_median_removes_speckle_and_holes_the_blocks_survive() -> None:
+    """With ``depth_median=3`` the network decides on the same input whether or not the depth carries
+    single-cell noise spikes and holes (black, height 0) inside the blocks; with 1 it does not."""
+    color, depth = _state(np.random.default_rng(21))
+    spoilt, spoilt_color = depth.copy(), color.copy()
+    for r, c in ((10, 10), (20, 5), (5, 25)):
+        spoilt[r, c] = 0.0 if depth[r, c] > 0 else 0.03  # a hole in a block, or a spike on the table
+        if depth[r, c] > 0:
+            spoilt_color[r, c] = 0
+    torch.manual_seed(5)
+    filtered = QNetwork(trunk="fast", rotations=2, depth_median=3).eval()
+    clean_in = filtered._inputs(color[None], depth[None])[1]
+    spoilt_in = filtered._inputs(spoilt_color[None], spoilt[None])[1]
+    # at each spoilt cell the filter restores what the clean map gives there
+    for r, c in ((10, 10), (20, 5), (5, 25)):
+        assert abs(float(spoilt_in[0, 0, r, c]) - float(clean_in[0, 0, r, c])) < 1e-6
+    torch.manual_seed(5)
+    raw = QNetwork(trunk="fast", rotations=2).eval()
+    assert not torch.equal(
+        raw._inputs(color[None], depth[None])[1], raw._inputs(spoilt_color[None], spoilt[None])[1]
+    )
+    with pytest.raises(ValueError, match="depth_median must be an odd integer"):
+        QNetworkConfig(depth_median=2)
+
+
 def test_config_round_trip() -> None:
     torch.manual_seed(7)
     net = QNetwork(rotations=2, trunk_kwargs={"widths": (16, 32, 32, 64), "blocks": (1, 1, 1)})

@@ -308,7 +308,7 @@ def test_save_load_resumes_exactly(tmp_path, mode, in_place):
     restored_rng = np.random.default_rng(999)
     storage_dir = None if in_place else tmp_path / "resumed"
     restored = PrioritizedReplay.load(tmp_path / "ckpt", storage_dir, rng=restored_rng)
-    assert restored.mode == mode and restored.capacity == 12
+    assert restored.config.mode == mode and restored.capacity == 12
     assert drive(restored, restored_rng, 15, start=30) == expected
     if in_place:  # the checkpoint became live storage: it must not load again as a snapshot
         with pytest.raises(FileNotFoundError, match="complete replay checkpoint"):

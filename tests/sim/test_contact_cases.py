@@ -1,4 +1,4 @@
-"""The contact bench's key rows (benchmarks/bench_contact.py runs every row 20 times): the outcome a real UR5 +
+"""The contact bench's key rows (benchmarks/physics/bench_contact.py runs every row 20 times): the outcome a real UR5 +
 2F-85 would have, through ``WorkCell.execute``."""
 
 from __future__ import annotations
@@ -55,12 +55,15 @@ def test_two_blocks_pinched_together_are_carried_away_together(cell):
 
 def test_the_bench_runs_named_rows_and_writes_them(tmp_path):
     out = tmp_path / "contact.json"
-    bench = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_contact.py"
-    command = [sys.executable, str(bench), "--rows", "lone/centred", "--trials", "1", "--vpg-runs", "0"]
-    done = subprocess.run([*command, "--out", str(out)], capture_output=True, text=True, check=False)
+    repo = Path(__file__).resolve().parents[2]
+    bench = [sys.executable, "-m", "benchmarks.physics.bench_contact"]
+    command = [*bench, "--rows", "lone/centred", "--trials", "1", "--vpg-runs", "0"]
+    done = subprocess.run(
+        [*command, "--out", str(out)], cwd=repo, capture_output=True, text=True, check=False
+    )
     assert done.returncode == 0, done.stderr
     report = json.loads(out.read_text())
     assert [r["row"] for r in report["rows"]] == ["lone/centred"] and report["rows"][0]["within"]
     assert report["simulator_version"] == SIMULATOR_VERSION
-    bad = subprocess.run([*command[:3], "no/such"], capture_output=True, text=True, check=False)
+    bad = subprocess.run([*bench, "--rows", "no/such"], cwd=repo, capture_output=True, text=True, check=False)
     assert bad.returncode == 2 and "unknown rows ['no/such']" in bad.stderr

@@ -23,7 +23,7 @@ from __future__ import annotations
 import re
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -56,21 +56,14 @@ from pushgrasp.sim.workcell import HEIGHTMAP_SOURCES
 
 
 @dataclass(frozen=True)
-class EvaluationConfig:
-    """One evaluation: protocol settings, agent, simulator and output options."""
+class EvaluationConfig(EvalSettings):
+    """One evaluation: the protocol's settings (:class:`EvalSettings`), then the agent, the simulator and the
+    output options."""
 
-    protocol: str
     agent: str | None = None
     """``heuristic`` or ``random``; exactly one of ``agent`` and ``checkpoint``."""
     checkpoint: str | None = None
     """A checkpoint directory, a run directory (its newest verified checkpoint) or an agent state file."""
-    trials: int | None = None
-    objects: int | None = None
-    seed: int = 0
-    object_set: str | None = None
-    max_actions: int | None = None
-    cases_dir: str | None = None
-    mesh_dir: str | None = None
     robot: str | None = None
     """Robot by name; ``None``: the checkpoint's training robot, else ``floating``."""
     resolution: float | None = None
@@ -100,16 +93,8 @@ class EvaluationConfig:
     progress: bool = True
 
     def settings(self) -> EvalSettings:
-        return EvalSettings(
-            protocol=self.protocol,
-            trials=self.trials,
-            objects=self.objects,
-            seed=self.seed,
-            object_set=self.object_set,
-            max_actions=self.max_actions,
-            cases_dir=self.cases_dir,
-            mesh_dir=self.mesh_dir,
-        )
+        """The protocol's settings alone."""
+        return EvalSettings(**{f.name: getattr(self, f.name) for f in fields(EvalSettings)})
 
 
 # ------------------------------------------------------------------------------------------ running

@@ -111,8 +111,22 @@ class QNetworkConfig:
     per-rotation bias (:class:`~pushgrasp.models.feature_heads.FeatureHead`): the trunks' cost is paid once per
     state instead of ``R`` times (a ``fast`` decision 1.27 GFLOP instead of 5.22), but the network is no longer
     rotation-equivariant and learns far slower (BENCHMARKS.md)."""
+    depth_median: int = 1
+    """Side in cells of the median filter the depth heightmap passes before the network sees it (odd; 1: none,
+    files written before this field existed): each cell becomes the median of the cells around it that depth
+    reached (a hole, black at height 0, counts for nothing). A D4xx's noise and scattered holes differ from
+    cell to cell while a block spans many cells, so the filter keeps the blocks, drops the speckle and fills
+    the holes, as the RealSense SDK's spatial and hole-filling filters do on a real cell. In the network, so
+    the simulated and the real cell decide on the same input; the primitives still plan on the raw map."""
 
     def __post_init__(self) -> None:
+        if (
+            isinstance(self.depth_median, bool)
+            or not isinstance(self.depth_median, int)
+            or self.depth_median < 1
+            or self.depth_median % 2 == 0
+        ):
+            raise ValueError(f"depth_median must be an odd integer >= 1 cells, got {self.depth_median!r}")
         if self.norm not in NORMS:
             raise ValueError(f"norm must be one of {NORMS}, got {self.norm!r}")
         if self.inputs not in INPUTS:
@@ -134,6 +148,25 @@ class QNetworkConfig:
             raise ValueError(f"dropout must lie in [0, 1), got {self.dropout}")
         if self.head_hidden < 1 or self.value_hidden < 1:
             raise ValueError(f"hidden sizes must be >= 1, got {self.head_hidden}, {self.value_hidden}")
+
+
+def median_filter(image: Tensor, size: int, valid: Tensor | None = None) -> Tensor:
+    """``image`` (``[B, C, H, W]``) through a ``size`` × ``size`` median (odd ``size``), its border cells
+    repeated outwards; with ``valid`` (boolean, ``image``'s shape) the median of each window's valid cells only
+    (the lower of the two middle ones for an even count), so a hole takes its neighbours' value and holes do
+    not erase what they speckle; a window with no valid cell reads 0. ``size`` 1 returns ``image`` as it is."""
+    if size == 1:
+        return image
+    pad = size // 2
+    if valid is not None:
+        image = torch.where(valid, image, torch.nan)
+    windows = (
+        nn.functional.pad(image, (pad, pad, pad, pad), mode="replicate").unfold(2, size, 1).unfold(3, size, 1)
+    )
+    windows = windows.reshape(*image.shape, size * size)
+    if valid is None:
+        return windows.median(dim=-1).values
+    return torch.nan_to_num(windows.nanmedian(dim=-1).values, nan=0.0)
 
 
 @functools.cache
@@ -228,47 +261,11 @@ def select_q(
 class QNetwork(nn.Module):
     """Push and grasp Q-maps for ``rotations`` orientations from a colour and a depth heightmap."""
 
-    def __init__(
-        self,
-        trunk: str = "fast",
-        rotations: int = 16,
-        attention: bool = True,
-        dueling: bool = True,
-        canvas: int | None = None,
-        zoom: int = 1,
-        head_hidden: int = 64,
-        dropout: float = 0.2,
-        value_hidden: int = 128,
-        precision: str = "fp32",
-        channels_last: bool = False,
-        interpolation: str = "bilinear",
-        trunk_kwargs: dict[str, Any] | None = None,
-        inputs: str = "rgbd",
-        separate_trunks: bool = False,
-        norm: str = "group",
-        rotate: str = "input",
-        device: str | torch.device = "cpu",
-    ) -> None:
+    def __init__(self, device: str | torch.device = "cpu", **settings: Any) -> None:
+        """``settings``: the fields of :class:`QNetworkConfig` (its defaults for the rest)."""
         super().__init__()
-        self.config = QNetworkConfig(
-            trunk=trunk,
-            rotations=rotations,
-            attention=attention,
-            dueling=dueling,
-            canvas=canvas,
-            zoom=zoom,
-            head_hidden=head_hidden,
-            dropout=dropout,
-            value_hidden=value_hidden,
-            precision=precision,
-            channels_last=channels_last,
-            interpolation=interpolation,
-            trunk_kwargs=dict(trunk_kwargs or {}),
-            inputs=inputs,
-            separate_trunks=separate_trunks,
-            norm=norm,
-            rotate=rotate,
-        )
+        settings["trunk_kwargs"] = dict(settings.get("trunk_kwargs") or {})
+        self.config = QNetworkConfig(**settings)
         cfg = self.config
 
         def trunk() -> Trunk:
@@ -368,6 +365,10 @@ class QNetwork(nn.Module):
             )
         color = color.to(self.device).permute(0, 3, 1, 2).float().div_(255.0)
         depth = torch.nan_to_num(depth.to(self.device, torch.float32), nan=0.0).unsqueeze(1)
+        if self.config.depth_median > 1:
+            # A cell no depth reached is black and at height 0 (the heightmap's convention for a hole).
+            seen = (color.amax(dim=1, keepdim=True) > 0) | (depth > 0)
+            depth = median_filter(depth, self.config.depth_median, seen)
         return color, depth
 
     def _rotation_list(self, rotations: Sequence[int] | None) -> list[int]:

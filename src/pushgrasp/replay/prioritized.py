@@ -331,26 +331,6 @@ class PrioritizedReplay:
         return self._config
 
     @property
-    def mode(self) -> str:
-        return self._config.mode
-
-    @property
-    def alpha(self) -> float:
-        return self._config.alpha
-
-    @property
-    def beta0(self) -> float:
-        return self._config.beta0
-
-    @property
-    def beta_steps(self) -> int:
-        return self._config.beta_steps
-
-    @property
-    def eps(self) -> float:
-        return self._config.eps
-
-    @property
     def capacity(self) -> int:
         return self._storage.spec.capacity
 

@@ -1,5 +1,5 @@
 """Canonical contact scenes and the grasps tried on them: what the work cell's contact physics is checked
-against (``benchmarks/bench_contact.py``, ``tests/sim/test_contact_cases.py``).
+against (``benchmarks/physics/bench_contact.py``, ``tests/sim/test_contact_cases.py``).
 
 Each row is one grasp kind on one scene of VPG's 5 cm cubes (``4.obj``) and 50×50×100 mm cuboids lying on
 a long side (``6.obj``), beside the outcome a real UR5 + Robotiq 2F-85 would have. Geometry the rows rely

@@ -121,7 +121,7 @@ class MEDQNConfig:
     primitive and rotation at a random pixel whose height exceeds ``occupied_height`` (uniform if none is),
     ``"beside"`` the same for a grasp and, for a push, a random free pixel within ``push_mask_radius`` of an
     occupied one (a push starting on an object runs over it: 15 % of such random pushes changed the scene,
-    28 % of those starting beside one, ``benchmarks/push_change.py``), a ``"boltzmann"`` sample, or
+    28 % of those starting beside one, ``benchmarks/physics/push_change.py``), a ``"boltzmann"`` sample, or
     ``"primitive"`` (VPG): a uniformly random allowed primitive, then that primitive's best rotation and pixel
     (its map's argmax) — exploration of primitives, never of space."""
     occupied_height: float = 0.01

@@ -6,7 +6,7 @@ The fingers move at the 2F-85's speeds (20–150 mm/s by ``SPE``), stop on an ob
 end-to-end run) with ``OBJ`` = 2, and at the request otherwise (``OBJ`` = 3); activation takes ``activation_seconds``.
 ``freeze()`` stops it answering (a cable pulled) and ``fault(code)`` raises a fault, for the timeout and
 error paths; ``link_fault=("garbage" | "drop", n)`` spoils the link at the ``n``-th line received (an answer
-of noise, or the connection closed), for the soak of the real path (``benchmarks/soak_real.py``).
+of noise, or the connection closed), for the soak of the real path (``benchmarks/transfer/soak_real.py``).
 """
 
 from __future__ import annotations

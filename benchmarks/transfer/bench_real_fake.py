@@ -1,6 +1,6 @@
 """The real path end to end on the fake cell, as a user rehearses it (docs/REAL_ROBOT.md, First run):
 
-    python benchmarks/bench_real_fake.py [--checkpoint default] [--objects 10] [--trials 3] [--seed 0]
+    python -m benchmarks.transfer.bench_real_fake [--checkpoint default] [--objects 10] [--trials 3] [--seed 0]
         [--fake-table grey|wood] [--work-dir runs/bench-real-fake] [--out benchmarks/results/real_fake.json]
 
 1. ``pushgrasp real calibrate --fake-hardware`` — the simulated UR5 carries the rendered board through the
@@ -16,11 +16,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine, pushgrasp, write_json
+from benchmarks.common import machine, pushgrasp, write_json
 from pushgrasp.real.calibration import Calibration, pose_error
 from pushgrasp.real.fakes.world import FakeWorld
 

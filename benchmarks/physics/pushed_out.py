@@ -1,9 +1,9 @@
 """Where do the blocks a trial loses go? Every block an evaluation's actions leave outside the workspace.
 
-    python benchmarks/pushed_out.py --checkpoint CKPT | --agent heuristic
+    python -m benchmarks.physics.pushed_out --checkpoint CKPT | --agent heuristic
         [--objects 30 --object-set blocks --trials 10 --max-actions 90]    # the study's vpg-random-30
         [--seed 0] [--only 0,3] [--out benchmarks/results/pushed_out.json]
-    python benchmarks/pushed_out.py --summarize FILE...    # the summaries again (and of all), current definitions
+    python -m benchmarks.physics.pushed_out --summarize FILE...    # the summaries again (and of all), current definitions
 
 Replays the ``clutter`` protocol of ``pushgrasp evaluate`` (same scenes, same policy and rule as the study's
 evaluations: evaluation seed 0, the no-retry rule) and follows every block through every action, physics
@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -28,8 +27,7 @@ import numpy as np
 import pybullet
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import write_json, write_report
+from benchmarks.common import write_json, write_report
 from pushgrasp.agents.policy import GRASP
 from pushgrasp.evaluation.evaluate import EvaluationConfig, TrialRunner, make_setup, run_trial
 from pushgrasp.evaluation.protocols import make_plan

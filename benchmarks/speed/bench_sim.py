@@ -1,6 +1,6 @@
 """Simulator benchmark: scene reset, heightmaps, primitives per second, scripted grasp success.
 
-    python benchmarks/bench_sim.py [--quick] [--out benchmarks/results/sim.json]
+    python -m benchmarks.speed.bench_sim [--quick] [--out benchmarks/results/sim.json]
 
 Prints a table and writes JSON. Targets on the 2-core development machine: floating gripper ≥ 5
 primitives per second including the heightmap, UR5 ≥ 2 per second; scripted centroid grasps on VPG's
@@ -17,8 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine, time_calls, write_json
+from benchmarks.common import machine, time_calls, write_json
 from pushgrasp.agents.heuristic import HeuristicPolicy
 from pushgrasp.agents.policy import GRASP, PUSH
 from pushgrasp.sim import primitives
@@ -137,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
 
     report = {
         "machine": machine(),
-        "command": "python benchmarks/bench_sim.py" + (" --quick" if args.quick else ""),
+        "command": "python -m benchmarks.speed.bench_sim" + (" --quick" if args.quick else ""),
     }
     report["robots"] = [
         bench_robot(r, args.resolution, scenes, actions, args.seed) for r in ("floating", "ur5")

@@ -2,7 +2,7 @@
 file, the ``--cell`` file or the gripper's link spoilt in turn at a random point — a file cut short, a byte
 changed, a value replaced; the gripper answering noise or hanging up at its N-th line.
 
-    python benchmarks/soak_real.py --runs 20 --seed 0 --out benchmarks/results/soak_real.json
+    python -m benchmarks.transfer.soak_real --runs 20 --seed 0 --out benchmarks/results/soak_real.json
 
 Each run starts over an ``--out`` that holds a real result. What must hold, counted per run: no traceback;
 an exit of 0 (the spoilt file still made sense, or the link broke after the trials), 1 (a device stopped
@@ -22,8 +22,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine, write_json
+from benchmarks.common import machine, write_json
 
 RUN = [
     "real",

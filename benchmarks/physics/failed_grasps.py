@@ -1,6 +1,6 @@
 """Where does a greedy model's grasp fail? Every failed grasp of an evaluation, with what lay under it.
 
-    python benchmarks/failed_grasps.py --checkpoint RUN [--repeat-radius 0] [--action-mask occupied]
+    python -m benchmarks.physics.failed_grasps --checkpoint RUN [--repeat-radius 0] [--action-mask occupied]
         [--trials 30] [--only 1,5,8] [--out benchmarks/results/failed_grasps.json]
 
 The clutter protocol of ``pushgrasp evaluate`` (10 unknown-test objects, test seed 7 by default: the same
@@ -14,15 +14,13 @@ times (the loops that leave a table uncleared under the plain argmax).
 from __future__ import annotations
 
 import argparse
-import sys
 from collections import Counter
 from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import write_report
+from benchmarks.common import write_report
 from pushgrasp.agents.policy import GRASP
 from pushgrasp.evaluation.evaluate import make_policy_env, run_trial
 from pushgrasp.evaluation.protocols import EvalSettings, make_plan

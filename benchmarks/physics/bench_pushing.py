@@ -1,6 +1,6 @@
 """Does pushing pay in this simulator? VPG's heuristic with and without pushes on generated arrangements.
 
-    python benchmarks/bench_pushing.py [--scenes 21] [--kinds pack,grid,side-by-side] [--out benchmarks/results/pushing.json]
+    python -m benchmarks.physics.bench_pushing [--scenes 21] [--kinds pack,grid,side-by-side] [--out benchmarks/results/pushing.json]
 
 The same seeded scenes (``arranged-<kind>``, kinds taking turns, scene ``i`` from reset seed ``seed + i``)
 and the same policy seeds run in each setting:
@@ -29,8 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine, write_json
+from benchmarks.common import machine, write_json
 from pushgrasp.agents.heuristic import HeuristicPolicy, heuristic_maps
 from pushgrasp.agents.policy import GRASP, PUSH, Action
 from pushgrasp.agents.rollout import EpisodeStats, run_episode, summarize
@@ -137,7 +136,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     report: dict = {
         "machine": machine(),
-        "command": "python benchmarks/bench_pushing.py " + " ".join(sys.argv[1:] if argv is None else argv),
+        "command": "python -m benchmarks.physics.bench_pushing "
+        + " ".join(sys.argv[1:] if argv is None else argv),
         **{k: getattr(args, k) for k in ("scenes", "objects", "max_actions", "resolution", "robot", "seed")},
         "kinds": kinds,
         "settings": {},

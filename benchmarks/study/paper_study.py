@@ -1,10 +1,10 @@
 """The paper's study: every method trained on one budget and seeds, evaluated on the same scenes, kept small.
 
-    python benchmarks/paper_study.py --agents vpg,medqn,heuristic --seeds 1,2,3 [--jobs 2]
+    python -m benchmarks.study.paper_study --agents vpg,medqn,heuristic --seeds 1,2,3 [--jobs 2]
         [--iterations 2500] [--work-dir runs/paper] [--store docs/results/study] [--ray-address auto]
-    python benchmarks/paper_study.py --agents medqn --trunks densenet121,densenet169,densenet201,fast \
+    python -m benchmarks.study.paper_study --agents medqn --trunks densenet121,densenet169,densenet201,fast \
         --seeds 1 [--iterations 500]                   # Table 2: the trunks, on single objects only
-    python benchmarks/paper_study.py --tables-only      # rebuild docs/results/*.md from the store
+    python -m benchmarks.study.paper_study --tables-only      # rebuild docs/results/*.md from the store
 
 A *unit* is one learned agent and seed (train, then evaluate its final checkpoint under every evaluation of
 :data:`EVALUATIONS`), or one rule agent (evaluated once: its scenes and random streams come from the
@@ -43,9 +43,8 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine
-from paper_tables import DEFAULT_STORE, write_tables
+from benchmarks.common import machine
+from benchmarks.study.paper_tables import DEFAULT_STORE, write_tables
 from pushgrasp.agents.registry import RULE, get_agent, parse_agent_list
 from pushgrasp.config.presets import preset
 from pushgrasp.config.schema import save_config

@@ -1,6 +1,6 @@
 """The learning criteria (BENCHMARKS.md, *Learning that holds*), from training runs and evaluation results.
 
-    python benchmarks/learning_criteria.py --runs RUN [RUN ...] [--results R.json ...] [--probes P.json ...]
+    python -m benchmarks.study.learning_criteria --runs RUN [RUN ...] [--results R.json ...] [--probes P.json ...]
         [--out benchmarks/results/learning_criteria.json]
 
 Per run (its ``log.csv``): the rolling training grasp success over the last ≤ 200 grasps
@@ -21,8 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine, write_json
+from benchmarks.common import machine, write_json
 from pushgrasp.evaluation.plots import grasps_seen, read_training_log, rolling_grasp_success
 from pushgrasp.evaluation.report import load_result
 from pushgrasp.runs.logs import read_csv_rows

@@ -9,8 +9,8 @@ VPG's learner gets):
   rotation: how often the primitive itself changes the scene, so a learner's rate has a floor to be read
   against. The simulator is whichever ``pushgrasp`` is imported (``PYTHONPATH`` picks an older one).
 
-    python benchmarks/push_change.py --logs docs/results/contact/vpg-s1/log.csv.gz --bin 250
-    python benchmarks/push_change.py --probe 10 --start occupied --out benchmarks/results/push-probe.json
+    python -m benchmarks.physics.push_change --logs docs/results/contact/vpg-s1/log.csv.gz --bin 250
+    python -m benchmarks.physics.push_change --probe 10 --start occupied --out benchmarks/results/push-probe.json
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _common import write_report
+from benchmarks.common import write_report
 from pushgrasp.agents.policy import PUSH
 from pushgrasp.evaluation.plots import log_rows
 from pushgrasp.perception.action_masks import valid_actions

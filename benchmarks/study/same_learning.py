@@ -1,7 +1,7 @@
 """Does a network option learn as well as the one it replaces? Final checkpoints of two sets of training runs
 evaluated on the same scenes, side by side, and their learning curves overlaid.
 
-    python benchmarks/same_learning.py --baseline runs/old-s1 runs/old-s2 --candidate runs/new-s1 ... \
+    python -m benchmarks.study.same_learning --baseline runs/old-s1 runs/old-s2 --candidate runs/new-s1 ... \
         [--baseline-label rotate=input] [--candidate-label rotate=features] [--trials 30] [--seed 7] \
         [--curve-iterations 1000] --out docs/results/cheaper-iteration
 
@@ -29,9 +29,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import write_json
-from paper_plots import plot_curves
+from benchmarks.common import write_json
+from benchmarks.study.paper_plots import plot_curves
 from pushgrasp.evaluation.plots import read_training_log
 from pushgrasp.io import atomic_write_text
 

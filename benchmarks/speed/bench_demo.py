@@ -1,7 +1,7 @@
 """Demo benchmark: ``pushgrasp demo`` and a short ``pushgrasp evaluate`` of the shipped model as a newcomer
 runs them, timed end to end in fresh processes.
 
-    python benchmarks/bench_demo.py [--repeats 3] [--evaluate-trials 10] [--out benchmarks/results/demo.json]
+    python -m benchmarks.speed.bench_demo [--repeats 3] [--evaluate-trials 10] [--out benchmarks/results/demo.json]
 
 Each repeat runs ``python -m pushgrasp demo --out TMP`` (imports, loading the shipped model, building the
 simulator, clearing the table, writing the GIF and Q-map pictures) and records its wall time and what it
@@ -21,8 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine, write_json
+from benchmarks.common import machine, write_json
 
 TARGET_SECONDS = 8.0
 """The demo's target, seconds."""

@@ -4,9 +4,9 @@ corner), its distance to that block's centre, every block it shifted by > 3 mm o
 speed of the blocks it did not carry away, overall and across the table (>= 1 m/s: ``contact_cases.THROWN_SPEED``;
 a block falling 5 cm off a stack lands at 1 m/s, so a throw shows in the sideways speed).
 
-    python benchmarks/trace_moves.py --checkpoint RUN --protocol tight --trials 20 --trace 13
-    python benchmarks/trace_moves.py --checkpoint RUN --protocol cases --trace 2,6
-    python benchmarks/trace_moves.py --checkpoint RUN --protocol clutter --objects 30 --object-set blocks \
+    python -m benchmarks.physics.trace_moves --checkpoint RUN --protocol tight --trials 20 --trace 13
+    python -m benchmarks.physics.trace_moves --checkpoint RUN --protocol cases --trace 2,6
+    python -m benchmarks.physics.trace_moves --checkpoint RUN --protocol clutter --objects 30 --object-set blocks \
         --trials 10 --max-actions 90 --trace all --quiet --out benchmarks/results/throws-random-30.json
 
 The trial's scene and seeds are the evaluation's (``--seed``, the trial index), so the actions are the ones
@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _common import write_report
+from benchmarks.common import write_report
 from pushgrasp.evaluation.evaluate import EvaluationConfig, make_env, make_setup, run_trial
 from pushgrasp.evaluation.protocols import PROTOCOLS, make_plan
 from pushgrasp.sim.contact_cases import THROWN_SPEED, StepWatch

@@ -7,8 +7,8 @@ VPG's 11 cases × 3 (``--figures``; minutes). Training logs must be identical ap
 columns; result documents identical apart from wall times (both read through ``load_result``, so a change
 of the JSON's shape alone does not count as a difference).
 
-    python benchmarks/same_behaviour.py --base HEAD~3 --logs --figures --out benchmarks/results/same_behaviour.json
-    python benchmarks/same_behaviour.py --compare-logs RUN_A RUN_B   # two runs' logs (dirs or CSVs, gzipped or not)
+    python -m benchmarks.checks.same_behaviour --base HEAD~3 --logs --figures --out benchmarks/results/same_behaviour.json
+    python -m benchmarks.checks.same_behaviour --compare-logs RUN_A RUN_B   # two runs' logs (dirs or CSVs, gzipped or not)
 """
 
 from __future__ import annotations
@@ -20,13 +20,12 @@ import sys
 import tempfile
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine, write_json
+from benchmarks.common import machine, write_json
 from pushgrasp.evaluation.plots import log_rows
 from pushgrasp.evaluation.report import load_result
 from pushgrasp.runs.logs import TIMING_COLUMNS
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 TRAININGS = {
     "medqn": ["--agent", "medqn", "--iterations", "50", "--set", "training.torch_threads=1",
               "training.learning_starts=10", "training.eval_every=25", "training.eval_episodes=1"],

@@ -1,7 +1,7 @@
 """Learning benchmark: what a decision and a training step cost (seconds and counted FLOPs) per preset
 network and option, serial training iterations, and the replay figures (from bench_replay.py).
 
-    python benchmarks/bench_learning.py [--presets fast,cpu,paper] [--variants preset,wide,features]
+    python -m benchmarks.speed.bench_learning [--presets fast,cpu,paper] [--variants preset,wide,features]
         [--numerics configured] [--iterations 300] [--threads 1,2] [--network-threads N] [--quick]
         [--skip-replay] [--out FILE]
 
@@ -46,9 +46,8 @@ import numpy as np
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import bench_replay
-from _common import machine, write_json
+from benchmarks.common import machine, write_json
+from benchmarks.speed import bench_replay
 from pushgrasp.config.presets import PRESETS, apply_overrides, preset
 from pushgrasp.models import native_bf16, resolve_precision
 from pushgrasp.replay import ReplaySample
@@ -382,7 +381,9 @@ def main(argv: list[str] | None = None) -> int:
                         "input-rotating training step (minutes on a CPU)")  # fmt: skip
     parser.add_argument("--skip-replay", action="store_true", help="leave out the replay figures")
     parser.add_argument("--force", action="store_true", help=f"run even if the load average is ≥ {MAX_LOAD}")
-    parser.add_argument("--out", default=str(Path(__file__).resolve().parent / "results" / "learning.json"))
+    parser.add_argument(
+        "--out", default=str(Path(__file__).resolve().parents[1] / "results" / "learning.json")
+    )
     parser.add_argument(
         "--keep-others",
         action="store_true",

@@ -1,7 +1,7 @@
 """Ray scale-out against the serial paths, each measured as a user runs it (``python -m pushgrasp …`` in a
 fresh process, wall time end to end, Ray's start and stop included), ratios from one run of this script.
 
-    python benchmarks/bench_distributed.py [--parts profile,evaluate,train,compare] [--checkpoint C]
+    python -m benchmarks.speed.bench_distributed [--parts profile,evaluate,train,compare] [--checkpoint C]
         [--trials 20] [--iterations 1500] [--seeds 1,2] [--compare-iterations 300] [--profile-iterations 200]
         [--out benchmarks/results/distributed.json] [--work-dir runs/bench-distributed]
 
@@ -39,8 +39,7 @@ import statistics
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine, pushgrasp, write_json
+from benchmarks.common import machine, pushgrasp, write_json
 from pushgrasp.distributed.runtime import local_cpus
 from pushgrasp.runs.logs import read_csv_rows
 

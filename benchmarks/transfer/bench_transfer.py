@@ -3,8 +3,8 @@ held-out appearances (``pushgrasp evaluate --appearance NAME``), plus the pertur
 (the table's pixels painted brown, a wooden table, on the simulator's own render) and the depth-only block
 (a 5 cm block present in the depth map only, on a grey table: does the policy grasp it?).
 
-    python benchmarks/bench_transfer.py --checkpoint default RUN ... --out benchmarks/results/transfer.json
-    python benchmarks/bench_transfer.py --summarize randomized=A.json,B.json,C.json nominal=D.json ... --out F
+    python -m benchmarks.transfer.bench_transfer --checkpoint default RUN ... --out benchmarks/results/transfer.json
+    python -m benchmarks.transfer.bench_transfer --summarize randomized=A.json,B.json,C.json nominal=D.json ... --out F
 
 The second form puts runs' reports side by side: per group and setting, the tables cleared over its runs and
 the mean ± sd over runs of completion, grasp success and its gap to each run's own ``none`` row.
@@ -18,15 +18,13 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import time_calls, write_report
+from benchmarks.common import time_calls, write_report
 from pushgrasp.agents import POLICIES, make_policy
 from pushgrasp.agents.policy import Action
 from pushgrasp.evaluation.evaluate import EvaluationConfig, evaluate

@@ -1,6 +1,6 @@
 """Is the work cell's contact honest? Canonical grasps on canonical scenes beside what a real cell would do.
 
-    python benchmarks/bench_contact.py [--trials 20] [--rows flush-pair/across,...] [--robot floating]
+    python -m benchmarks.physics.bench_contact [--trials 20] [--rows flush-pair/across,...] [--robot floating]
         [--pad-friction 1.2] [--vpg-runs 2] [--out benchmarks/results/contact.json]
 
 Every row of :data:`pushgrasp.sim.contact_cases.ROWS` (a lone cube, a flush pair, a 2×2 pack, long cuboids
@@ -23,15 +23,13 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import write_report
+from benchmarks.common import write_report
 from pushgrasp.agents.heuristic import HeuristicPolicy
 from pushgrasp.agents.policy import GRASP
 from pushgrasp.sim.env import PushGraspEnv

@@ -2,7 +2,7 @@
 result JSONs each run directory holds (``pushgrasp evaluate --out RUN/NAME.json``): VPG's cases by VPG's
 rules and the cases with a push, the tight packs, clutter at plain argmax and the 30 random blocks.
 
-    python benchmarks/seed_table.py docs/results/contact --out benchmarks/results/contact-seeds.json
+    python -m benchmarks.study.seed_table docs/results/contact --out benchmarks/results/contact-seeds.json
 
 A run directory is ``AGENT-sSEED`` (the agent's name may hold dashes); results it lacks show as "–".
 """
@@ -12,14 +12,12 @@ from __future__ import annotations
 import argparse
 import json
 import re
-import sys
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import write_report
-from paper_units import cell, spread
+from benchmarks.common import write_report
+from benchmarks.study.paper_units import cell, spread
 
 RUN_NAME = re.compile(r"^(?P<agent>.+)-s(?P<seed>\d+)$")
 

@@ -1,6 +1,6 @@
 """Replay benchmark: priority sampling/updating at the paper's capacity, storage rates, RSS vs capacity.
 
-    python benchmarks/bench_replay.py [--quick] [--dir TMP] [--out benchmarks/results/replay.json]
+    python -m benchmarks.speed.bench_replay [--quick] [--dir TMP] [--out benchmarks/results/replay.json]
 
 Prints a table and writes JSON. Target: a stratified batch of 32 plus its priority update in < 1 ms at
 capacity 580,000 (proportional mode). Storage rates are measured through PrioritizedReplay with the page
@@ -15,15 +15,13 @@ import gc
 import os
 import shutil
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine, write_json
+from benchmarks.common import machine, write_json
 from pushgrasp.replay import (
     InsufficientDiskSpaceError,
     PrioritizedReplay,

@@ -1,7 +1,7 @@
 """Where and how a model grasps a lone block or bar on a hand-made table: the geometry a policy must get right
 before any score means anything.
 
-    python benchmarks/orientation_probe.py CHECKPOINT [CHECKPOINT ...] [--out FILE]
+    python -m benchmarks.physics.orientation_probe CHECKPOINT [CHECKPOINT ...] [--out FILE]
 
 Each model (any ``--checkpoint`` source) acts greedily (plain argmax, fp32) on 112² observations of the bare
 table with a 4.8 cm block at 4 places and a 4.8 × 9.6 cm bar at 4 placements (along world x and y), drawn in
@@ -19,8 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import write_report
+from benchmarks.common import write_report
 from pushgrasp.runs.loading import load_policy
 
 TABLE, BLOCK = (71, 71, 76), (73, 113, 156)

@@ -1,7 +1,7 @@
 """Careless and hostile inputs, each run as a user runs it: the exit status, the first line the command says,
 whether a traceback was printed, and the seconds it took. Writes the table of ``docs/bad-input.md``.
 
-    python benchmarks/bad_input.py --out benchmarks/results/bad_input.json --markdown docs/bad-input-table.md
+    python -m benchmarks.checks.bad_input --out benchmarks/results/bad_input.json --markdown docs/bad-input-table.md
 
 Every input is made in a temporary directory; nothing outside it is written (a real result there is
 checked to survive a dry run).
@@ -17,10 +17,9 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine, write_json
+from benchmarks.common import machine, write_json
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 TINY = ["env.num_objects=2", "env.resolution=0.008", "env.max_actions=3", "network.rotations=4",
         "training.checkpoint_every=4", "training.eval_every=0", "training.tensorboard=false"]  # fmt: skip
 

@@ -1,7 +1,7 @@
 """Calibration accuracy on synthetic data: how far the fitted camera pose and depth scale land from the truth
 for the noise a RealSense and a checkerboard detector give, over many random draws.
 
-    python benchmarks/bench_calibration.py [--draws 200] [--parts synthetic,fake-cell]
+    python -m benchmarks.speed.bench_calibration [--draws 200] [--parts synthetic,fake-cell]
         [--out benchmarks/results/calibration.json]
 
 A camera 0.55 m over VPG's workspace, tilted 12°, whose depth reads 3 % short; the board's centre at a
@@ -25,8 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine, write_json
+from benchmarks.common import machine, write_json
 from pushgrasp.real.calibration import fit_calibration, pose_error, synthetic_observations
 
 K = np.array([[615.0, 0.0, 320.0], [0.0, 615.0, 240.0], [0.0, 0.0, 1.0]])  # a D435's colour stream, 640×480

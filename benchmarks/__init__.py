@@ -1,0 +1,1 @@
+"""The project's benchmarks; run one from the repo root: ``python -m benchmarks.<group>.<name>``."""

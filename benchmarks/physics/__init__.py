@@ -1,0 +1,1 @@
+"""Physics: the simulated cell's contact and pushes, and what a policy's grasps and pushes do there."""

@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import datetime as _dt
-import os
-import platform
 import statistics
 import subprocess
 import sys
@@ -12,28 +9,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from pushgrasp.io import atomic_write_json
-
-
-def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
-def machine() -> dict:
-    return {
-        "platform": platform.platform(),
-        "python": platform.python_version(),
-        "processor": _cpu_model(),
-        "load_average_1min": os.getloadavg()[0],
-        "cpus": os.cpu_count(),
-        "date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d"),
-    }
+from pushgrasp.io import atomic_write_json, machine
 
 
 def time_calls(fn: Callable[[], object], repeats: int) -> dict:

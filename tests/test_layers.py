@@ -35,10 +35,11 @@ FLOORS = {
     "distributed": 6,
     "evaluation": 6,
     "real": 6,
-    "cli": 7,
-    "entry": 8,  # the command's entry point: PyBullet imported quietly, then cli
-    "__init__": 8,
-    "__main__": 8,
+    "study": 7,  # the one study runner: trains and evaluates (compare, the paper's study, its tables)
+    "cli": 8,
+    "entry": 9,  # the command's entry point: PyBullet imported quietly, then cli
+    "__init__": 9,
+    "__main__": 9,
 }
 MAX_LINES = 600
 
@@ -136,10 +137,11 @@ def test_the_checker_sees_function_level_and_relative_imports(tmp_path) -> None:
     ]
 
 
-def test_evaluation_imports_training_only_to_train_and_the_real_robot_not_at_all() -> None:
+def test_only_the_study_imports_training_and_only_to_train() -> None:
     """Reading runs, loading models, building simulators and the value probe live below training
-    (``runs``, ``sim.settings``, ``agents.probe``): what is left of training for evaluation is the loop."""
-    allowed = {"evaluation": {"pushgrasp.training.loop"}, "real": set()}
+    (``runs``, ``sim.settings``, ``agents.probe``): evaluation and the real robot import nothing of training,
+    and the study runner (which trains) only its loop."""
+    allowed = {"evaluation": set(), "real": set(), "study": {"pushgrasp.training.loop"}}
     found = [
         f"{relative}:{line} imports {module}"
         for relative, line, module, _names in IMPORTS

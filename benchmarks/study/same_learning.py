@@ -30,9 +30,9 @@ import sys
 from pathlib import Path
 
 from benchmarks.common import write_json
-from benchmarks.study.paper_plots import plot_curves
 from pushgrasp.evaluation.plots import read_training_log
 from pushgrasp.io import atomic_write_text
+from pushgrasp.study.plots import plot_curves
 
 
 def _stored(run: Path) -> bool:

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from benchmarks.common import write_report
-from benchmarks.study.paper_units import cell, spread
+from pushgrasp.study.units import cell, spread
 
 RUN_NAME = re.compile(r"^(?P<agent>.+)-s(?P<seed>\d+)$")
 

@@ -2,4 +2,5 @@ import sys
 
 from pushgrasp.entry import main
 
-sys.exit(main())
+if __name__ == "__main__":  # a spawned worker process imports this module again: it must not run main
+    sys.exit(main())

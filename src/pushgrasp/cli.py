@@ -63,7 +63,6 @@ def build_parser() -> argparse.ArgumentParser:
     add_train_parser(sub).set_defaults(handler=partial(cmd_train, distributed=_train_on_ray))
 
     from pushgrasp.evaluation.cli import (
-        add_compare_parser,
         add_demo_parser,
         add_evaluate_parser,
         add_export_parser,
@@ -71,11 +70,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     from pushgrasp.evaluation.diagnose import add_diagnose_parser
     from pushgrasp.real.cli import add_real_parser
+    from pushgrasp.study.cli import add_compare_parser, add_study_parser
 
     add_demo_parser(sub)
     add_evaluate_parser(sub)
     add_plot_parser(sub)
     add_compare_parser(sub)
+    add_study_parser(sub)
     add_export_parser(sub)
     add_diagnose_parser(sub)
     add_real_parser(sub)

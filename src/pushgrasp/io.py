@@ -14,9 +14,11 @@ when another process holds it (two trainers in one run directory would interleav
 
 from __future__ import annotations
 
+import datetime
 import fcntl
 import json
 import os
+import platform
 import signal
 import threading
 from collections.abc import Callable, Iterator
@@ -179,3 +181,25 @@ def check_writable(path: str | os.PathLike[str], what: str, directory: bool = Fa
     if not os.access(parent, os.W_OK | os.X_OK):
         raise ValueError(f"{what} {str(path)!r}: directory {str(parent)!r} is not writable")
     return path
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def machine() -> dict[str, Any]:
+    """The machine a record is made on: platform, Python, processor, load, CPUs and the UTC date."""
+    return {
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "processor": _cpu_model(),
+        "load_average_1min": os.getloadavg()[0],
+        "cpus": os.cpu_count(),
+        "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d"),
+    }

@@ -7,8 +7,8 @@ import pytest
 
 from cli_helpers import TINY_TRAINING, without_wall_times
 from pushgrasp.distributed import RayOptions
-from pushgrasp.evaluation.compare import CompareConfig, compare
 from pushgrasp.runs.logs import TIMING_COLUMNS, read_csv_rows
+from pushgrasp.study.compare import CompareConfig, compare
 
 pytestmark = pytest.mark.slow  # two compares of three tiny runs each
 

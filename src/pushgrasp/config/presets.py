@@ -201,15 +201,28 @@ def apply_overrides(config: TrainConfig, overrides: list[str] | dict[str, Any]) 
     return with_updates(config, updates)
 
 
+def with_trunk(config: TrainConfig, trunk: str) -> TrainConfig:
+    """``config`` with another trunk, the one change Table 2 makes: the ``cpu`` preset's network (its DenseNet
+    settings, no ``trunk_kwargs``) given ``trunk``; ``config``'s own trunk keeps its network as it is."""
+    if trunk == config.network.trunk:
+        return config
+    # TrainConfig keeps agent.network equal to the network section itself
+    return replace(config, network=replace(preset("cpu").network, trunk=trunk))
+
+
 def make_config(
     preset_name: str = "fast",
     agent: str | None = None,
     overrides: list[str] | dict[str, Any] | None = None,
     iterations: int | None = None,
     seed: int | None = None,
+    trunk: str | None = None,
 ) -> TrainConfig:
-    """Preset → agent variant → overrides → ``--iterations`` / ``--seed``: what ``pushgrasp train`` builds."""
+    """Preset → trunk (:func:`with_trunk`) → agent variant → overrides → ``--iterations`` / ``--seed``: what
+    ``pushgrasp train`` builds (and a study's Table 2 runs, with ``trunk``)."""
     config = preset(preset_name)
+    if trunk is not None:
+        config = with_trunk(config, trunk)
     if agent is not None:
         config = with_agent_variant(config, agent)
     config = apply_overrides(config, overrides or [])

@@ -11,13 +11,15 @@ the serial one.
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any, Generic, TypeVar
 
 from pushgrasp.distributed.runtime import RayOptions, ray_session
 
-__all__ = ["WorkerHost", "map_ordered"]
+__all__ = ["WorkerHost", "map_ordered", "map_processes"]
 
 Item = TypeVar("Item")
 Result = TypeVar("Result")
@@ -96,3 +98,51 @@ def map_ordered(
             for host in hosts:
                 ray.kill(host)
         return results
+
+
+_WORK: Callable[[Any], Any] | None = None
+"""A local worker process's worker, built once by :func:`_build_worker`."""
+
+
+def _build_worker(factory: Callable[[], Callable[[Any], Any]]) -> None:
+    global _WORK
+    _WORK = factory()
+
+
+def _work(item: Any) -> Any:
+    assert _WORK is not None, "the worker process was started without its factory"
+    return _WORK(item)
+
+
+def map_processes(
+    factory: Callable[[], Callable[[Item], Result]],
+    items: Sequence[Item],
+    workers: int,
+    on_result: Callable[[int, Result], None] | None = None,
+) -> list[Result]:
+    """:func:`map_ordered` on this machine without Ray: ``workers`` fresh processes (spawned, so none inherits
+    a simulator or torch's threads), each calling ``factory`` once, one item in flight each."""
+    if not items:
+        return []
+    results: list[Any] = [None] * len(items)
+    context = multiprocessing.get_context("spawn")
+    count = min(workers, len(items))
+    with ProcessPoolExecutor(
+        count, mp_context=context, initializer=_build_worker, initargs=(factory,)
+    ) as pool:
+        queue = iter(enumerate(items))
+        pending = {}
+        for _ in range(count):
+            index, item = next(queue)
+            pending[pool.submit(_work, item)] = index
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for future in done:
+                index = pending.pop(future)
+                results[index] = future.result()
+                if on_result is not None:
+                    on_result(index, results[index])
+                nxt = next(queue, None)
+                if nxt is not None:
+                    pending[pool.submit(_work, nxt[1])] = nxt[0]
+    return results

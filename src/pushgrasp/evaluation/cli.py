@@ -1,5 +1,6 @@
-"""``pushgrasp evaluate``, ``plot``, ``compare``, ``demo``, ``export`` and ``diagnose``: subcommand parsers and
-handlers."""
+"""``pushgrasp evaluate``, ``plot``, ``demo`` and ``export``: subcommand parsers and handlers, and the output and
+Ray arguments the other commands share (``diagnose``: :mod:`~pushgrasp.evaluation.diagnose`; ``compare`` and
+``study``: :mod:`pushgrasp.study.cli`)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from pushgrasp.checks import add_overrides_argument, positive_int_arg, seed_arg
+from pushgrasp.checks import positive_int_arg, seed_arg
 from pushgrasp.distributed.runtime import RayNotInstalledError, RayOptions
 from pushgrasp.evaluation.protocols import PROTOCOLS
 from pushgrasp.io import check_writable
@@ -289,129 +290,6 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
-def _seed_list(text: str) -> tuple[int, ...]:
-    try:
-        seeds = tuple(int(part) for part in text.split(",") if part.strip())
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated seeds like 1,2, got {text!r}") from None
-    if not seeds or any(seed < 0 for seed in seeds):
-        raise argparse.ArgumentTypeError(f"expected comma-separated seeds >= 0 like 1,2, got {text!r}")
-    return seeds
-
-
-def add_compare_parser(subparsers) -> argparse.ArgumentParser:
-    """Register ``pushgrasp compare``."""
-    parser = subparsers.add_parser(
-        "compare",
-        help="train several agents on the same budget and seeds, evaluate them on the same scenes, "
-        "tabulate (Tables 4 and 5) and plot",
-        description="For each agent and seed: train into OUT/runs/<agent>-s<seed> (reused when it has the "
-        "iterations, resumed when shorter), evaluate under one protocol and evaluation seed into "
-        "OUT/results/, then write OUT/compare.md, OUT/compare.json and OUT/plots/. Running it again reuses "
-        "everything; a killed compare continues where it stopped.",
-    )
-    parser.add_argument("--agents", help="comma-separated agent names, e.g. medqn,vpg,grasp-only,heuristic")
-    parser.add_argument("--iterations", type=positive_int_arg, help="training iterations of every run")
-    parser.add_argument(
-        "--seeds", type=_seed_list, default=(1,), help="comma-separated training seeds (default 1)"
-    )
-    parser.add_argument("--protocol", default="clutter", choices=PROTOCOL_CHOICES)
-    parser.add_argument("--out", type=Path, help="output directory")
-    parser.add_argument(
-        "--preset", default="fast", help="training preset (paper, cpu, fast) or a config .json"
-    )
-    add_overrides_argument(
-        parser, "training config overrides shared by every run (see pushgrasp train --list-keys)"
-    )
-    parser.add_argument(
-        "--trials", type=positive_int_arg, help="evaluation trials (cases: runs per case file)"
-    )
-    parser.add_argument(
-        "--objects", type=positive_int_arg, help="objects per evaluation scene (clutter, structure)"
-    )
-    parser.add_argument(
-        "--max-actions", type=positive_int_arg, help="actions per evaluation trial (default 30)"
-    )
-    parser.add_argument(
-        "--eval-seed", type=seed_arg, default=0, help="evaluation seed: the same scenes for all"
-    )
-    parser.add_argument("--cases", type=Path, metavar="DIR", help="cases: directory of VPG test-case files")
-    parser.add_argument("--mesh-dir", type=Path, help="cases: directory with the meshes the case files name")
-    parser.add_argument("--device", default="cpu", help="torch device of the learned agents' evaluation")
-    parser.add_argument(
-        "--repeat-radius",
-        type=float,
-        default=0.02,
-        help="learned agents skip actions within this many metres of those already tried on an unchanged "
-        "scene (default 0.02; 0: plain argmax)",
-    )
-    parser.add_argument(
-        "--window",
-        type=positive_int_arg,
-        default=200,
-        help="rolling window in grasps (VPG: 200); Table 5 counts a level once the window is full",
-    )
-    add_ray_arguments(parser, "jobs (a run with its evaluation, or a rule agent's evaluation)")
-    parser.add_argument(
-        "--cpus-per-run",
-        type=positive_int_arg,
-        default=1,
-        help="with --workers: CPUs Ray reserves per job (set training.torch_threads to match; default 1)",
-    )
-    parser.add_argument("--list-agents", action="store_true", help="print every agent by name and exit")
-    parser.add_argument("--no-progress", action="store_true", help="hide the progress bars")
-    parser.set_defaults(handler=cmd_compare)
-    return parser
-
-
-def cmd_compare(args: argparse.Namespace) -> int:
-    from pushgrasp.agents.registry import describe_agents, parse_agent_list
-
-    if args.list_agents:
-        print(describe_agents())
-        return 0
-    missing = [
-        flag
-        for flag, value in (("--agents", args.agents), ("--iterations", args.iterations), ("--out", args.out))
-        if value is None
-    ]
-    if missing:
-        raise SystemExit(f"pushgrasp compare: {', '.join(missing)} required")
-    check_outputs("compare", (args.out, "--out", True))
-
-    from pushgrasp.evaluation.compare import CompareConfig, compare
-    from pushgrasp.runs.directory import ResumeError, RunLockedError
-
-    try:
-        config = CompareConfig(
-            agents=parse_agent_list(args.agents),
-            iterations=args.iterations,
-            out=str(args.out),
-            seeds=tuple(args.seeds),
-            protocol=args.protocol,
-            preset=args.preset,
-            overrides=tuple(args.overrides),
-            trials=args.trials,
-            objects=args.objects,
-            max_actions=args.max_actions,
-            eval_seed=args.eval_seed,
-            cases_dir=None if args.cases is None else str(args.cases),
-            mesh_dir=None if args.mesh_dir is None else str(args.mesh_dir),
-            device=args.device,
-            repeat_radius=args.repeat_radius,
-            window=args.window,
-            progress=not args.no_progress,
-        )
-        result = compare(config, ray=ray_options(args, "compare", args.cpus_per_run))
-    except (
-        ValueError, RunLockedError, ResumeError, FileExistsError, RayNotInstalledError, RuntimeError
-    ) as error:  # fmt: skip
-        raise SystemExit(f"pushgrasp compare: {error}") from error
-    print(result.markdown)
-    print(f"\ntable written to {result.table_path}")
-    return 0
-
-
 def add_demo_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``pushgrasp demo``."""
     parser = subparsers.add_parser(
@@ -536,7 +414,6 @@ if __name__ == "__main__":  # pragma: no cover - the package's main CLI register
     sub = root.add_subparsers(dest="command", required=True)
     add_evaluate_parser(sub)
     add_plot_parser(sub)
-    add_compare_parser(sub)
     add_demo_parser(sub)
     add_export_parser(sub)
     namespace = root.parse_args()

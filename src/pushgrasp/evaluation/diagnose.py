@@ -6,14 +6,16 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from pushgrasp.checks import positive_int_arg, seed_arg
 from pushgrasp.evaluation.cli import check_outputs
 from pushgrasp.numerics import add_precision_argument
 from pushgrasp.perception.action_masks import ACTION_MASKS
 
-__all__ = ["add_diagnose_parser", "cmd_diagnose"]
+__all__ = ["add_diagnose_parser", "cmd_diagnose", "probe_checkpoint"]
 
 
 def add_diagnose_parser(subparsers) -> argparse.ArgumentParser:
@@ -50,12 +52,8 @@ def add_diagnose_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def cmd_diagnose(args: argparse.Namespace) -> int:
-
-    from pushgrasp.agents.medqn import MEDQN_VARIANTS
-    from pushgrasp.agents.probe import PROBE_OBJECTS, format_probe, probe_values
+    from pushgrasp.agents.probe import format_probe
     from pushgrasp.io import atomic_write_json
-    from pushgrasp.runs.loading import load_policy
-    from pushgrasp.sim.settings import EnvConfig
 
     if args.run is not None:
         if not args.run.is_dir():
@@ -87,36 +85,66 @@ def cmd_diagnose(args: argparse.Namespace) -> int:
               f"about {eta:.0f} s to go", file=sys.stderr, flush=True)  # fmt: skip
 
     try:
-        policy = load_policy(args.checkpoint, action_mask=args.action_mask, precision=args.precision)
-        defaults = policy.env_defaults
-        variant = MEDQN_VARIANTS.get(policy.name)
-        env = EnvConfig(
-            robot=defaults.get("robot", "floating"),
-            object_set=args.object_set or defaults.get("object_set", "blocks"),
-            resolution=defaults.get("resolution", 0.004),
-            heightmap_source=defaults.get("heightmap", "ortho"),
-            reward=variant.reward if variant is not None else "paper",  # the reward it was trained with
-        )
-        agent = policy.agent
-        objects = tuple(args.objects or PROBE_OBJECTS)
-        print(f"  probing {len(objects) * args.scenes_per_size} scenes of {', '.join(map(str, objects))} objects "
-              "greedily", file=sys.stderr, flush=True)  # fmt: skip
-        result = probe_values(
-            agent,
-            env,
-            objects=objects,
+        result = probe_checkpoint(
+            args.checkpoint,
+            action_mask=args.action_mask,
+            precision=args.precision,
+            object_set=args.object_set,
+            objects=None if args.objects is None else tuple(args.objects),
             scenes_per_size=args.scenes_per_size,
             seed=args.seed,
             on_scene=progress,
+            report=lambda message: print(f"  {message}", file=sys.stderr, flush=True),
         )
     except (ValueError, KeyError, FileNotFoundError) as error:
         raise SystemExit(f"pushgrasp diagnose: {error}") from error
-    print(f"{args.checkpoint} ({policy.name}, γ = {agent.config.gamma}, reward {env.reward}):")
+    print(f"{args.checkpoint} ({result['policy']}, γ = {result['gamma']}, reward {result['reward']}):")
     print(format_probe(result))
     if args.out is not None:
         atomic_write_json(args.out, {"checkpoint": str(args.checkpoint), **result})
         print(f"result: {args.out}")
     return 0
+
+
+def probe_checkpoint(
+    checkpoint: str,
+    *,
+    action_mask: str | None = None,
+    precision: str | None = None,
+    object_set: str | None = None,
+    objects: tuple[int, ...] | None = None,
+    scenes_per_size: int = 2,
+    seed: int = 2_000_000,
+    on_scene: Callable[[int, int, int, int], None] | None = None,
+    report: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """The value probe (:func:`~pushgrasp.agents.probe.probe_values`) of ``checkpoint`` (any ``--checkpoint``
+    source) in the simulator it was trained in, with the reward it was trained with: the probe's figures plus
+    the policy's name, γ and that reward. ``objects``: the probe's scene sizes (``None``: its own)."""
+    from pushgrasp.agents.medqn import MEDQN_VARIANTS
+    from pushgrasp.agents.probe import PROBE_OBJECTS, probe_values
+    from pushgrasp.runs.loading import load_policy
+    from pushgrasp.sim.settings import EnvConfig
+
+    objects = PROBE_OBJECTS if objects is None else objects
+    policy = load_policy(checkpoint, action_mask=action_mask, precision=precision)
+    defaults = policy.env_defaults
+    variant = MEDQN_VARIANTS.get(policy.name)
+    env = EnvConfig(
+        robot=defaults.get("robot", "floating"),
+        object_set=object_set or defaults.get("object_set", "blocks"),
+        resolution=defaults.get("resolution", 0.004),
+        heightmap_source=defaults.get("heightmap", "ortho"),
+        reward=variant.reward if variant is not None else "paper",  # the reward it was trained with
+    )
+    if report is not None:
+        report(
+            f"probing {len(objects) * scenes_per_size} scenes of {', '.join(map(str, objects))} objects greedily"
+        )
+    result = probe_values(
+        policy.agent, env, objects=objects, scenes_per_size=scenes_per_size, seed=seed, on_scene=on_scene
+    )
+    return {"policy": policy.name, "gamma": policy.agent.config.gamma, "reward": env.reward, **result}
 
 
 PROBE_KEYS = ("iteration", "rows", "steps", "mean_error", "mean_abs_error", "above_bound")

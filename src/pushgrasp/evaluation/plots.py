@@ -9,7 +9,7 @@ last line (a run killed mid-write) is dropped; column names are matched case-ins
 the row number is the iteration; an ``episode`` column, when present, keeps a grasp-after-push from
 spanning two episodes. ``primitive`` and ``grasp_success`` are needed for the grasp curves, ``reward`` for
 the reward curve; a run lacking them is left out of that figure. A gzip-compressed log (``*.csv.gz``, as
-``benchmarks/study/paper_study.py`` stores them) is read as the CSV it holds.
+``pushgrasp study`` stores them) is read as the CSV it holds.
 
 **Rolling grasp success** (:func:`rolling_grasp_success`): at iteration ``t``, the success rate, in
 percent, over the last min(n, ``window``) grasp attempts up to ``t``, n the grasps so far (``window``

@@ -1,4 +1,4 @@
-"""benchmarks/study/paper_tables.py: the study's tables from a hand-made store, and the verdict rule."""
+"""``pushgrasp study``'s tables from a hand-made store and the verdict rule; the study's settings and units."""
 
 import gzip
 import json
@@ -6,11 +6,10 @@ from pathlib import Path
 
 import pytest
 
-from benchmarks.study.paper_tables import separable, spread, write_tables
 from pushgrasp.agents.rollout import EpisodeStats
 from pushgrasp.config.presets import make_config, preset
 from pushgrasp.evaluation.report import build_result
-from pushgrasp.sim.workcell import SIMULATOR_VERSION
+from pushgrasp.study.tables import separable, spread, write_tables
 
 
 def _trial(successes: int) -> EpisodeStats:
@@ -99,83 +98,6 @@ def test_the_value_probes_are_tabulated_over_seeds(tmp_path):
     assert document["values"]["medqn"]["by_objects"]["10"]["values"] == [-1.5, 0.5]
 
 
-def test_the_study_reuses_a_probe_of_the_same_checkpoint_and_names_what_it_cannot_add(tmp_path, monkeypatch):
-    from benchmarks.study import paper_study
-
-    def no_subprocess(command, log):
-        raise AssertionError(f"ran {command}")
-
-    monkeypatch.setattr(paper_study, "_run", no_subprocess)
-    unit, work = paper_study.Unit("medqn", 1), tmp_path / "work"
-    checkpoint = paper_study.checkpoint_of(work / "runs" / unit.name, 2500)
-    made = work / "values" / "medqn-s1.json"
-    made.parent.mkdir(parents=True)
-    made.write_text(json.dumps({"checkpoint": str(checkpoint), **_probe({1: 0.0})}))
-    assert paper_study.probe_unit(unit, checkpoint, work, tmp_path / "log") == made  # reused, nothing run
-    store = tmp_path / "store"
-    _unit(store, "medqn", 1, [10, 10])  # stored before probes existed; its checkpoint is gone
-    message = paper_study.complete_stored(unit, work, store)
-    assert "values.json" in message and "train it again" in message
-
-
-def test_a_stored_unit_gets_only_the_evaluations_it_lacks(tmp_path, monkeypatch):
-    from benchmarks.study import paper_study
-
-    ran = []
-
-    def fake_evaluate(command, log):  # writes the result the command asks for, as pushgrasp evaluate would
-        ran.append(command[command.index("--protocol") + 1])
-        out = Path(command[command.index("--out") + 1])
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(build_result("single", "heuristic", None, 0, [_trial(10)])))
-
-    monkeypatch.setattr(paper_study, "_run", fake_evaluate)
-    store = tmp_path / "store"
-    _unit(store, "heuristic", None, [10, 9])  # has clutter only
-    evaluations = {"clutter": ("--protocol", "clutter"), "single": ("--protocol", "single")}
-    about = json.loads((store / "heuristic" / "unit.json").read_text())
-    (store / "heuristic" / "unit.json").write_text(
-        json.dumps({**about, "evaluations": {"clutter": ["--protocol", "clutter"]}})
-    )
-    message = paper_study.complete_stored(
-        paper_study.Unit("heuristic", None), tmp_path / "work", store, evaluations
-    )
-    assert ran == ["single"] and "added single" in message  # the stored clutter result is not made again
-    about = json.loads((store / "heuristic" / "unit.json").read_text())
-    assert about["evaluations"]["single"] == ["--protocol", "single"]
-    assert (store / "heuristic" / "results" / "single.json").exists()
-
-
-def test_a_result_is_reused_only_from_the_same_checkpoint_arguments_format_and_simulator(
-    tmp_path, monkeypatch
-):
-    from benchmarks.study import paper_study
-
-    checkpoint = tmp_path / "runs" / "vpg-s1" / "checkpoints" / "ckpt-00002500"
-    arguments = paper_study.EVALUATIONS["clutter"]
-    out = tmp_path / "results" / "clutter" / "vpg-s1.json"
-    out.parent.mkdir(parents=True)
-    result = build_result("clutter", "vpg", str(checkpoint), 0, [_trial(10)])
-    out.write_text(json.dumps(result))
-    assert not paper_study._reusable(out, checkpoint, arguments)  # its arguments were not kept
-    sidecar = paper_study._arguments_file(out)
-    sidecar.write_text(json.dumps(paper_study._sidecar(arguments)))
-    assert paper_study._reusable(out, checkpoint, arguments)
-    assert not paper_study._reusable(out, checkpoint, (*arguments, "--trials", "2"))
-    assert not paper_study._reusable(out, checkpoint.parent / "ckpt-00002400", arguments)
-    monkeypatch.chdir(tmp_path)  # a result made with a relative --work-dir is the same checkpoint's
-    out.write_text(json.dumps({**result, "checkpoint": "runs/vpg-s1/checkpoints/ckpt-00002500"}))
-    assert paper_study._reusable(out, checkpoint, arguments)
-    sidecar.write_text(json.dumps({"arguments": list(arguments), "simulator": SIMULATOR_VERSION - 1}))
-    assert not paper_study._reusable(out, checkpoint, arguments)  # played on an older simulator
-    sidecar.write_text(json.dumps(list(arguments)))  # a sidecar of before the simulator was recorded in it
-    assert paper_study._reusable(out, checkpoint, arguments) == (
-        SIMULATOR_VERSION == paper_study.LIST_SIDECAR_SIMULATOR
-    )
-    out.write_text(json.dumps({**result, "format": "pushgrasp.result/2"}))  # played on an older simulator
-    assert not paper_study._reusable(out, checkpoint, arguments)
-
-
 def test_table2_gives_each_class_over_seeds_beside_the_papers_trunks(tmp_path):
     store, out = tmp_path / "store", tmp_path / "out"
 
@@ -203,13 +125,13 @@ def test_table2_gives_each_class_over_seeds_beside_the_papers_trunks(tmp_path):
 
 
 def test_trunk_units_change_only_the_trunk_and_are_tabulated_apart(tmp_path):
-    from benchmarks.study import paper_study
+    from pushgrasp.study.paper import PRESET, study_config
+    from pushgrasp.study.plan import CompareError, plan_compare
 
-    study = preset(paper_study.PRESET)
+    study = preset(PRESET)
     for trunk in ("densenet169", study.network.trunk):
-        path = paper_study.trunk_config(trunk, tmp_path / "work" / "configs" / f"medqn-{trunk}-s1.json")
-        config = make_config(str(path), agent="medqn-noattention", seed=1)  # as `pushgrasp train` builds it
-        expected = make_config(paper_study.PRESET, agent="medqn-noattention", seed=1)
+        config = make_config(PRESET, agent="medqn-noattention", seed=1, trunk=trunk)
+        expected = make_config(PRESET, agent="medqn-noattention", seed=1)
         if trunk != study.network.trunk:  # the cpu preset's network (no trunk_kwargs), the study's otherwise
             assert config.network.trunk == trunk and config.network.trunk_kwargs == {}
             assert config.network.attention is False  # the variant still applies on top
@@ -223,13 +145,18 @@ def test_trunk_units_change_only_the_trunk_and_are_tabulated_apart(tmp_path):
         assert {k: v for k, v in vars(config.agent).items() if k != "network"} == {
             k: v for k, v in vars(expected.agent).items() if k != "network"
         }
-    with pytest.raises(ValueError, match="unknown trunk 'densenet99'"):
-        paper_study.trunk_config("densenet99", tmp_path / "x.json")
-    units = paper_study.plan_units(("medqn",), (1, 2), ("densenet121", "fast"))
-    assert [u.name for u in units] == ["medqn-densenet121-s1", "medqn-densenet121-s2", "medqn-fast-s1",
-                                       "medqn-fast-s2"]  # fmt: skip
-    with pytest.raises(ValueError, match="heuristic is a rule agent"):
-        paper_study.plan_units(("heuristic",), (1,), ("fast",))
+    with pytest.raises(CompareError, match="trunks must be distinct names of"):
+        study_config(("medqn",), (1,), tmp_path / "s", tmp_path / "w", ("densenet99",))
+    plan = plan_compare(
+        study_config(("medqn",), (1, 2), tmp_path / "s", tmp_path / "w", ("densenet121", "fast"))
+    )
+    assert [run.name for run in plan.runs] == ["medqn-densenet121-s1", "medqn-densenet121-s2", "medqn-fast-s1",
+                                               "medqn-fast-s2"]  # fmt: skip
+    assert plan.runs[0].config.network.trunk == "densenet121" and plan.config.iterations == 500
+    assert [e.key for e in plan.evals][:2] == ["single/medqn-densenet121-s1", "single/medqn-densenet121-s2"]
+    with pytest.raises(CompareError, match="heuristic is a rule agent"):
+        plan_compare(study_config(("heuristic",), (1,), tmp_path / "s", tmp_path / "w", ("fast",)))
+    assert not (tmp_path / "w").exists() and not (tmp_path / "s").exists()
 
     store, out = tmp_path / "store", tmp_path / "out"
     _unit(store, "medqn", 1, [10])
@@ -260,16 +187,16 @@ def test_trunk_units_change_only_the_trunk_and_are_tabulated_apart(tmp_path):
 
 
 def test_the_study_refuses_a_bad_trunk_before_any_work(tmp_path, capsys):
-    from benchmarks.study import paper_study
+    from pushgrasp.cli import main
 
     for argv, expected in ((["--trunks", "densenet99,fast"], "unknown 'densenet99'"),
                            (["--trunks", "fast", "--tables-only"], "--trunks plans units to train"),
                            (["--trunks", "fast", "--agents", "heuristic"], "heuristic is a rule agent")):  # fmt: skip
-        with pytest.raises(SystemExit):
-            paper_study.main(["--agents", "medqn", *argv, "--work-dir", str(tmp_path / "w"),
-                              "--store", str(tmp_path / "s")])  # fmt: skip
-        assert expected in capsys.readouterr().err
-    assert not (tmp_path / "w").exists() and not (tmp_path / "s").exists()
+        with pytest.raises(SystemExit) as stop:
+            main(["study", "--agents", "medqn", *argv, "--work-dir", str(tmp_path / "w"),
+                  "--store", str(tmp_path / "s"), "--tables-out", str(tmp_path / "t")])  # fmt: skip
+        assert expected in capsys.readouterr().err + str(stop.value.code)
+    assert not any((tmp_path / name).exists() for name in ("w", "s", "t"))
 
 
 def test_training_cost_comes_from_each_units_log(tmp_path):

@@ -1,16 +1,15 @@
-"""The tables of ``pushgrasp compare``: Table 4's figures over seeds, Table 5's iterations to reach each
-level, the markdown, the settings record and the plots (:mod:`pushgrasp.evaluation.compare` runs the plan)."""
+"""The tables of a comparison: per evaluation Table 4's figures over seeds, Table 5's iterations to reach
+each level, the markdown, the settings record and the plots (:mod:`pushgrasp.study.compare` runs the plan)."""
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from pushgrasp.evaluation.compare_plan import ComparePlan, trials_text
 from pushgrasp.evaluation.metrics import push_then_grasp
 from pushgrasp.evaluation.plots import (
     THRESHOLDS,
@@ -20,6 +19,7 @@ from pushgrasp.evaluation.plots import (
     table5_rule,
 )
 from pushgrasp.evaluation.report import VPG_NOTE, markdown_table, trial_stats
+from pushgrasp.study.plan import ComparePlan, trials_text
 
 __all__ = [
     "METRICS",
@@ -71,20 +71,28 @@ def _truncated_log(run_dir: Path, iterations: int, label: str):
     )
 
 
+def _table4(docs: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    table4 = {m: _spread([d[m] for d in docs]) for m in METRICS + VPG_METRICS}
+    table4["grasp_to_push"] = _spread([_ratio(d) for d in docs])
+    table4["push_then_grasp"] = _spread([_push_then_grasp(d) for d in docs])
+    return table4
+
+
 def summarize_comparison(
     plan: ComparePlan, documents: dict[str, dict[str, Any]], iterations: dict[str, int]
 ) -> dict[str, Any]:
-    """Per agent: Table 4's figures over seeds and Table 5's iterations to reach each level per seed."""
+    """Per agent: Table 4's figures over seeds under each evaluation and Table 5's iterations to reach each
+    level per seed (``documents`` by :attr:`~pushgrasp.study.plan.EvalJob.key`; agents stored whole before
+    this comparison, and so not in its plan, are left out)."""
 
     c = plan.config
     agents: dict[str, Any] = {}
     for name in c.agents:
         jobs = [job for job in plan.runs if job.agent == name]
-        evals = [e for e in plan.evals if e.agent == name]
-        docs = [documents[e.name] for e in evals]
-        table4 = {m: _spread([d[m] for d in docs]) for m in METRICS + VPG_METRICS}
-        table4["grasp_to_push"] = _spread([_ratio(d) for d in docs])
-        table4["push_then_grasp"] = _spread([_push_then_grasp(d) for d in docs])
+        evals = [e for e in plan.evals if e.agent == name and e.key in documents]
+        if not evals:
+            continue
+        per = {e: [job for job in evals if job.evaluation == e] for e in plan.evaluations}
         reach: dict[str, list[int | None]] = {f"{t:g}": [] for t in THRESHOLDS}
         for job in jobs:
             try:
@@ -95,16 +103,17 @@ def summarize_comparison(
             for t in THRESHOLDS:
                 reach[f"{t:g}"].append(reached[t])
         agents[name] = {
-            "kind": jobs[0].kind,
+            "kind": "rule" if evals[0].run is None else "learned",
             "seeds": list(c.seeds),
             "runs": [str(job.run_dir) for job in jobs],
-            "iterations": [iterations[job.name] for job in jobs],
-            "results": [str(e.result_path) for e in evals],
-            "trials": [len(d["trials"]) for d in docs],
-            "table4": table4,
+            "iterations": [iterations[job.name] for job in jobs if job.name in iterations],
+            "results": {e: [str(j.result_path) for j in js] for e, js in per.items()},
+            "trials": {e: [len(documents[j.key]["trials"]) for j in js] for e, js in per.items()},
+            "table4": {e: _table4([documents[j.key] for j in js]) for e, js in per.items()},
             "table5": reach,
         }
-    return {"protocol": c.protocol, "eval_seed": c.eval_seed, "window": c.window, "agents": agents}
+    settings = {e: {"protocol": s.protocol, "eval_seed": s.seed} for e, s in plan.evaluations.items()}
+    return {"evaluations": settings, "window": c.window, "agents": agents}
 
 
 def _cell(stat: dict[str, Any], digits: int = 1) -> str:
@@ -120,33 +129,17 @@ def _cell(stat: dict[str, Any], digits: int = 1) -> str:
 def _reach_cell(values: list[int | None]) -> str:
     """Mean over seeds when every seed reached the level, with the per-seed values."""
     text = [("–" if v is None else str(v)) for v in values]
+    if not values:  # no run: a rule agent evaluated only
+        return "–"
     if len(values) == 1:
         return text[0]
     head = "–" if any(v is None for v in values) else f"{np.mean(values):.0f}"
     return f"{head} ({', '.join(text)})"
 
 
-def comparison_markdown(
-    plan: ComparePlan, summary: dict[str, Any], documents: dict[str, dict[str, Any]]
-) -> str:
-    c = plan.config
-    seeds = ", ".join(str(s) for s in c.seeds)
+def _table4_lines(evaluation: str, summary: dict[str, Any]) -> list[str]:
     lines = [
-        f"# Comparison: {', '.join(c.agents)}",
-        "",
-        f"Training: preset `{c.preset}`, {c.iterations} iterations, seeds {seeds}"
-        + (f", overrides `{' '.join(c.overrides)}`" if c.overrides else "")
-        + ".",
-        f"Evaluation: protocol `{c.protocol}`, {trials_text(plan.trials)}, evaluation seed {c.eval_seed} (the same "
-        "scenes for every agent); learned agents act greedily from their run's newest checkpoint"
-        + (
-            f", skipping actions within {c.repeat_radius:g} m of those already tried on an unchanged scene"
-            if c.repeat_radius > 0
-            else " (plain argmax)"
-        )
-        + "; rule agents are evaluated once (they depend on no training seed).",
-        "",
-        f"## Table 4 form ({c.protocol}): mean over seeds (range over seeds)",
+        f"## Table 4 form ({evaluation}): mean over seeds (range over seeds)",
         "",
         "| Agent | Kind | Runs | Evaluations | Iterations | Completion (%) | Grasp success (%) "
         "| Action efficiency (%) | Grasp-to-push | Push-then-grasp (%) | VPG's rules: completion (%) "
@@ -154,30 +147,59 @@ def comparison_markdown(
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for name, entry in summary["agents"].items():
-        t4 = entry["table4"]
+        t4 = entry["table4"][evaluation]
         its = sorted(set(entry["iterations"]))
-        n_evals = len(entry["results"])
-        lines.append(
-            "| "
-            + " | ".join(
-                [
-                    name,
-                    entry["kind"],
-                    str(len(entry["seeds"])),
-                    str(n_evals),
-                    ", ".join(str(i) for i in its),
-                    _cell(t4["completion"]),
-                    _cell(t4["grasp_success"]),
-                    _cell(t4["action_efficiency"]),
-                    _cell(t4["grasp_to_push"], 2),
-                    _cell(t4["push_then_grasp"]),
-                    *(_cell(t4[m]) for m in VPG_METRICS),
-                ]
-            )
-            + " |"
-        )
-    lines += [
+        cells = [
+            name,
+            entry["kind"],
+            str(len(entry["seeds"])),
+            str(len(entry["results"][evaluation])),
+            ", ".join(str(i) for i in its) or "–",
+            _cell(t4["completion"]),
+            _cell(t4["grasp_success"]),
+            _cell(t4["action_efficiency"]),
+            _cell(t4["grasp_to_push"], 2),
+            _cell(t4["push_then_grasp"]),
+            *(_cell(t4[m]) for m in VPG_METRICS),
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return [*lines, ""]
+
+
+def comparison_markdown(
+    plan: ComparePlan, summary: dict[str, Any], documents: dict[str, dict[str, Any]]
+) -> str:
+    c = plan.config
+    seeds = ", ".join(str(s) for s in c.seeds)
+    under = ", ".join(
+        f"`{name}` (protocol `{s.protocol}`, {trials_text(plan.trials[name])}, evaluation seed {s.seed})"
+        for name, s in plan.evaluations.items()
+    )
+    lines = [
+        f"# Comparison: {', '.join(c.agents)}",
         "",
+        f"Training: preset `{c.preset}`, {c.iterations} iterations, seeds {seeds}"
+        + (f", trunks {', '.join(c.trunks)}" if c.trunks else "")
+        + (f", overrides `{' '.join(c.overrides)}`" if c.overrides else "")
+        + ".",
+        f"Evaluation: {under}: the same scenes for every agent; learned agents act greedily from their run's "
+        "newest checkpoint"
+        + (
+            f", skipping actions within {c.repeat_radius:g} m of those already tried on an unchanged scene"
+            if c.repeat_radius > 0
+            else " (plain argmax)"
+        )
+        + "; rule agents are evaluated once (they depend on no training seed).",
+        "",
+    ]
+    if plan.stored:
+        lines += [
+            f"Stored whole before, not run again (see the store's tables): {', '.join(plan.stored)}.",
+            "",
+        ]
+    for evaluation in plan.evaluations:
+        lines += _table4_lines(evaluation, summary)
+    lines += [
         VPG_NOTE,
         "",
         f"## Table 5 form: iterations to reach a {table5_rule(c.window)} (training logs cut at "
@@ -205,11 +227,9 @@ def comparison_settings(plan: ComparePlan) -> dict[str, Any]:
         "seeds": list(c.seeds),
         "preset": c.preset,
         "overrides": list(c.overrides),
-        "protocol": c.protocol,
+        "trunks": None if c.trunks is None else list(c.trunks),
+        "evaluations": {name: asdict(s) for name, s in plan.evaluations.items()},
         "trials": plan.trials,
-        "objects": c.objects,
-        "max_actions": c.max_actions,
-        "eval_seed": c.eval_seed,
         "window": c.window,
     }
 

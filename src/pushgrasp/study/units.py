@@ -1,5 +1,6 @@
-"""The units :mod:`paper_study` stored, loaded (results, training log and its cost, value probe) and grouped,
-and their figures summarised over seeds: what :mod:`paper_tables` builds its tables from."""
+"""The units a study stored (:mod:`pushgrasp.study.store`), loaded (results, training log and its cost, value
+probe) and grouped, and their figures summarised over seeds: what :mod:`pushgrasp.study.tables` builds its
+tables from."""
 
 from __future__ import annotations
 
@@ -27,7 +28,7 @@ def load_units(store: Path) -> list[dict[str, Any]]:
     iteration and value probe (learned units; the probe ``None`` where it was not stored)."""
     units = []
     for path in sorted(store.glob("*/unit.json")):
-        if path.parent.name.startswith("."):  # a unit being stored (paper_study's temporary directory)
+        if path.parent.name.startswith("."):  # a unit being stored (its temporary directory)
             continue
         about = json.loads(path.read_text())
         root = path.parent

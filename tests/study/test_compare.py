@@ -7,11 +7,11 @@ from pathlib import Path
 import pytest
 
 from cli_helpers import TINY_TRAINING, pushgrasp
-from pushgrasp.evaluation.compare import CompareConfig, CompareError, compare, plan_compare
 from pushgrasp.evaluation.report import AGGREGATE_KEYS, TIME_KEYS, validate_result
 from pushgrasp.runs.logs import read_csv_rows
 from pushgrasp.sim.testcases import VPG_TEST_CASES_DIR
 from pushgrasp.sim.workcell import SIMULATOR_VERSION
+from pushgrasp.study.compare import CompareConfig, CompareError, compare, plan_compare
 
 COMPARE = ["compare", "--agents", "medqn,heuristic", "--seeds", "1,2", "--protocol", "clutter"]
 COMPARE += ["--trials", "2", "--objects", "2", "--max-actions", "3", "--eval-seed", "7"]

@@ -1,4 +1,4 @@
-"""The plots of :mod:`paper_tables`: learning curves with a band over seeds, Table 4's bars with intervals."""
+"""The plots of :mod:`pushgrasp.study.tables`: learning curves with a band over seeds, Table 4's bars with intervals."""
 
 from __future__ import annotations
 

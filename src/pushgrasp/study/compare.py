@@ -1,5 +1,5 @@
-"""``pushgrasp compare``: train every agent on the same budget and seeds, evaluate all on the same scenes,
-tabulate as the paper's Tables 4 and 5.
+"""The one study runner (``pushgrasp compare``, and ``pushgrasp study`` on the paper's settings): train every
+agent on the same budget and seeds, evaluate all on the same scenes, tabulate as the paper's Tables 4 and 5.
 
 For each agent of the registry (:mod:`pushgrasp.agents.registry`) and each seed, a run is trained into
 ``OUT/runs/<agent>-s<seed>`` from the same preset and overrides with ``--iterations N`` and
@@ -29,45 +29,58 @@ agent's run, a rule agent's evaluation — done by :class:`UnitRunner` in table 
 (``--workers``), spread over Ray actors (:func:`pushgrasp.distributed.pool.map_ordered`), each job on
 ``--cpus-per-run`` CPUs. The actors write only their run directories (so on a cluster ``OUT`` must be on a
 filesystem every node mounts); this process writes every result file and ``compare.json`` as each job
-finishes, and the tables list everything in the plan's order, so the output is the serial one.
+finishes, and the tables list everything in the plan's order, so the output is the serial one. With
+``jobs`` > 1 and no Ray, the jobs go to that many local processes instead
+(:func:`pushgrasp.distributed.pool.map_processes`). A job that fails is said and the others go on; the
+comparison then fails naming it, after writing what the others made.
+
+**Several evaluations, probes, a store.** With ``CompareConfig.evaluations`` every run is evaluated under each
+(``OUT/results/<evaluation>/<run>.json``); with ``probe`` each learned run's checkpoint gets a value probe
+(``OUT/values/<run>.json``, ``pushgrasp diagnose``); with ``store`` each finished unit is kept whole in
+``store/<unit>/`` (:mod:`pushgrasp.study.store`), and a unit stored whole is not run again.
 """
 
 from __future__ import annotations
 
 import json
+import shutil
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from functools import partial
 from pathlib import Path
 from typing import Any
 
 from pushgrasp.agents.registry import make_rule_policy
-from pushgrasp.distributed.pool import map_ordered
+from pushgrasp.distributed.pool import map_ordered, map_processes
 from pushgrasp.distributed.runtime import RayOptions
-from pushgrasp.evaluation.compare_plan import (
+from pushgrasp.evaluation.diagnose import probe_checkpoint
+from pushgrasp.evaluation.evaluate import EvaluationConfig, evaluate
+from pushgrasp.evaluation.protocols import EvalSettings
+from pushgrasp.evaluation.report import load_result
+from pushgrasp.io import atomic_write_json, atomic_write_text, exclusive_lock
+from pushgrasp.runs.checkpoint import latest_checkpoint
+from pushgrasp.sim.workcell import SIMULATOR_VERSION
+from pushgrasp.study.compare_tables import (
+    comparison_markdown,
+    comparison_plots,
+    comparison_settings,
+    summarize_comparison,
+)
+from pushgrasp.study.plan import (
     COMPARE_FORMAT,
     CompareConfig,
     CompareError,
     ComparePlan,
     CompareResult,
     EvalJob,
+    JobsFailed,
     RunJob,
     plan_compare,
     trials_text,
 )
-from pushgrasp.evaluation.compare_tables import (
-    comparison_markdown,
-    comparison_plots,
-    comparison_settings,
-    summarize_comparison,
-)
-from pushgrasp.evaluation.evaluate import EvaluationConfig, evaluate
-from pushgrasp.evaluation.report import load_result
-from pushgrasp.io import atomic_write_json, atomic_write_text, exclusive_lock
-from pushgrasp.runs.checkpoint import latest_checkpoint
-from pushgrasp.sim.workcell import SIMULATOR_VERSION
+from pushgrasp.study.store import store_unit
 from pushgrasp.training.loop import train, train_rule_agent
 
 __all__ = [
@@ -135,18 +148,20 @@ def _ensure_trained(
 
 def _eval_key(plan: ComparePlan, job: EvalJob, checkpoint: Any) -> dict[str, Any]:
     """Everything a result depends on: it is reused only when this is unchanged."""
-    c, env = plan.config, job.config.env
+    c, e, env = plan.config, job.settings, job.config.env
     key = {
-        "protocol": c.protocol,
-        "eval_seed": c.eval_seed,
-        "trials": c.trials,
-        "objects": c.objects,
-        "max_actions": c.max_actions,
-        "cases_dir": None if c.cases_dir is None else str(Path(c.cases_dir).resolve()),
-        "mesh_dir": None if c.mesh_dir is None else str(Path(c.mesh_dir).resolve()),
+        "protocol": e.protocol,
+        "eval_seed": e.seed,
+        "trials": e.trials,
+        "objects": e.objects,
+        "max_actions": e.max_actions,
+        "cases_dir": None if e.cases_dir is None else str(Path(e.cases_dir).resolve()),
+        "mesh_dir": None if e.mesh_dir is None else str(Path(e.mesh_dir).resolve()),
         "agent": job.agent,
         "simulator": SIMULATOR_VERSION,  # a result played on an older simulator is played again
     }
+    if e.object_set is not None:  # absent at the protocol's own: keys written before it existed still match
+        key["object_set"] = e.object_set
     if checkpoint is None:  # a rule agent: the simulator settings are given, not read from a checkpoint
         key.update(
             robot=env.robot,
@@ -156,12 +171,16 @@ def _eval_key(plan: ComparePlan, job: EvalJob, checkpoint: Any) -> dict[str, Any
         )
     else:
         key.update(  # relative to OUT, so the same compare from another directory still matches
-            checkpoint=checkpoint.path.resolve().relative_to(plan.out.resolve()).as_posix(),
+            checkpoint=_relative(plan, checkpoint.path),
             checkpoint_iteration=checkpoint.iteration,
             checkpoint_created=checkpoint.manifest.get("created_utc"),  # a re-trained run is another one
             repeat_radius=c.repeat_radius,  # the learned policy's no-retry rule
         )
     return key
+
+
+def _relative(plan: ComparePlan, path: Path) -> str:
+    return path.resolve().relative_to(plan.out.resolve()).as_posix()
 
 
 def _read_state(path: Path) -> dict[str, Any]:
@@ -175,20 +194,19 @@ def _read_state(path: Path) -> dict[str, Any]:
     return state
 
 
+def vpg_logs_of(plan: ComparePlan, job: EvalJob) -> Path:
+    """Where a stored comparison's evaluation writes its trials in VPG's session layout."""
+    return plan.out / "vpg" / job.evaluation / job.name
+
+
 def _evaluate(plan: ComparePlan, job: EvalJob, checkpoint: Path | None) -> dict[str, Any]:
     c = plan.config
-    common = {
-        "protocol": c.protocol,
-        "trials": c.trials,
-        "objects": c.objects,
-        "seed": c.eval_seed,
-        "max_actions": c.max_actions,
-        "cases_dir": c.cases_dir,
-        "mesh_dir": c.mesh_dir,
-        "device": c.device,
-        "torch_threads": job.config.training.torch_threads,
-        "progress": c.progress,
-    }
+    common = {f.name: getattr(job.settings, f.name) for f in fields(EvalSettings)}
+    common.update(device=c.device, torch_threads=job.config.training.torch_threads, progress=c.progress)
+    if c.store is not None:  # the store keeps each evaluation's VPG sessions
+        vpg = vpg_logs_of(plan, job)
+        shutil.rmtree(vpg, ignore_errors=True)  # an older evaluation's logs are not this one's
+        common["vpg_logs"] = str(vpg)
     if checkpoint is not None:  # robot, resolution and heightmap: the checkpoint's training run's
         return evaluate(EvaluationConfig(checkpoint=str(checkpoint), repeat_radius=c.repeat_radius, **common))
     env = job.config.env
@@ -201,21 +219,46 @@ def _evaluate(plan: ComparePlan, job: EvalJob, checkpoint: Path | None) -> dict[
     return evaluate(settings, policy=policy)
 
 
+def _probe(plan: ComparePlan, run: RunJob, checkpoint: Any, say: Callable[[str], None]) -> dict[str, Any]:
+    """The value probe of ``run``'s evaluated checkpoint: ``values/<run>.json`` when made from that very
+    checkpoint already, else probed now."""
+    path = plan.out / "values" / f"{run.name}.json"
+    made = {
+        "checkpoint": _relative(plan, checkpoint.path),
+        "checkpoint_created": checkpoint.manifest.get("created_utc"),
+    }
+    try:
+        document = json.loads(path.read_text())
+        if {k: document.get(k) for k in made} == made:
+            say(f"{run.name}: reusing {path}")
+            return document
+    except (OSError, ValueError):
+        pass
+    say(f"{run.name}: probing its values ({checkpoint.path.name})")
+    return {**made, **probe_checkpoint(str(checkpoint.path))}
+
+
 @dataclass(frozen=True)
 class Unit:
-    """What one worker does in one go: a run trained (or reused) and its checkpoint's evaluation, a rule
-    agent's run (its log), or a rule agent's one evaluation."""
+    """What one worker does in one go: a run trained (or reused) with its checkpoint's evaluations (and value
+    probe), a rule agent's run (its log), or a rule agent's evaluations."""
 
     run: RunJob | None
     evals: tuple[EvalJob, ...]
     previous: dict[str, Any]
-    """Evaluation name → the key ``compare.json`` recorded for its result (reused when unchanged)."""
+    """Evaluation key → the key ``compare.json`` recorded for its result (reused when unchanged)."""
+
+    @property
+    def name(self) -> str:
+        return self.run.name if self.run is not None else self.evals[0].name
 
 
 @dataclass(frozen=True)
 class EvalOutcome:
-    name: str
+    job_key: str
+    """The evaluation's :attr:`~pushgrasp.study.plan.EvalJob.key`."""
     key: dict[str, Any]
+    """What the result depends on (:func:`_eval_key`)."""
     document: dict[str, Any]
     fresh: bool
     """Evaluated now (the driver writes it), not reused."""
@@ -223,16 +266,22 @@ class EvalOutcome:
 
 @dataclass(frozen=True)
 class UnitOutcome:
+    unit: str
     run: str | None
     iterations: int | None
     trained: bool
     evals: tuple[EvalOutcome, ...]
     messages: tuple[str, ...]
+    values: dict[str, Any] | None = None
+    """The run's value probe (``CompareConfig.probe``)."""
+    error: str | None = None
+    """Why the unit failed (what it finished before is kept); ``None``: done."""
 
 
 class UnitRunner:
-    """Does a :class:`Unit` (in this process or a Ray actor); writes only run directories — the result files
-    and ``compare.json`` are the driver's, so one process writes them."""
+    """Does a :class:`Unit` (in this process, a local worker process or a Ray actor); writes only run
+    directories and VPG sessions — the result files, probes, store and ``compare.json`` are the driver's, so one
+    process writes them. A failure is caught and returned, so the other units go on."""
 
     def __init__(self, plan: ComparePlan, progress: bool, say: Callable[[str], None] | None = None) -> None:
         self.plan, self.progress, self.say = plan, progress, say
@@ -245,13 +294,25 @@ class UnitRunner:
             if self.say is not None:
                 self.say(message)
 
-        iterations, fresh, newest = None, False, None
-        if unit.run is not None:
-            iterations, fresh, newest = _ensure_trained(
-                unit.run, self.plan.config.iterations, self.progress, say
+        iterations, fresh, newest, evals, values = None, False, None, [], None
+        try:
+            if unit.run is not None:
+                iterations, fresh, newest = _ensure_trained(
+                    unit.run, self.plan.config.iterations, self.progress, say
+                )
+            for job in unit.evals:
+                evals.append(self._evaluated(job, newest, unit.previous.get(job.key), say))
+            if self.plan.config.probe and unit.run is not None and unit.run.kind != "rule":
+                values = _probe(self.plan, unit.run, newest, say)
+        except Exception as error:  # one unit's failure must not lose the others' work
+            message = f"{unit.name} failed: {type(error).__name__}: {error}"
+            say(message)
+            run = unit.run.name if unit.run else None
+            return UnitOutcome(
+                unit.name, run, iterations, fresh, tuple(evals), tuple(messages), None, message
             )
-        evals = tuple(self._evaluated(job, newest, unit.previous.get(job.name), say) for job in unit.evals)
-        return UnitOutcome(unit.run.name if unit.run else None, iterations, fresh, evals, tuple(messages))
+        run = unit.run.name if unit.run else None
+        return UnitOutcome(unit.name, run, iterations, fresh, tuple(evals), tuple(messages), values)
 
     def _evaluated(
         self, job: EvalJob, newest: Any, previous: dict[str, Any] | None, say: Callable[[str], None]
@@ -267,76 +328,112 @@ class UnitRunner:
                 say(f"{job.name}: evaluating again: {error}")
             else:
                 say(f"{job.name}: reusing {job.result_path}")
-                return EvalOutcome(job.name, key, document, False)
+                return EvalOutcome(job.key, key, document, False)
         what = f"checkpoint {newest.path.name}" if newest is not None else "rule agent"
-        say(f"{job.name}: evaluating ({what}) under {plan.config.protocol}, {trials_text(plan.trials)}")
+        trials = trials_text(plan.trials[job.evaluation])
+        say(f"{job.name}: evaluating ({what}) under {job.evaluation}, {trials}")
         document = _evaluate(plan, job, None if newest is None else newest.path)
-        return EvalOutcome(job.name, key, document, True)
+        return EvalOutcome(job.key, key, document, True)
 
 
 def compare_units(plan: ComparePlan, state: dict[str, Any]) -> list[Unit]:
-    """The work in table order — an agent's runs, each learned run with its evaluation, then a rule agent's
-    one evaluation — so a long serial compare has results early."""
+    """The work in table order — an agent's runs, each learned run with its evaluations, then a rule agent's
+    evaluations — so a long serial compare has results early."""
     previous = dict(state["evaluations"])
     units = []
     for name in plan.config.agents:
         for run in (job for job in plan.runs if job.agent == name):
             units.append(Unit(run, tuple(e for e in plan.evals if e.run is run), previous))
-        units += [Unit(None, (e,), previous) for e in plan.evals if e.agent == name and e.run is None]
+        rule = tuple(e for e in plan.evals if e.agent == name and e.run is None)
+        if rule:
+            units.append(Unit(None, rule, previous))
     return units
 
 
+def _run_units(
+    plan: ComparePlan,
+    units: list[Unit],
+    finished: Callable[[int, UnitOutcome], None],
+    say: Callable[[str], None],
+    ray: RayOptions | None,
+    jobs: int,
+) -> None:
+    """Every unit through a :class:`UnitRunner`: in this process, in ``jobs`` local processes, or on Ray."""
+    if ray is not None:
+        say(f"compare: {len(units)} jobs on {ray.workers} Ray workers ({ray.cpus_per_worker:g} CPU each)")
+        map_ordered(partial(UnitRunner, plan, False), units, ray, on_result=finished)
+    elif jobs > 1 and len(units) > 1:
+        say(f"compare: {len(units)} jobs in {min(jobs, len(units))} local processes")
+        map_processes(partial(UnitRunner, plan, False), units, jobs, on_result=finished)
+    else:
+        runner = UnitRunner(plan, plan.config.progress)
+        start = time.perf_counter()
+        for index, unit in enumerate(units):
+            tag = _job_tag(index, len(units), start)
+            runner.say = lambda message, tag=tag: say(f"{tag} {message}")
+            finished(index, runner(unit))
+
+
 def compare(
-    config: CompareConfig, report: Callable[[str], None] | None = None, ray: RayOptions | None = None
+    config: CompareConfig,
+    report: Callable[[str], None] | None = None,
+    ray: RayOptions | None = None,
+    jobs: int = 1,
 ) -> CompareResult:
     """Train, evaluate, tabulate and plot (module docstring); returns what was done and written. ``ray``
-    spreads the jobs over Ray actors (one run with its evaluation per job)."""
+    spreads the jobs over Ray actors (one run with its evaluations per job), ``jobs`` > 1 without it over local
+    processes. ``CompareError`` after the tables when a job failed."""
     say = report or _stderr
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise CompareError(f"jobs must be an integer >= 1, got {jobs!r}")
     plan = plan_compare(config)
     out = plan.out
+    store = None if config.store is None else Path(config.store).resolve()
+    if plan.stored:
+        say(f"compare: stored whole in {store}, not run again: {', '.join(plan.stored)}")
     with _lock(out):
         state_path = out / "compare.json"
         state = _read_state(state_path)
         units = compare_units(plan, state)
-        trained, evaluated, iterations = [], [], {}
-        results: dict[str, Path] = {}
+        trained, evaluated, failed, iterations = [], [], [], {}
         documents: dict[str, dict[str, Any]] = {}
-        paths = {job.name: job.result_path for job in plan.evals}
+        paths = {job.key: job.result_path for job in plan.evals}
+        by_unit = {unit.name: unit for unit in units}
         finished_count = 0
 
         def finished(_index: int, outcome: UnitOutcome) -> None:
             nonlocal finished_count
             finished_count += 1
-            if ray is not None:  # an actor's messages, said when it is done
+            if ray is not None or jobs > 1:  # a worker's messages, said when it is done
                 for message in outcome.messages:
                     say(f"[{finished_count}/{len(units)}] {message}")
-            if outcome.run is not None:
+            if outcome.run is not None and outcome.iterations is not None:
                 iterations[outcome.run] = outcome.iterations
                 trained.extend([outcome.run] if outcome.trained else [])
             for done in outcome.evals:
                 if done.fresh:
-                    atomic_write_json(paths[done.name], done.document, allow_nan=False)
-                    state["evaluations"][done.name] = done.key
+                    atomic_write_json(paths[done.job_key], done.document, allow_nan=False)
+                    state["evaluations"][done.job_key] = done.key
                     # recorded after the result: a kill re-evaluates
                     atomic_write_json(state_path, state, allow_nan=False)
-                    evaluated.append(done.name)
-                results[done.name] = paths[done.name]
-                documents[done.name] = done.document
+                    evaluated.append(done.job_key)
+                documents[done.job_key] = done.document
+            if outcome.values is not None:
+                atomic_write_json(out / "values" / f"{outcome.run}.json", outcome.values, allow_nan=False)
+            if outcome.error is not None:
+                failed.append(outcome.error)
+            elif store is not None:
+                unit = by_unit[outcome.unit]
+                values = out / "values" / f"{outcome.unit}.json"
+                root = store_unit(plan, unit.run, unit.evals, store, outcome.iterations, values)
+                if root is not None:
+                    say(f"{outcome.unit}: stored in {root}")
 
-        if ray is None:
-            runner = UnitRunner(plan, config.progress)
-            start = time.perf_counter()
-            for index, unit in enumerate(units):
-                tag = _job_tag(index, len(units), start)
-                runner.say = lambda message, tag=tag: say(f"{tag} {message}")
-                finished(index, runner(unit))
-        else:
-            say(f"compare: {len(units)} jobs on {ray.workers} Ray workers ({ray.cpus_per_worker:g} CPU each)")
-            map_ordered(partial(UnitRunner, plan, False), units, ray, on_result=finished)
+        _run_units(plan, units, finished, say, ray, jobs)
         # in the plan's order, however the jobs finished
-        order = [job.name for job in plan.runs] + [job.name for job in plan.evals]
-        results = {name: results[name] for name in order if name in results}
-        documents = {name: documents[name] for name in order if name in documents}
+        order = [job.name for job in plan.runs] + [job.key for job in plan.evals]
+        results = {key: paths[key] for key in order if key in documents}
+        documents = {key: documents[key] for key in order if key in documents}
         iterations = {name: iterations[name] for name in order if name in iterations}
         trained.sort(key=order.index)
         evaluated.sort(key=order.index)
@@ -350,5 +447,9 @@ def compare(
         atomic_write_json(state_path, state, allow_nan=False)
         say(
             f"compare: wrote {table_path}, {len(results)} results, {len(plots)} plot files in {out / 'plots'}"
+        )
+    if failed:
+        raise JobsFailed(
+            f"{len(failed)} of {len(units)} jobs failed (the others' work is kept): {'; '.join(failed)}"
         )
     return CompareResult(out, markdown, table_path, results, iterations, trained, evaluated, plots, summary)

@@ -61,12 +61,12 @@ VARIANTS: dict[str, dict] = {
     "preset": {},
     "wide": {"network.trunk_kwargs": {"widths": [32, 64, 128], "blocks": [1, 2]}},
     "features": {"network.rotate": "features"},
-    "no-median": {"network.depth_median": 1},
+    "median": {"network.depth_median": 3},
 }
 """Network options compared per preset: the preset as configured; ``wide``, the ``fast`` trunks' widths before
 the cheaper learning iteration (32/64/128; fast only); ``features``, the trunks once per state
-(``network.rotate="features"``); ``no-median``, the depth heightmap without the median filter before the
-network (``network.depth_median=1``)."""
+(``network.rotate="features"``); ``median``, the depth heightmap through a 3-cell median over the cells depth
+reached before the network (``network.depth_median=3``)."""
 MAX_LOAD = 1.5
 TARGETS_S = {1: 0.8, 2: 0.4}
 """Targets for the ``fast`` preset's median iteration, by thread count (2-core AVX2 CPU): BENCHMARKS.md,

@@ -228,3 +228,16 @@ def test_env_with_arranged_fraction_one_yields_arranged_scenes():
     finally:
         env.close()
         mixed.close()
+
+
+def test_a_tight_layout_of_two_objects_always_holds_one():
+    """Two objects where every kind drawn needs a 2 × 2 pack (seed 167) once left the layout empty, which
+    stopped a training run; one lone object is placed instead, and every other layout is as it was."""
+    blocks = get_object_set("blocks")
+    kind, placements = arranged_layout(TIGHT, blocks, 2, VPG_WORKSPACE, np.random.default_rng(167))
+    assert kind == TIGHT and len(placements) == 1
+    check_layout(placements, VPG_WORKSPACE)
+    counts = [
+        len(arranged_layout(TIGHT, blocks, 2, VPG_WORKSPACE, np.random.default_rng(s))[1]) for s in range(300)
+    ]
+    assert min(counts) >= 1 and counts.count(2) > 280

@@ -414,8 +414,9 @@ def _tight(
     pool: Sequence[ObjectSpec], count: int, ws: Workspace, rng: np.random.Generator
 ) -> list[Placement]:
     """Packs of one object kind each, complete grids at least :data:`TIGHT_SPAN` wide both ways, turned at
-    random or set against an edge, :data:`GROUP_CLEARANCE` apart; one lone object where ``count`` is 1.
-    Objects left over too few for any pack (one block; two of a kind that needs 2×2) are left out."""
+    random or set against an edge, :data:`GROUP_CLEARANCE` apart; one lone object where ``count`` is 1, or
+    where no pack fits ``count``. Objects left over too few for any pack (one block; two of a kind that needs
+    2×2) are left out."""
     placed: list[Placement] = []
     left = count
     for _ in range(4 * count):  # bounded: a draw whose pack is too big for what is left draws again
@@ -436,6 +437,14 @@ def _tight(
             continue
         placed += group
         left -= len(group)
+    # No pack fit what was left (two objects, every kind drawn needing 2 × 2): one lone object instead, as
+    # for a count of 1, so a layout always holds one (drawn only here: every other layout is as it was).
+    for _ in range(4 * count if not placed else 0):
+        spec = pool[int(rng.integers(len(pool)))]
+        items = _uniform_grid([spec], rng, cols=1, quarter=0)
+        group = _place_group(items, [], ws.shrunk(MARGIN), rng, rng.uniform(*GROUP_CLEARANCE))
+        if group is not None:
+            return group
     return placed
 
 

@@ -19,14 +19,29 @@ DEFAULT_STORE = Path("docs/results/study")
 DEFAULT_TABLES = Path("docs/results")
 
 
-def _seed_list(text: str) -> tuple[int, ...]:
+def _comma_list(text: str, item, what: str, example: str) -> tuple:
+    """``text`` split at commas, each part through ``item`` (``ValueError``: not one), distinct and non-empty;
+    ``ArgumentTypeError`` naming ``what`` and an ``example`` otherwise."""
     try:
-        seeds = tuple(int(part) for part in text.split(",") if part.strip())
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated seeds like 1,2, got {text!r}") from None
-    if not seeds or any(seed < 0 for seed in seeds):
-        raise argparse.ArgumentTypeError(f"expected comma-separated seeds >= 0 like 1,2, got {text!r}")
-    return seeds
+        parts = tuple(item(part.strip()) for part in text.split(",") if part.strip())
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(f"expected comma-separated {what} like {example}: {error}") from None
+    if not parts or len(set(parts)) != len(parts):
+        raise argparse.ArgumentTypeError(
+            f"expected distinct comma-separated {what} like {example}, got {text!r}"
+        )
+    return parts
+
+
+def _seed(text: str) -> int:
+    seed = int(text)
+    if seed < 0:
+        raise ValueError(f"a seed must be >= 0, got {seed}")
+    return seed
+
+
+def _seed_list(text: str) -> tuple[int, ...]:
+    return _comma_list(text, _seed, "seeds >= 0", "1,2")
 
 
 def add_compare_parser(subparsers) -> argparse.ArgumentParser:
@@ -151,14 +166,12 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def _trunk_list(text: str) -> tuple[str, ...]:
     from pushgrasp.models.trunks import TRUNKS
 
-    trunks = tuple(part.strip() for part in text.split(",") if part.strip())
-    unknown = [t for t in trunks if t not in TRUNKS]
-    if not trunks or unknown or len(set(trunks)) != len(trunks):
-        what = f"unknown {', '.join(map(repr, unknown))}" if unknown else f"got {text!r}"
-        raise argparse.ArgumentTypeError(
-            f"expected distinct trunks of {', '.join(TRUNKS)} like densenet121,fast; {what}"
-        )
-    return trunks
+    def trunk(name: str) -> str:
+        if name not in TRUNKS:
+            raise ValueError(f"unknown {name!r}; the trunks are {', '.join(TRUNKS)}")
+        return name
+
+    return _comma_list(text, trunk, "trunks", "densenet121,fast")
 
 
 def add_study_parser(subparsers) -> argparse.ArgumentParser:

@@ -7,6 +7,9 @@ a blocking ``ray.get`` over everything — so a slow item holds up only its own 
 times; a worker's exception reaches the caller as itself (Ray's error is a subclass of it). Work must
 not depend on which actor ran it, or on what it ran before: that is what makes a parallel result equal
 the serial one.
+
+:func:`map_processes` is the same map over local worker processes, without Ray (a study's ``--jobs``): no
+restarts there — a worker process that dies fails the map.
 """
 
 from __future__ import annotations
@@ -101,7 +104,8 @@ def map_ordered(
 
 
 _WORK: Callable[[Any], Any] | None = None
-"""A local worker process's worker, built once by :func:`_build_worker`."""
+"""A local worker process's worker, built once by :func:`_build_worker` (the executor's initializer: one per
+process, as an actor's is per actor)."""
 
 
 def _build_worker(factory: Callable[[], Callable[[Any], Any]]) -> None:

@@ -79,6 +79,7 @@ from pushgrasp.study.plan import (
     RunJob,
     plan_compare,
     trials_text,
+    vpg_logs_of,
 )
 from pushgrasp.study.store import store_unit
 from pushgrasp.training.loop import train, train_rule_agent
@@ -192,11 +193,6 @@ def _read_state(path: Path) -> dict[str, Any]:
         return {"format": COMPARE_FORMAT, "evaluations": {}}
     state.setdefault("evaluations", {})
     return state
-
-
-def vpg_logs_of(plan: ComparePlan, job: EvalJob) -> Path:
-    """Where a stored comparison's evaluation writes its trials in VPG's session layout."""
-    return plan.out / "vpg" / job.evaluation / job.name
 
 
 def _evaluate(plan: ComparePlan, job: EvalJob, checkpoint: Path | None) -> dict[str, Any]:

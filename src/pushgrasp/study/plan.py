@@ -29,6 +29,7 @@ __all__ = [
     "RunJob",
     "plan_compare",
     "trials_text",
+    "vpg_logs_of",
 ]
 
 COMPARE_FORMAT = "pushgrasp.compare/1"
@@ -224,6 +225,11 @@ class CompareResult:
     """Evaluations made by this call (the others were reused)."""
     plots: list[Path] = field(default_factory=list)
     summary: dict[str, Any] = field(default_factory=dict)
+
+
+def vpg_logs_of(plan: ComparePlan, job: EvalJob) -> Path:
+    """Where a stored comparison's evaluation writes its trials in VPG's session layout (the store keeps them)."""
+    return plan.out / "vpg" / job.evaluation / job.name
 
 
 def trials_text(n: int) -> str:

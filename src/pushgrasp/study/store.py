@@ -21,7 +21,7 @@ from pathlib import Path
 
 from pushgrasp.io import atomic_write_json, machine
 from pushgrasp.runs.vpg_session import session_from_training_log, write_vpg_session
-from pushgrasp.study.plan import ComparePlan, EvalJob, RunJob
+from pushgrasp.study.plan import ComparePlan, EvalJob, RunJob, vpg_logs_of
 
 __all__ = ["VALUES", "store_unit"]
 
@@ -74,7 +74,7 @@ def store_unit(
         shutil.copy(values, tmp / VALUES)
     for job in evals:
         shutil.copy(job.result_path, tmp / "results" / f"{job.evaluation}.json")
-        vpg = plan.out / "vpg" / job.evaluation / job.name
+        vpg = vpg_logs_of(plan, job)
         if vpg.exists():
             shutil.copytree(vpg, tmp / "vpg" / job.evaluation)
     atomic_write_json(tmp / "unit.json", about)

@@ -5,8 +5,9 @@ every observation changed before the policy and the primitives see it:
 
 * ``plan``: the primitives plan on a 3 × 3 median of the heightmap (the policy sees it raw);
 * ``median``: the observation's depth through a 3 × 3 median, holes (height 0) counted as cells;
-* ``seen``: a 3 × 3 median over the cells depth reached only (a hole — black, height 0 — counts for nothing;
-  what ``network.depth_median`` does inside the network).
+* ``seen``: a 3 × 3 median over the cells depth reached only (a hole — black, height 0 — counts for nothing):
+  ``network.depth_median``'s filter, but numpy's (an even count of seen cells takes the mean of the two middle
+  ones, where the network's takes the lower), as the stored results were made.
 
     python -m benchmarks.transfer.noisy_depth_parts --filter seen --checkpoint M --appearances none noisy-depth \\
         --no-brown --trials 8 --seed 1000 --out F

@@ -17,6 +17,8 @@ __all__ = ["add_compare_parser", "add_study_parser", "cmd_compare", "cmd_study"]
 DEFAULT_STORE = Path("docs/results/study")
 """Where ``pushgrasp study`` keeps its units (the repository's stored study)."""
 DEFAULT_TABLES = Path("docs/results")
+DEFAULT_WORK = Path("runs/paper")
+"""Where ``pushgrasp study`` trains and evaluates (checkpoints with their replay: large, not kept)."""
 
 
 def _comma_list(text: str, item, what: str, example: str) -> tuple:
@@ -204,7 +206,7 @@ def add_study_parser(subparsers) -> argparse.ArgumentParser:
         help="run the units as --jobs Ray actors on this cluster (auto, or HOST:PORT of `ray start --head`); "
         "its nodes must share the work and store directories",
     )
-    parser.add_argument("--work-dir", type=Path, default=Path("runs/paper"), help="runs and results (large)")
+    parser.add_argument("--work-dir", type=Path, default=DEFAULT_WORK, help="runs and results (large)")
     parser.add_argument("--store", type=Path, default=DEFAULT_STORE, help="where finished units are kept")
     parser.add_argument("--tables-out", type=Path, default=DEFAULT_TABLES, help="where the tables go")
     parser.add_argument("--tables-only", action="store_true", help="only rebuild the tables from --store")

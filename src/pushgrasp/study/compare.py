@@ -215,9 +215,11 @@ def _evaluate(plan: ComparePlan, job: EvalJob, checkpoint: Path | None) -> dict[
     return evaluate(settings, policy=policy)
 
 
-def _probe(plan: ComparePlan, run: RunJob, checkpoint: Any, say: Callable[[str], None]) -> dict[str, Any]:
-    """The value probe of ``run``'s evaluated checkpoint: ``values/<run>.json`` when made from that very
-    checkpoint already, else probed now."""
+def _probe(
+    plan: ComparePlan, run: RunJob, checkpoint: Any, say: Callable[[str], None]
+) -> dict[str, Any] | None:
+    """The value probe of ``run``'s evaluated checkpoint, probed now; ``None`` when ``values/<run>.json`` was
+    made from that very checkpoint already (kept as it is)."""
     path = plan.out / "values" / f"{run.name}.json"
     made = {
         "checkpoint": _relative(plan, checkpoint.path),
@@ -227,7 +229,7 @@ def _probe(plan: ComparePlan, run: RunJob, checkpoint: Any, say: Callable[[str],
         document = json.loads(path.read_text())
         if {k: document.get(k) for k in made} == made:
             say(f"{run.name}: reusing {path}")
-            return document
+            return None
     except (OSError, ValueError):
         pass
     say(f"{run.name}: probing its values ({checkpoint.path.name})")
@@ -269,7 +271,8 @@ class UnitOutcome:
     evals: tuple[EvalOutcome, ...]
     messages: tuple[str, ...]
     values: dict[str, Any] | None = None
-    """The run's value probe (``CompareConfig.probe``)."""
+    """The run's value probe made now (``CompareConfig.probe``; the driver writes it); ``None``: none, or the
+    one on disk reused."""
     error: str | None = None
     """Why the unit failed (what it finished before is kept); ``None``: done."""
 
@@ -301,14 +304,15 @@ class UnitRunner:
             if self.plan.config.probe and unit.run is not None and unit.run.kind != "rule":
                 values = _probe(self.plan, unit.run, newest, say)
         except Exception as error:  # one unit's failure must not lose the others' work
-            message = f"{unit.name} failed: {type(error).__name__}: {error}"
-            say(message)
-            run = unit.run.name if unit.run else None
-            return UnitOutcome(
-                unit.name, run, iterations, fresh, tuple(evals), tuple(messages), None, message
-            )
+            error_text = f"{unit.name} failed: {type(error).__name__}: {error}"
+            say(error_text)
+            values = None
+        else:
+            error_text = None
         run = unit.run.name if unit.run else None
-        return UnitOutcome(unit.name, run, iterations, fresh, tuple(evals), tuple(messages), values)
+        return UnitOutcome(
+            unit.name, run, iterations, fresh, tuple(evals), tuple(messages), values, error_text
+        )
 
     def _evaluated(
         self, job: EvalJob, newest: Any, previous: dict[str, Any] | None, say: Callable[[str], None]

@@ -31,7 +31,6 @@ from pushgrasp.evaluation.protocols import EvalSettings
 from pushgrasp.study.plan import CompareConfig
 
 __all__ = [
-    "DEFAULT_WORK",
     "EVALUATIONS",
     "ITERATIONS",
     "OVERRIDES",
@@ -45,7 +44,6 @@ PRESET = "fast"
 ITERATIONS = 2500
 """The study's training budget: the paper trains 4,000; two runs of 2,500 fit a 3-hour session on 2 cores."""
 OVERRIDES = ("training.torch_threads=1", "training.eval_every=0")
-DEFAULT_WORK = Path("runs/paper")
 
 EVALUATIONS: dict[str, EvalSettings] = {
     # VPG's simulated random arrangements: 30 of its blocks dropped at random. VPG's test had no action
@@ -74,7 +72,7 @@ def study_config(
     agents: tuple[str, ...],
     seeds: tuple[int, ...],
     store: str | Path,
-    work_dir: str | Path = DEFAULT_WORK,
+    work_dir: str | Path,
     trunks: tuple[str, ...] | None = None,
     iterations: int | None = None,
 ) -> CompareConfig:

@@ -5,8 +5,10 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
+from collections.abc import Callable, Iterator
 from dataclasses import fields, replace
 from pathlib import Path
 from typing import Any
@@ -112,10 +114,22 @@ def _device_errors() -> tuple[type[Exception], ...]:
     return ArmError, CameraError, RobotiqError, CalibrationError, UnsafeCommand
 
 
-def _stopped(devices: _Devices, command: str, why: str) -> None:
-    """Stop the arm where it is (Ctrl-C, a stop, a refused motion) and say why."""
-    devices.arm.stop()
-    print(f"pushgrasp real {command}: {why}", file=sys.stderr)
+@contextlib.contextmanager
+def _stopping(devices: _Devices, command: str, interrupted: Callable[[], str]) -> Iterator[None]:
+    """Close the devices however the work ends; on Ctrl-C (saying ``interrupted()``) or a device's error,
+    first stop the arm where it is and say why, then exit with :data:`INTERRUPTED` or 1."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        devices.arm.stop()
+        print(f"pushgrasp real {command}: {interrupted()}", file=sys.stderr)
+        raise SystemExit(INTERRUPTED) from None
+    except _device_errors() as error:
+        devices.arm.stop()
+        print(f"pushgrasp real {command}: stopped: {error}", file=sys.stderr)
+        raise SystemExit(1) from error
+    finally:
+        devices.close()
 
 
 def _fail(command: str, message: str) -> int:
@@ -267,17 +281,9 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         devices = _Devices(args, limits, args.dry_run, confirm, objects=0, board_offset=plan.board_offset)
     except errors as error:
         return _fail("calibrate", str(error))
-    try:
+    with _stopping(devices, "calibrate", lambda: "interrupted; the arm stopped; nothing was written"):
         result = calibrate(devices.arm, devices.camera, plan, cell_config.workspace, report=_say)
         devices.arm.move_l(top_down_pose(cell_config.home, 0.0), cell_config.speed)
-    except KeyboardInterrupt:
-        _stopped(devices, "calibrate", "interrupted; the arm stopped; nothing was written")
-        return INTERRUPTED
-    except errors as error:
-        _stopped(devices, "calibrate", f"stopped: {error}")
-        return 1
-    finally:
-        devices.close()
     if result is None:
         return 0
     result.save(args.out)
@@ -332,7 +338,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     trials = []
     name = getattr(policy, "name", args.agent)
-    try:
+
+    def stopped() -> str:
+        return f"interrupted; the arm stopped; {len(trials)} finished trial(s) in {out}"
+
+    with _stopping(devices, "run", stopped):
         for index in range(args.trials):
             if index and devices.world is not None:
                 devices.world.lay_table(args.seed + index)
@@ -352,14 +362,6 @@ def cmd_run(args: argparse.Namespace) -> int:
                                                                 args.seed, trials))  # fmt: skip
             print(f"trial {index + 1}: {t.grasp_successes}/{t.grasp_attempts} grasps, {t.actions} actions, "
                   f"{'cleared' if t.cleared else 'not cleared'}")  # fmt: skip
-    except KeyboardInterrupt:
-        _stopped(devices, "run", f"interrupted; the arm stopped; {len(trials)} finished trial(s) in {out}")
-        return INTERRUPTED
-    except errors as error:
-        _stopped(devices, "run", f"stopped: {error}")
-        return 1
-    finally:
-        devices.close()
     if args.dry_run:
         print(f"dry run: nothing written to {out} (a dry run's trials move nothing and score nothing)")
     else:

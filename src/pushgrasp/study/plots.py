@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from pushgrasp.evaluation.plots import grasps_seen, rolling_grasp_success
+from pushgrasp.study.units import Groups
 
 
 def _pyplot():
@@ -30,7 +31,7 @@ def _save(figure, path: Path) -> Path:
     return path
 
 
-def plot_curves(groups: dict[str, list[dict[str, Any]]], path: Path, window: int) -> Path | None:
+def plot_curves(groups: Groups, path: Path, window: int) -> Path | None:
     """Rolling grasp success (last ``window`` grasps) over training, mean over each agent's seeds with the
     per-seed range as a band; ``None`` without a training log."""
     plt = _pyplot()

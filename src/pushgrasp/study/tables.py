@@ -25,6 +25,8 @@ from pushgrasp.sim.objects import SHAPE_CLASSES
 from pushgrasp.study.plots import plot_bars, plot_curves
 from pushgrasp.study.units import (
     WINDOW,
+    Groups,
+    TrunkGroups,
     by_agent,
     by_trunk,
     cell,
@@ -36,6 +38,9 @@ from pushgrasp.study.units import (
     seeds_text,
     spread,
 )
+
+Section = tuple[list[str], dict[str, Any]]
+"""A table's Markdown lines and the figures behind them (``tables.json``)."""
 
 VPG_PAPER = {
     # Zeng et al. 2018, simulation: Table I (random arrangements, 30 objects) and Table II (11 hard cases).
@@ -75,7 +80,13 @@ VPG_FIGURES = (("vpg_completion", "Completion"), ("vpg_grasp_success", "GS"),
 # ------------------------------------------------------------------------------------------ tables
 
 
-def vpg_reproduction(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[str, Any]]:
+def _head(title: str, about: str, columns: str) -> list[str]:
+    """A section's heading, what it shows and its table's header: ``columns`` (names between ``" | "``) and
+    their rule, one ``---`` a column, so the two cannot disagree."""
+    return [f"## {title}", "", about, "", f"| {columns} |", "|" + " --- |" * (columns.count(" | ") + 1)]
+
+
+def vpg_reproduction(groups: Groups) -> Section:
     lines = ["## VPG against its own paper (VPG's rules)", ""]
     data: dict[str, Any] = {}
     units = groups.get("vpg", [])
@@ -129,7 +140,7 @@ def _evaluation_row(
     return stats, f"{agent} | {seeds_text(agent, len(done))} | {cells} |"
 
 
-def vpg_tests(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[str, Any]]:
+def vpg_tests(groups: Groups) -> Section:
     """Every agent on VPG's two simulated tests, under VPG's rules, beside VPG's paper."""
     lines = ["## Every agent on VPG's tests (VPG's rules)", "",
              "| Test | Agent | Seeds | " + " | ".join(label for _, label in VPG_FIGURES) + " | Pushed out / trial |",
@@ -146,7 +157,7 @@ def vpg_tests(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[
     return [*lines, ""], data
 
 
-def table4(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[str, Any]]:
+def table4(groups: Groups) -> Section:
     lines = ["## Table 4 form: the final checkpoints on the same scenes (our definitions)", ""]
     data: dict[str, Any] = {}
     titles = {
@@ -170,9 +181,7 @@ def table4(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[str
     return lines, data
 
 
-def _single_rows(
-    units: Sequence[dict[str, Any]], key: str, label: Callable[[int], str]
-) -> tuple[list[str], dict[str, Any]]:
+def _single_rows(units: Sequence[dict[str, Any]], key: str, label: Callable[[int], str]) -> Section:
     """One Table 2 row per shape class of the units' ``single`` results (``label``: the row's first cells,
     given how many units have one), their figures under ``key/<class>``."""
     done = [u for u in units if "single" in u["results"]]
@@ -188,21 +197,16 @@ def _single_rows(
     return lines, data
 
 
-def table2(
-    groups: dict[str, list[dict[str, Any]]], trunks: dict[tuple[str, str, int], list[dict[str, Any]]]
-) -> tuple[list[str], dict[str, Any]]:
-    lines = [
-        "## Table 2 form: single unknown objects by class (`single` evaluation)",
-        "",
+def table2(groups: Groups, trunks: TrunkGroups) -> Section:
+    lines = _head(
+        "Table 2 form: single unknown objects by class (`single` evaluation)",
         "One held-out object per trial, cube / cylinder / other in turn (48 trials, 16 a class), at most 3 "
         "grasp attempts. Cleared: the object grasped within them; GS: successful grasps / attempts; GE and GT "
         "in simulated robot time, as in Table 3. The study's units have the `fast` preset's stride-8 trunk; "
         "the trunk units below (`pushgrasp study --trunks`) are the same preset with another trunk (the `cpu` "
         "preset's network: DenseNet settings), trained on the budget in their row.",
-        "",
-        "| Agent | Seeds | Class | Cleared (%) | GS (%) | GE (/h) | GT (s) |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
-    ]
+        "Agent | Seeds | Class | Cleared (%) | GS (%) | GE (/h) | GT (s)",
+    )
     data: dict[str, Any] = {}
     for agent, units in groups.items():
         rows, figures = _single_rows(units, agent, lambda n, agent=agent: f"{agent} | {seeds_text(agent, n)}")
@@ -224,18 +228,15 @@ def table2(
     return [*lines, ""], data
 
 
-def table3(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[str, Any]]:
-    lines = [
-        "## Table 3 form: same-structure and different-structure scenes (`structure` evaluation)",
-        "",
+def table3(groups: Groups) -> Section:
+    lines = _head(
+        "Table 3 form: same-structure and different-structure scenes (`structure` evaluation)",
         "10 blocks of one shape (`same`) or of mixed shapes (`different`), 10 trials each, ≤ 30 actions. GE: "
         "successful grasps per hour and GT: seconds per grasped object, in *simulated* robot time (the "
         "primitives' simulated durations) and, in brackets, wall time on this CPU (decisions + primitives + "
         "heightmaps).",
-        "",
-        "| Agent | Seeds | Scenes | GS (%) | GE (/h) [wall] | GT (s) [wall] | Paper (ME-DQN): GS / GE / GT |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
-    ]
+        "Agent | Seeds | Scenes | GS (%) | GE (/h) [wall] | GT (s) [wall] | Paper (ME-DQN): GS / GE / GT",
+    )
     data: dict[str, Any] = {}
     for agent, units in groups.items():
         done = [u for u in units if "structure" in u["results"]]
@@ -255,16 +256,13 @@ def table3(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[str
     return [*lines, ""], data
 
 
-def table5(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[str, Any]]:
-    lines = [
-        "## Table 5 form: iterations to reach a rolling grasp success (last 200 grasps, once 200 exist)",
-        "",
+def table5(groups: Groups) -> Section:
+    lines = _head(
+        "Table 5 form: iterations to reach a rolling grasp success (last 200 grasps, once 200 exist)",
         "Mean over the seeds that reach the level, how many of them do (k/n), and the per-seed values in brackets "
         "(– never); the paper's beside.",
-        "",
-        "| Agent | " + " | ".join(f"{t:g} %" for t in THRESHOLDS) + " | Paper |",
-        "| --- |" + " --- |" * (len(THRESHOLDS) + 1),
-    ]
+        " | ".join(["Agent", *(f"{t:g} %" for t in THRESHOLDS), "Paper"]),
+    )
     data: dict[str, Any] = {}
     for agent, units in groups.items():
         logs = [u["log"] for u in units if u["log"] is not None]
@@ -303,7 +301,7 @@ def separable(a: Sequence[float], b: Sequence[float], a_rule: bool = False, b_ru
     return f"not separable at {n} seed{'s' if n != 1 else ''}"
 
 
-def _trunk_claims(trunks: dict[tuple[str, str, int], list[dict[str, Any]]]) -> list[dict[str, Any]]:
+def _trunk_claims(trunks: TrunkGroups) -> list[dict[str, Any]]:
     """Table 2's claim, the paper's best trunk above each of its others, for ME-DQN's trunk units of each
     budget: grasp success on single objects."""
     best, *others = PAPER_TABLE2
@@ -324,12 +322,11 @@ def _trunk_claims(trunks: dict[tuple[str, str, int], list[dict[str, Any]]]) -> l
 
 
 def verdicts(
-    groups: dict[str, list[dict[str, Any]]],
-    trunks: dict[tuple[str, str, int], list[dict[str, Any]]] | None = None,
+    groups: Groups,
+    trunks: TrunkGroups | None = None,
 ) -> tuple[list[str], list[dict[str, Any]]]:
-    lines = [
-        "## The paper's claims, here",
-        "",
+    lines = _head(
+        "The paper's claims, here",
         'A claim holds ("yes") when every seed of ME-DQN is above every seed of the other method (a rule agent: '
         'its one evaluation); "no" when every seed is below; otherwise, or with fewer than 3 seeds of a learned '
         'method, "not separable at n seeds". Figure: grasp success on the `clutter` evaluation (Table 4). A rule '
@@ -337,10 +334,8 @@ def verdicts(
         'a "yes" is weaker than one between two learned methods. "Sooner": iterations to 90 % (Table 5), a seed '
         "that never reaches it counted as its run's length + 1 (every unit trains the same budget). The trunks "
         "(Table 2): grasp success on the `single` evaluation of the trunk units of one budget.",
-        "",
-        "| Claim | Verdict | ME-DQN per seed | Other per seed |",
-        "| --- | --- | --- | --- |",
-    ]
+        "Claim | Verdict | ME-DQN per seed | Other per seed",
+    )
     rows = []
 
     def values(agent: str) -> list[float]:
@@ -390,20 +385,17 @@ def verdicts(
     return [*lines, ""], rows
 
 
-def values_check(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], dict[str, Any]]:
+def values_check(groups: Groups) -> Section:
     """The stored value probes (``pushgrasp diagnose``) per learned agent: max Q − G over all probe steps and
     by objects on the table, and the steps whose max Q exceeded the bound, over seeds."""
-    lines = [
-        "## Are the values honest? (value probe of each final checkpoint)",
-        "",
+    lines = _head(
+        "Are the values honest? (value probe of each final checkpoint)",
         "`pushgrasp diagnose` on each learned unit's final checkpoint: greedy episodes on the probe's fixed "
         "scenes; at every step the greedy max Q against the discounted return the episode then achieved (G), "
         "by objects on the table before the step, and how often max Q exceeded the largest return any policy "
         "could collect from there (the bound the reward and γ allow). Mean over seeds ± sd (per-seed range).",
-        "",
-        "| Agent | Seeds | max Q − G | \\|max Q − G\\| | Steps above the bound | max Q − G by objects on the table |",
-        "| --- | --- | --- | --- | --- | --- |",
-    ]
+        "Agent | Seeds | max Q − G | \\|max Q − G\\| | Steps above the bound | max Q − G by objects on the table",
+    )
     data: dict[str, Any] = {}
     for agent, units in groups.items():
         probes = [u["values"] for u in units if u.get("values") is not None]
@@ -427,21 +419,16 @@ def values_check(groups: dict[str, list[dict[str, Any]]]) -> tuple[list[str], di
     return [*lines, ""], data
 
 
-def training_cost(
-    groups: dict[str, list[dict[str, Any]]], trunks: dict[tuple[str, str, int], list[dict[str, Any]]]
-) -> tuple[list[str], dict[str, Any]]:
+def training_cost(groups: Groups, trunks: TrunkGroups) -> Section:
     """Each learned group's training time per iteration and per unit, from the stored logs."""
-    lines = [
-        "## Training cost (each unit's training log)",
-        "",
+    lines = _head(
+        "Training cost (each unit's training log)",
         "The training loop's wall time per iteration (simulator, decision, learning and logging; checkpoints and "
         "evaluations not counted: the log's `seconds` column) and in all per unit, on the machine each unit ran "
         "on (its `unit.json`), with the other units of its session sharing the cores (one torch thread each). "
         "Mean over units ± sd (range).",
-        "",
-        "| Agent | Trunk | Iterations | Units | s / iteration | Hours per unit |",
-        "| --- | --- | --- | --- | --- | --- |",
-    ]
+        "Agent | Trunk | Iterations | Units | s / iteration | Hours per unit",
+    )
     rows = [(agent, "study", units) for agent, units in groups.items()]
     rows += [(agent, trunk, units) for (agent, trunk, _), units in trunks.items()]
     data: dict[str, Any] = {}

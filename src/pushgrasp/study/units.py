@@ -19,11 +19,18 @@ from pushgrasp.models.trunks import TRUNKS
 WINDOW = 200
 """Rolling window in grasps (VPG's ``plot.py``)."""
 
+Unit = dict[str, Any]
+"""One stored unit as :func:`load_units` reads it."""
+Groups = dict[str, list[Unit]]
+"""The study's units by agent (:func:`by_agent`)."""
+TrunkGroups = dict[tuple[str, str, int], list[Unit]]
+"""Table 2's units by agent, trunk and budget (:func:`by_trunk`)."""
+
 
 # ------------------------------------------------------------------------------------------ loading
 
 
-def load_units(store: Path) -> list[dict[str, Any]]:
+def load_units(store: Path) -> list[Unit]:
     """Every stored unit: its ``unit.json``, results by evaluation, and training log, the log's seconds per
     iteration and value probe (learned units; the probe ``None`` where it was not stored)."""
     units = []
@@ -44,9 +51,9 @@ def load_units(store: Path) -> list[dict[str, Any]]:
     return units
 
 
-def by_agent(units: Sequence[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
+def by_agent(units: Sequence[Unit]) -> Groups:
     """The study's units (not Table 2's trunk units) grouped by agent, in registry order."""
-    groups: dict[str, list[dict[str, Any]]] = {}
+    groups: Groups = {}
     for name in AGENTS:
         found = sorted(
             (u for u in units if u["agent"] == name and u["trunk"] is None), key=lambda u: u["seed"] or 0
@@ -56,12 +63,12 @@ def by_agent(units: Sequence[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]
     return groups
 
 
-def by_trunk(units: Sequence[dict[str, Any]]) -> dict[tuple[str, str, int], list[dict[str, Any]]]:
+def by_trunk(units: Sequence[Unit]) -> TrunkGroups:
     """Table 2's trunk units grouped by agent, trunk and training budget, in registry order (a unit whose agent
     or trunk the registries no longer have is left out, as :func:`by_agent` leaves out unknown agents)."""
     agents, trunks = list(AGENTS), list(TRUNKS)
     known = [u for u in units if u["trunk"] is not None and u["agent"] in agents and u["trunk"] in trunks]
-    groups: dict[tuple[str, str, int], list[dict[str, Any]]] = {}
+    groups: TrunkGroups = {}
     for unit in sorted(
         known, key=lambda u: (agents.index(u["agent"]), trunks.index(u["trunk"]), u["seed"] or 0)
     ):

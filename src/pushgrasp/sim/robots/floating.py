@@ -17,13 +17,7 @@ import numpy as np
 from pybullet_utils.bullet_client import BulletClient
 
 from pushgrasp.geometry.workspace import Workspace
-from pushgrasp.sim.robots.base import (
-    GripperRobot,
-    check_pose,
-    line_profile,
-    move_length,
-    wrap_half_turn,
-)
+from pushgrasp.sim.robots.base import GripperRobot, check_pose, line_profile, move_length, wrap_half_turn
 from pushgrasp.sim.robots.gripper import (
     DEFAULT_GRIPPER,
     GripperSpec,

@@ -8,7 +8,9 @@ import pytest
 import torch
 from torch import nn
 
+from pushgrasp.models.attention import CBAM
 from pushgrasp.models.trunks import (
+    ATTENTION_AT,
     TRUNKS,
     DenseNetTrunk,
     FastTrunk,
@@ -218,3 +220,47 @@ def test_load_wrong_architecture(source: DenseNetTrunk, tmp_path: Path) -> None:
     torch.save(_full_model_state(source), path)
     with pytest.raises(ValueError, match=r"121\.pth.*missing"):
         load_imagenet_weights(make_trunk("densenet169", attention=False), path)
+
+
+def _close_every_spatial_gate(trunk: nn.Module) -> None:
+    """Set every CBAM's spatial gate to σ(−1e4) = 0, as a trunk that learned to shut its attention."""
+    for module in trunk.modules():
+        if isinstance(module, CBAM):
+            nn.init.zeros_(module.spatial.conv.weight)
+            nn.init.constant_(module.spatial.conv.bias, -1e4)
+
+
+@pytest.mark.parametrize("name", ["fast", "densenet121"])
+def test_a_closed_gate_on_the_branch_leaves_the_shortcut_open(name: str) -> None:
+    """``attention_at="stage"`` gates the main path: closed, nothing and no gradient passes. ``"branch"``
+    gates what each block adds: closed, the block's input still passes, and the layers below still learn."""
+    x = torch.randn(2, 3, 64, 64)
+    grads = {}
+    for at in ATTENTION_AT:
+        torch.manual_seed(0)
+        trunk = make_trunk(name, norm="group", attention_at=at)
+        _close_every_spatial_gate(trunk)
+        out = trunk(x)
+        # a fixed random read-out (the mean square of a normalised output is constant: no gradient)
+        (out * torch.randn(out.shape, generator=torch.Generator().manual_seed(1))).mean().backward()
+        stem = next(p for n, p in trunk.named_parameters() if n.endswith("weight") and p.dim() == 4)
+        grads[at] = (float(out.abs().mean()), float(stem.grad.norm()))
+    assert grads["stage"][0] < 1e-6 and grads["stage"][1] < 1e-6
+    assert grads["branch"][0] > 1e-2 and grads["branch"][1] > 1e-3
+
+
+def test_branch_attention_weighs_what_each_block_adds() -> None:
+    fast = make_trunk("fast", attention_at="branch", widths=(16, 32, 64), blocks=(1, 2))
+    assert [n for n, m in fast.named_modules() if isinstance(m, CBAM)] == [
+        "stages.0.0.attention",
+        "stages.1.0.attention",
+        "stages.1.1.attention",
+    ]
+    dense = make_trunk("densenet121", attention_at="branch")
+    added = [n * 32 for n in BLOCKS["densenet121"]]  # growth rate 32
+    assert [dense.attention[f"denseblock{i + 1}"].channels for i in range(4)] == added
+    # the default is the placement every file written before the choice existed has
+    plain, stage = make_trunk("fast"), make_trunk("fast", attention_at="stage")
+    assert plain.state_dict().keys() == stage.state_dict().keys()
+    with pytest.raises(ValueError, match=r"attention_at must be one of \('stage', 'branch'\), got 'block'"):
+        make_trunk("fast", attention_at="block")

@@ -49,6 +49,7 @@ from pushgrasp.models.trunks import (
     NORMS,
     Trunk,
     WeightLoadReport,
+    check_attention_at,
     load_imagenet_weights,
     make_trunk,
     norm_layer,
@@ -78,6 +79,12 @@ class QNetworkConfig:
     rotations: int = 16
     attention: bool = True
     """CBAM inside the trunks."""
+    attention_at: str = "stage"
+    """Where the trunks' CBAM sits (``trunks.ATTENTION_AT``): ``"stage"``, on each stage's output (files written
+    before this field existed), or ``"branch"``, on each residual branch before the shortcut adds, as Woo et al.
+    and the ME-DQN paper place it. In the main path a gate can close for good: in 10 ``fast`` runs the last
+    depth stage's spatial gate averaged 0.85-1.00 on every seed that learned and 0.06-0.23 on every one that
+    did not (BENCHMARKS.md, "Appearance and transfer")."""
     dueling: bool = True
     """``Q = V + A − mean A``; off: ``Q = A``."""
     canvas: int | None = None
@@ -127,6 +134,7 @@ class QNetworkConfig:
             or self.depth_median % 2 == 0
         ):
             raise ValueError(f"depth_median must be an odd integer >= 1 cells, got {self.depth_median!r}")
+        check_attention_at(self.attention_at)
         if self.norm not in NORMS:
             raise ValueError(f"norm must be one of {NORMS}, got {self.norm!r}")
         if self.inputs not in INPUTS:
@@ -269,7 +277,13 @@ class QNetwork(nn.Module):
         cfg = self.config
 
         def trunk() -> Trunk:
-            return make_trunk(cfg.trunk, attention=cfg.attention, norm=cfg.norm, **cfg.trunk_kwargs)
+            return make_trunk(
+                cfg.trunk,
+                attention=cfg.attention,
+                attention_at=cfg.attention_at,
+                norm=cfg.norm,
+                **cfg.trunk_kwargs,
+            )
 
         # Creation order fixes the seeded initialisation: colour, depth, (grasp colour, grasp depth), heads;
         # the default layout creates exactly what it always did.

@@ -32,7 +32,19 @@ from torch import Tensor, nn
 from pushgrasp.models.attention import CBAM
 
 NORMS = ("batch", "group")
+ATTENTION_AT = ("stage", "branch")
+"""Where a trunk's CBAM sits. ``"stage"``: on each stage's (dense block's) output, in the main path, so a gate
+that closes scales the features *and their gradients* to nothing for every layer after it. ``"branch"``: on
+each residual branch before the shortcut adds (Woo et al. 2018's CBAM-ResNet; the ME-DQN paper: attention
+"employed in the residual cascade within the attention blocks"), in a dense block on the features the block
+adds, so the shortcut (the block's input) always passes."""
 """Normalisation layers by name (see the module docstring)."""
+
+
+def check_attention_at(attention_at: str) -> None:
+    """Refuse a placement that :data:`ATTENTION_AT` does not name."""
+    if attention_at not in ATTENTION_AT:
+        raise ValueError(f"attention_at must be one of {ATTENTION_AT}, got {attention_at!r}")
 
 
 def norm_layer(norm: str, channels: int) -> nn.Module:
@@ -143,9 +155,12 @@ class DenseNetTrunk(Trunk):
         reduction: int = 16,
         in_channels: int = 3,
         norm: str = "batch",
+        attention_at: str = "stage",
     ) -> None:
         super().__init__()
+        check_attention_at(attention_at)
         self.norm = norm
+        self.attention_at = attention_at
         self.features = nn.Sequential(
             OrderedDict(
                 [
@@ -161,9 +176,12 @@ class DenseNetTrunk(Trunk):
         for i, num_layers in enumerate(block_config):
             block = _DenseBlock(num_layers, num_features, bn_size, growth_rate, drop_rate, norm)
             self.features.add_module(f"denseblock{i + 1}", block)
-            num_features += num_layers * growth_rate
+            added = num_layers * growth_rate
+            num_features += added
             if attention:
-                attn[f"denseblock{i + 1}"] = CBAM(num_features, reduction)
+                attn[f"denseblock{i + 1}"] = CBAM(
+                    added if attention_at == "branch" else num_features, reduction
+                )
             if i != len(block_config) - 1:
                 self.features.add_module(
                     f"transition{i + 1}", _Transition(num_features, num_features // 2, norm)
@@ -181,9 +199,13 @@ class DenseNetTrunk(Trunk):
 
     def forward(self, x: Tensor) -> Tensor:
         for name, module in self.features.named_children():
+            kept = x.shape[1]
             x = module(x)
             if name in self.attention:
-                x = self.attention[name](x)
+                if self.attention_at == "branch":  # the block's input passes; what it added is weighed
+                    x = torch.cat([x[:, :kept], self.attention[name](x[:, kept:])], dim=1)
+                else:
+                    x = self.attention[name](x)
         return x
 
 
@@ -208,8 +230,16 @@ def densenet201(**kw: object) -> DenseNetTrunk:
 class BasicBlock(nn.Module):
     """ResNet basic block: two 3×3 convs and a (projected, when the shape changes) shortcut."""
 
-    def __init__(self, in_channels: int, out_channels: int, stride: int = 1, norm: str = "batch") -> None:
+    def __init__(
+        self,
+        in_channels: int,
+        out_channels: int,
+        stride: int = 1,
+        norm: str = "batch",
+        attention: nn.Module | None = None,
+    ) -> None:
         super().__init__()
+        self.attention = attention  # on the branch, before the shortcut adds (CBAM-ResNet)
         self.conv1 = nn.Conv2d(in_channels, out_channels, 3, stride=stride, padding=1, bias=False)
         self.bn1 = norm_layer(norm, out_channels)
         self.conv2 = nn.Conv2d(out_channels, out_channels, 3, padding=1, bias=False)
@@ -226,6 +256,8 @@ class BasicBlock(nn.Module):
     def forward(self, x: Tensor) -> Tensor:
         out = self.relu(self.bn1(self.conv1(x)))
         out = self.bn2(self.conv2(out))
+        if self.attention is not None:
+            out = self.attention(out)
         return self.relu(out + self.shortcut(x))
 
 
@@ -242,8 +274,10 @@ class FastTrunk(Trunk):
         reduction: int = 16,
         in_channels: int = 3,
         norm: str = "batch",
+        attention_at: str = "stage",
     ) -> None:
         super().__init__()
+        check_attention_at(attention_at)
         if len(widths) != len(blocks) + 1 or min(widths) < 1 or min(blocks) < 1:
             raise ValueError(
                 f"widths needs one entry per stage plus the stem and blocks >= 1; got widths={widths}, "
@@ -255,11 +289,16 @@ class FastTrunk(Trunk):
             nn.ReLU(inplace=True),
         )
         stages = []
+        on_branch = attention and attention_at == "branch"
         for i, n in enumerate(blocks):
-            layers: list[nn.Module] = [BasicBlock(widths[i], widths[i + 1], stride=2, norm=norm)]
-            layers += [BasicBlock(widths[i + 1], widths[i + 1], norm=norm) for _ in range(n - 1)]
-            if attention:
-                layers.append(CBAM(widths[i + 1], reduction))
+            width = widths[i + 1]
+            layers: list[nn.Module] = [
+                BasicBlock(widths[i] if j == 0 else width, width, stride=2 if j == 0 else 1, norm=norm,
+                           attention=CBAM(width, reduction) if on_branch else None)
+                for j in range(n)
+            ]  # fmt: skip
+            if attention and not on_branch:
+                layers.append(CBAM(width, reduction))
             stages.append(nn.Sequential(*layers))
         self.stages = nn.Sequential(*stages)
         self.out_channels = widths[-1]
@@ -280,7 +319,8 @@ TRUNKS: dict[str, Callable[..., Trunk]] = {
     "densenet169": densenet169,
     "densenet201": densenet201,
 }
-"""Trunk factories by name; each takes ``attention``, ``reduction``, ``in_channels`` and ``norm`` keywords."""
+"""Trunk factories by name; each takes ``attention``, ``reduction``, ``in_channels``, ``norm`` and
+``attention_at`` keywords."""
 
 
 def make_trunk(name: str, **kw: object) -> Trunk:

@@ -62,11 +62,13 @@ VARIANTS: dict[str, dict] = {
     "wide": {"network.trunk_kwargs": {"widths": [32, 64, 128], "blocks": [1, 2]}},
     "features": {"network.rotate": "features"},
     "median": {"network.depth_median": 3},
+    "branch": {"network.attention_at": "branch"},
 }
 """Network options compared per preset: the preset as configured; ``wide``, the ``fast`` trunks' widths before
 the cheaper learning iteration (32/64/128; fast only); ``features``, the trunks once per state
 (``network.rotate="features"``); ``median``, the depth heightmap through a 3-cell median over the cells depth
-reached before the network (``network.depth_median=3``)."""
+reached before the network (``network.depth_median=3``); ``branch``, CBAM on each residual branch instead of
+each stage's output (``network.attention_at="branch"``: three attention modules a ``fast`` trunk instead of two)."""
 MAX_LOAD = 1.5
 TARGETS_S = {1: 0.8, 2: 0.4}
 """Targets for the ``fast`` preset's median iteration, by thread count (2-core AVX2 CPU): BENCHMARKS.md,

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from collections.abc import Collection
 from typing import Any
 
 import numpy as np
@@ -39,6 +40,12 @@ def positive(name: str, value: Any) -> None:
     finite(name, value, 0.0)
     if value <= 0:
         raise ValueError(f"{name} must be > 0, got {value!r}")
+
+
+def one_of(name: str, value: Any, choices: Collection[Any]) -> None:
+    """``value`` is one of ``choices`` (the message shows them as given: a registry's tuple, a sorted list)."""
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {choices}, got {value!r}")
 
 
 def int_at_least(name: str, value: Any, low: int, high: int | None = None) -> int:

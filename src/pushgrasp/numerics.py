@@ -10,6 +10,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from pushgrasp.checks import one_of
+
 PRECISIONS = ("fp32", "bf16", "auto")
 """``fp32``; ``bf16`` (autocast, forced even where the device only emulates it); ``auto``: bfloat16 where the
 device computes it natively, fp32 elsewhere — on a CPU without AVX-512 BF16 or AMX, bf16 autocast is emulated
@@ -18,8 +20,7 @@ and measured 7× slower than fp32."""
 
 def check_precision(precision: object) -> None:
     """Raise ``ValueError`` naming ``precision`` unless it is one of :data:`PRECISIONS`."""
-    if precision not in PRECISIONS:
-        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+    one_of("precision", precision, PRECISIONS)
 
 
 def add_precision_argument(parser: argparse.ArgumentParser) -> None:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from pushgrasp.checks import int_at_least
+from pushgrasp.checks import int_at_least, one_of
 from pushgrasp.replay import DEPTH_DTYPES, PRIORITY_MODES
 
 __all__ = ["DEVICES", "DistributedConfig", "ReplayConfig", "TrainingConfig"]
@@ -41,10 +41,8 @@ class ReplayConfig:
     def __post_init__(self) -> None:
         int_at_least("replay.capacity", self.capacity, 1)
         int_at_least("replay.beta_steps", self.beta_steps, 0)
-        if self.mode not in PRIORITY_MODES:
-            raise ValueError(f"replay.mode must be one of {PRIORITY_MODES}, got {self.mode!r}")
-        if self.depth_dtype not in DEPTH_DTYPES:
-            raise ValueError(f"replay.depth_dtype must be one of {DEPTH_DTYPES}, got {self.depth_dtype!r}")
+        one_of("replay.mode", self.mode, PRIORITY_MODES)
+        one_of("replay.depth_dtype", self.depth_dtype, DEPTH_DTYPES)
 
 
 @dataclass(frozen=True)
@@ -102,8 +100,7 @@ class TrainingConfig:
             int_at_least(f"training.{name}", getattr(self, name), 0)
         for name in ("gradient_steps", "keep_checkpoints", "eval_episodes", "eval_max_actions"):
             int_at_least(f"training.{name}", getattr(self, name), 1)
-        if self.device not in DEVICES:
-            raise ValueError(f"training.device must be one of {DEVICES}, got {self.device!r}")
+        one_of("training.device", self.device, DEVICES)
         if self.torch_threads is not None:
             int_at_least("training.torch_threads", self.torch_threads, 1)
 

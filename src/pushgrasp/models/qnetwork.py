@@ -43,6 +43,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from pushgrasp.checks import one_of
 from pushgrasp.models.feature_heads import FeatureHead
 from pushgrasp.models.rotation import CanvasGeometry, minimal_canvas, rotate_features, rotate_in, rotate_out
 from pushgrasp.models.trunks import (
@@ -135,10 +136,8 @@ class QNetworkConfig:
         ):
             raise ValueError(f"depth_median must be an odd integer >= 1 cells, got {self.depth_median!r}")
         check_attention_at(self.attention_at)
-        if self.norm not in NORMS:
-            raise ValueError(f"norm must be one of {NORMS}, got {self.norm!r}")
-        if self.inputs not in INPUTS:
-            raise ValueError(f"inputs must be one of {INPUTS}, got {self.inputs!r}")
+        one_of("norm", self.norm, NORMS)
+        one_of("inputs", self.inputs, INPUTS)
         if not isinstance(self.separate_trunks, bool):
             raise ValueError(f"separate_trunks must be a bool, got {self.separate_trunks!r}")
         if self.rotations < 1:
@@ -148,10 +147,8 @@ class QNetworkConfig:
         if self.canvas is not None and self.canvas < 1:
             raise ValueError(f"canvas must be None or >= 1 pixels, got {self.canvas}")
         check_precision(self.precision)
-        if self.rotate not in ROTATE_MODES:
-            raise ValueError(f"rotate must be one of {ROTATE_MODES}, got {self.rotate!r}")
-        if self.interpolation not in INTERPOLATIONS:
-            raise ValueError(f"interpolation must be one of {INTERPOLATIONS}, got {self.interpolation!r}")
+        one_of("rotate", self.rotate, ROTATE_MODES)
+        one_of("interpolation", self.interpolation, INTERPOLATIONS)
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"dropout must lie in [0, 1), got {self.dropout}")
         if self.head_hidden < 1 or self.value_hidden < 1:

@@ -29,6 +29,7 @@ from pathlib import Path
 import torch
 from torch import Tensor, nn
 
+from pushgrasp.checks import one_of
 from pushgrasp.models.attention import CBAM
 
 NORMS = ("batch", "group")
@@ -43,8 +44,7 @@ adds, so the shortcut (the block's input) always passes."""
 
 def check_attention_at(attention_at: str) -> None:
     """Refuse a placement that :data:`ATTENTION_AT` does not name."""
-    if attention_at not in ATTENTION_AT:
-        raise ValueError(f"attention_at must be one of {ATTENTION_AT}, got {attention_at!r}")
+    one_of("attention_at", attention_at, ATTENTION_AT)
 
 
 def norm_layer(norm: str, channels: int) -> nn.Module:

@@ -14,6 +14,8 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
+from pushgrasp.checks import one_of
+
 __all__ = ["ACTION_MASKS", "MASKED_Q", "check_action_mask", "mask_q", "valid_actions"]
 
 ACTION_MASKS = ("none", "occupied")
@@ -26,8 +28,7 @@ below any return (``exp((MASKED_Q − max)/η)`` is exactly 0 in float64 for any
 
 def check_action_mask(value: object) -> str:
     """``value`` if it names an action set (:data:`ACTION_MASKS`), else ``ValueError`` naming it."""
-    if value not in ACTION_MASKS:
-        raise ValueError(f"action_mask must be one of {ACTION_MASKS}, got {value!r}")
+    one_of("action_mask", value, ACTION_MASKS)
     return value  # type: ignore[return-value]
 
 

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from pushgrasp.checks import one_of
 from pushgrasp.io import atomic_write_json, atomic_write_npy
 from pushgrasp.replay.storage import (
     EncodedObs,
@@ -65,8 +66,7 @@ class PriorityConfig:
     """Priority (|δ| + ε, or |δ| for rank) given to new transitions before any update raises the max."""
 
     def __post_init__(self) -> None:
-        if self.mode not in PRIORITY_MODES:
-            raise ValueError(f"mode must be one of {PRIORITY_MODES}, got {self.mode!r}")
+        one_of("mode", self.mode, PRIORITY_MODES)
         if not (np.isfinite(self.alpha) and self.alpha >= 0):
             raise ValueError(f"alpha must be finite and ≥ 0, got {self.alpha!r}")
         if not 0 <= self.beta0 <= 1:

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from pushgrasp.checks import one_of
 from pushgrasp.io import atomic_write_json
 from pushgrasp.replay.sum_tree import positive_int
 
@@ -84,8 +85,7 @@ class StorageSpec:
         if self.obs_capacity is not None and positive_int("obs_capacity", self.obs_capacity) < 2:
             # Writing a step's next observation must not overwrite that step's own observation.
             raise ValueError(f"obs_capacity must be ≥ 2, got {self.obs_capacity}")
-        if self.depth_dtype not in DEPTH_DTYPES:
-            raise ValueError(f"depth_dtype must be one of {DEPTH_DTYPES}, got {self.depth_dtype!r}")
+        one_of("depth_dtype", self.depth_dtype, DEPTH_DTYPES)
         extras = [name for name, _ in self.extra_fields]
         if len(set(extras)) != len(extras):
             raise ValueError(f"extra_fields names must be unique, got {extras}")

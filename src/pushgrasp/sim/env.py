@@ -21,6 +21,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from pushgrasp.checks import one_of
 from pushgrasp.sim.appearance import NOMINAL, get_appearance
 from pushgrasp.sim.arranged import ARRANGED
 from pushgrasp.sim.rewards import PUSH, RewardContext, make_reward, scene_changed
@@ -57,8 +58,7 @@ class PushGraspEnv(gym.Env):
         draws the table, object colours, light, camera error, depth artefacts and physics from it (``none``:
         the simulator's own, nothing drawn)."""
         self.randomization = get_appearance(appearance)  # an unknown name fails before a simulator starts
-        if scene not in SCENES:
-            raise ValueError(f"scene must be one of {SCENES}, got {scene!r}")
+        one_of("scene", scene, SCENES)
         if scene == "case" and not case_file:
             raise ValueError("scene='case' needs case_file=PATH (VPG's test-case format)")
         if not 1 <= num_objects <= 30:

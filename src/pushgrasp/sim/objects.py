@@ -28,6 +28,7 @@ import numpy as np
 import pybullet
 from pybullet_utils.bullet_client import BulletClient
 
+from pushgrasp.checks import one_of
 from pushgrasp.geometry.workspace import VPG_WORKSPACE
 from pushgrasp.sim.meshes import matrix_to_quaternion, read_obj_vertices, rotation_matrix
 
@@ -212,8 +213,7 @@ class ObjectSet:
             ) from None
 
     def of_class(self, shape_class: str) -> tuple[ObjectSpec, ...]:
-        if shape_class not in SHAPE_CLASSES:
-            raise ValueError(f"shape_class must be one of {SHAPE_CLASSES}, got {shape_class!r}")
+        one_of("shape_class", shape_class, SHAPE_CLASSES)
         return tuple(s for s in self.specs if s.shape_class == shape_class)
 
 

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pushgrasp.checks import one_of
 from pushgrasp.geometry.workspace import Workspace
 from pushgrasp.perception.camera import CameraConfig, dual_view_rig, realsense_d435i
 from pushgrasp.perception.depth_artifacts import heightmap_artifacts
@@ -183,8 +184,7 @@ class WorkCell:
         An arranged scene places up to ``num_objects`` (fewer only where its groups do not fit).
         Scene ``case`` reads ``case_file``, or places ``case_objects`` as they are.
         """
-        if scene not in SCENES:
-            raise ValueError(f"scene must be one of {SCENES}, got {scene!r}")
+        one_of("scene", scene, SCENES)
         if scene == "case" and (case_file is None) == (case_objects is None):
             raise ValueError("scene 'case' needs a case_file or case_objects (one of them)")
         specs = None

@@ -9,7 +9,7 @@ from typing import Any
 from pushgrasp.agents.exploration import ExponentialSchedule, LinearSchedule, make_schedule
 from pushgrasp.agents.medqn.targets import LOSSES
 from pushgrasp.agents.policy import GRASP, PUSH
-from pushgrasp.checks import finite, int_at_least, is_int, positive
+from pushgrasp.checks import finite, int_at_least, is_int, one_of, positive
 from pushgrasp.models.qnetwork import QNetworkConfig
 from pushgrasp.perception.action_masks import check_action_mask
 
@@ -173,8 +173,7 @@ class MEDQNConfig:
                 f"eta must lie in [eta_min, eta_max] = [{self.eta_min}, {self.eta_max}] with auto_eta, "
                 f"got {self.eta}"
             )
-        if self.target_update not in _TARGET_UPDATES:
-            raise ValueError(f"target_update must be one of {_TARGET_UPDATES}, got {self.target_update!r}")
+        one_of("target_update", self.target_update, _TARGET_UPDATES)
         int_at_least("target_sync_every", self.target_sync_every, 1)
         finite("polyak_tau", self.polyak_tau, 0.0, 1.0)
         if self.polyak_tau <= 0:
@@ -193,8 +192,7 @@ class MEDQNConfig:
         finite("weight_decay", self.weight_decay, 0.0)
         if self.grad_clip is not None:
             positive("grad_clip", self.grad_clip)
-        if self.loss not in LOSSES:
-            raise ValueError(f"loss must be one of {LOSSES}, got {self.loss!r}")
+        one_of("loss", self.loss, LOSSES)
         positive("huber_delta", self.huber_delta)
         if not isinstance(self.priority_after_update, bool):
             raise ValueError(f"priority_after_update must be a bool, got {self.priority_after_update!r}")
@@ -226,8 +224,7 @@ class MEDQNConfig:
                     "exponential epsilon decay without epsilon_decay_factor needs epsilon_end > 0 and "
                     f"epsilon_decay_steps >= 1, got {self.epsilon_end}, {self.epsilon_decay_steps}"
                 )
-        if self.epsilon_action not in _EPSILON_ACTIONS:
-            raise ValueError(f"epsilon_action must be one of {_EPSILON_ACTIONS}, got {self.epsilon_action!r}")
+        one_of("epsilon_action", self.epsilon_action, _EPSILON_ACTIONS)
         if self.epsilon_action == "boltzmann" and self.eta == 0 and not self.auto_eta:
             raise ValueError("epsilon_action='boltzmann' needs eta > 0 (eta = 0 has no Boltzmann policy)")
         if self.grasp_opposite_rotation and self.network.rotations % 2:
@@ -235,13 +232,11 @@ class MEDQNConfig:
                 f"grasp_opposite_rotation needs an even number of rotations, got network.rotations="
                 f"{self.network.rotations}"
             )
-        if self.batchnorm not in _BATCHNORM:
-            raise ValueError(f"batchnorm must be one of {_BATCHNORM}, got {self.batchnorm!r}")
+        one_of("batchnorm", self.batchnorm, _BATCHNORM)
         for name in ("target_network", "importance_weights", "bootstrap_on_change"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
-        if self.optimizer not in _OPTIMIZERS:
-            raise ValueError(f"optimizer must be one of {_OPTIMIZERS}, got {self.optimizer!r}")
+        one_of("optimizer", self.optimizer, _OPTIMIZERS)
         finite("momentum", self.momentum, 0.0, 1.0)
         if self.momentum >= 1.0:
             raise ValueError(f"momentum must lie in [0, 1), got {self.momentum!r}")

@@ -17,6 +17,7 @@ from typing import Any
 
 from pushgrasp.agents.medqn.config import MEDQNConfig, check_primitives
 from pushgrasp.agents.policy import GRASP, PUSH
+from pushgrasp.checks import one_of
 from pushgrasp.models.qnetwork import QNetworkConfig
 from pushgrasp.replay import PRIORITY_MODES
 from pushgrasp.sim.workcell import HEIGHTMAP_SOURCES
@@ -114,8 +115,7 @@ class MEDQNVariant:
     the trainer's ``env.heightmap_source``. ``None``: the preset's."""
 
     def __post_init__(self) -> None:
-        if self.replay_mode not in PRIORITY_MODES:
-            raise ValueError(f"replay_mode must be one of {PRIORITY_MODES}, got {self.replay_mode!r}")
+        one_of("replay_mode", self.replay_mode, PRIORITY_MODES)
         if not isinstance(self.reward, str) or not self.reward:
             raise ValueError(f"reward must be a reward function's name, got {self.reward!r}")
         if not isinstance(self.train_on_current, bool):

@@ -16,6 +16,7 @@ from pushgrasp.sim.appearance import (
     HELD_OUT,
     NOMINAL,
     RANDOMIZED,
+    TRAINING,
     Look,
     Randomization,
     get_appearance,
@@ -162,8 +163,9 @@ def test_pose_error_matrix_is_a_rigid_motion_about_its_pivot():
     np.testing.assert_allclose(shift[:3, 3], [0.01, 0.0, 0.0])
 
 
-def test_every_held_out_setting_leaves_the_training_ranges():
-    train = RANDOMIZED
+@pytest.mark.parametrize("training", TRAINING)
+def test_every_held_out_setting_leaves_the_training_ranges(training):
+    train = APPEARANCES[training]
 
     def outside(value: tuple[float, float], r: tuple[float, float]) -> bool:
         return value[0] > r[1] or value[1] < r[0]

@@ -14,7 +14,7 @@ from pushgrasp.evaluation.protocols import PROTOCOLS
 from pushgrasp.io import check_writable
 from pushgrasp.numerics import add_precision_argument
 from pushgrasp.perception.action_masks import ACTION_MASKS
-from pushgrasp.sim.appearance import APPEARANCES, HELD_OUT, NOMINAL
+from pushgrasp.sim.appearance import APPEARANCES, HELD_OUT, NOMINAL, TRAINING
 from pushgrasp.sim.workcell import HEIGHTMAP_SOURCES
 
 PROTOCOL_CHOICES = tuple(PROTOCOLS)
@@ -111,7 +111,7 @@ def add_evaluate_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--heightmap", choices=HEIGHTMAP_SOURCES,
                         help="heightmap source (default: the checkpoint's, else ortho)")  # fmt: skip
     parser.add_argument("--appearance", choices=tuple(APPEARANCES), default=NOMINAL,
-                        help="the cell's look and physics: none (the simulator's own, default), randomized, or one "
+                        help=f"the cell's look and physics: none (the simulator's own, default), {' or '.join(TRAINING)} (training's draws), or one "
                         f"held out of training: {', '.join(HELD_OUT)}; the result's protocol reads PROTOCOL@APPEARANCE")  # fmt: skip
     parser.add_argument("--device", default="cpu", help="torch device for a checkpoint's network")
     parser.add_argument(

@@ -312,6 +312,24 @@ _WOOD = (150 / 255, 110 / 255, 70 / 255)
 APPEARANCES: dict[str, Randomization | None] = {
     NOMINAL: None,
     "randomized": RANDOMIZED,
+    # A cell drifted since its calibration (the ranges widened where a lab's light, a varnished surface, a
+    # bumped camera mount and a D4xx's plain-scene noise take them): light 0.6-1.45 x, specular to 0.6 with up
+    # to 60 % of saturated pixels' depth missing, the camera <= 3.5 mm and 0.8 deg off, depth noise 0.5-2.2 x
+    # its RMS formula (sub-pixel 0.04-0.18: the tuning white paper's 0.05-0.1 on textured scenes, worse on
+    # plain ones), bias +- 4 mm, up to 70 % of edge and dark pixels missing. Every held-out setting still
+    # lies outside it (its test).
+    "drifted": replace(
+        RANDOMIZED,
+        light_intensity=(0.6, 1.45),
+        specular=(0.0, 0.6),
+        bright_hole_rate=(0.0, 0.6),
+        camera_shift=(0.0, 0.0035),
+        camera_turn_deg=(0.0, 0.8),
+        depth_noise=(0.5, 2.2),
+        depth_bias=(-0.004, 0.004),
+        edge_hole_rate=(0.0, 0.7),
+        dark_hole_rate=(0.0, 0.7),
+    ),
     # Held out: each leaves the training ranges where its name says and draws the rest as training does.
     "wood": replace(
         RANDOMIZED, fixed_table_rgb=_WOOD, table_textures=("grain",), texture_contrast=(0.25, 0.35)
@@ -335,7 +353,9 @@ APPEARANCES: dict[str, Randomization | None] = {
     "camera-off": replace(RANDOMIZED, camera_shift=(0.005, 0.005), camera_turn_deg=(1.0, 1.0)),
 }
 """Appearances by name (``env.appearance``, ``pushgrasp evaluate --appearance``)."""
-HELD_OUT = tuple(name for name in APPEARANCES if name not in (NOMINAL, "randomized"))
+TRAINING = ("randomized", "drifted")
+"""The appearances a training run draws from: today's ranges, and a drifted cell's wider ones."""
+HELD_OUT = tuple(name for name in APPEARANCES if name not in (NOMINAL, *TRAINING))
 """The appearances training never draws (the transfer benchmark's rows)."""
 
 

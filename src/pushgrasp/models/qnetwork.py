@@ -85,7 +85,7 @@ class QNetworkConfig:
     before this field existed), or ``"branch"``, on each residual branch before the shortcut adds, as Woo et al.
     and the ME-DQN paper place it. In the main path a gate can close for good: in 10 ``fast`` runs the last
     depth stage's spatial gate averaged 0.85-1.00 on every seed that learned and 0.06-0.23 on every one that
-    did not (BENCHMARKS.md, "Appearance and transfer")."""
+    did not (BENCHMARKS.md, "Why some seeds do not learn")."""
     dueling: bool = True
     """``Q = V + A − mean A``; off: ``Q = A``."""
     canvas: int | None = None

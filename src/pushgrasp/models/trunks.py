@@ -33,13 +33,13 @@ from pushgrasp.checks import one_of
 from pushgrasp.models.attention import CBAM
 
 NORMS = ("batch", "group")
+"""Normalisation layers by name (see the module docstring)."""
 ATTENTION_AT = ("stage", "branch")
 """Where a trunk's CBAM sits. ``"stage"``: on each stage's (dense block's) output, in the main path, so a gate
 that closes scales the features *and their gradients* to nothing for every layer after it. ``"branch"``: on
 each residual branch before the shortcut adds (Woo et al. 2018's CBAM-ResNet; the ME-DQN paper: attention
 "employed in the residual cascade within the attention blocks"), in a dense block on the features the block
 adds, so the shortcut (the block's input) always passes."""
-"""Normalisation layers by name (see the module docstring)."""
 
 
 def check_attention_at(attention_at: str) -> None:

@@ -28,11 +28,10 @@ LEARNED = 60.0
 
 
 def _network(source: Path) -> torch.nn.Module:
-    from pushgrasp.agents.pretrained import load_pretrained
     from pushgrasp.runs.loading import load_policy
 
-    agent = load_pretrained(source).agent if source.suffix == ".pt" else load_policy(str(source)).agent
-    return agent.online.float().eval()
+    # load_policy takes any --checkpoint source (a run, a checkpoint, an exported file); gates are read in fp32
+    return load_policy(str(source), precision="fp32").agent.online.eval()
 
 
 def _log(source: Path) -> Path | None:

@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from pushgrasp.agents.medqn import MEDQN_VARIANTS, MEDQNConfig
+from pushgrasp.checks import one_of
 from pushgrasp.config.sections import DistributedConfig, ReplayConfig, TrainingConfig
 from pushgrasp.io import atomic_write_json, check_writable
 from pushgrasp.models.qnetwork import QNetworkConfig
@@ -77,8 +78,7 @@ class TrainConfig:
     distributed: DistributedConfig = field(default_factory=DistributedConfig)
 
     def __post_init__(self) -> None:
-        if self.agent_name not in MEDQN_VARIANTS:
-            raise ValueError(f"agent_name must be one of {sorted(MEDQN_VARIANTS)}, got {self.agent_name!r}")
+        one_of("agent_name", self.agent_name, sorted(MEDQN_VARIANTS))
         if self.agent.network != self.network:  # one source of truth: the network section
             object.__setattr__(self, "agent", replace(self.agent, network=self.network))
 
@@ -106,8 +106,7 @@ class TrainConfig:
             ("network.trunk", self.network.trunk, TRUNKS),
         ]
         for key, value, valid in checks:
-            if value not in valid:
-                raise ValueError(f"{key} must be one of {sorted(valid)}, got {value!r}")
+            one_of(key, value, sorted(valid))
 
     def check_learning(self) -> None:
         """``ValueError`` for a learned run that could never take a gradient step — its replay keeps fewer

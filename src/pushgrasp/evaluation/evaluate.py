@@ -36,6 +36,7 @@ from tqdm import tqdm
 from pushgrasp.agents import POLICIES, make_policy
 from pushgrasp.agents.policy import Action, Policy
 from pushgrasp.agents.rollout import EpisodeStats, completion, grasp_success, run_episode
+from pushgrasp.checks import one_of
 from pushgrasp.distributed.pool import map_ordered
 from pushgrasp.distributed.runtime import RayOptions
 from pushgrasp.evaluation.metrics import vpg_session
@@ -276,8 +277,8 @@ def check_config(config: EvaluationConfig, policy_given: bool = False) -> None:
         check_precision(config.precision)
     if config.resolution is not None and not config.resolution > 0:
         raise ValueError(f"resolution must be > 0 metres, got {config.resolution}")
-    if config.heightmap is not None and config.heightmap not in HEIGHTMAP_SOURCES:
-        raise ValueError(f"heightmap must be one of {HEIGHTMAP_SOURCES}, got {config.heightmap!r}")
+    if config.heightmap is not None:
+        one_of("heightmap", config.heightmap, HEIGHTMAP_SOURCES)
     get_appearance(config.appearance)
 
 

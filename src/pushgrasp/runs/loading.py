@@ -33,6 +33,7 @@ from pushgrasp.agents.pretrained import (
     load_pretrained,
     pretrained_path,
 )
+from pushgrasp.checks import one_of
 from pushgrasp.config.schema import TrainConfig, config_from_dict
 from pushgrasp.io import atomic_write
 from pushgrasp.models import check_device
@@ -279,8 +280,7 @@ def export_pretrained(
 
     ``dtype`` stores the floating-point weights as ``float32`` (default), ``float16`` or ``bfloat16``;
     ``command`` (the training command line) is recorded in the provenance."""
-    if dtype not in WEIGHT_DTYPES:
-        raise ValueError(f"dtype must be one of {sorted(WEIGHT_DTYPES)}, got {dtype!r}")
+    one_of("dtype", dtype, sorted(WEIGHT_DTYPES))
     directory = checkpoint_directory(Path(checkpoint))
     loaded = verify_checkpoint(directory)
     train_dict = loaded.metadata["config"]

@@ -42,6 +42,7 @@ import numpy as np
 from PIL import Image
 from pybullet_utils.bullet_client import BulletClient
 
+from pushgrasp.checks import one_of
 from pushgrasp.geometry.workspace import Workspace
 from pushgrasp.perception.camera import D435_COLOR_FOCAL
 from pushgrasp.perception.depth_artifacts import DepthArtifacts, edge_band_per_metre
@@ -367,8 +368,7 @@ TABLES: dict[str, Look | None] = {"grey": None, "wood": WOOD_TABLE}
 
 def get_appearance(name: str) -> Randomization | None:
     """The ranges of appearance ``name`` (``None`` for ``none``); ``ValueError`` naming the known ones."""
-    if name not in APPEARANCES:
-        raise ValueError(f"appearance must be one of {tuple(APPEARANCES)}, got {name!r}")
+    one_of("appearance", name, tuple(APPEARANCES))
     return APPEARANCES[name]
 
 
@@ -377,8 +377,7 @@ def table_texture(
 ) -> np.ndarray:
     """A ``[size, size, 3]`` uint8 texture of ``kind`` around colour ``rgb``: a speckle of texel-sized grains
     (a laminate), or a wooden grain — rings that wander (a sine of a smoothed noise field) along one axis."""
-    if kind not in TEXTURES:
-        raise ValueError(f"table texture must be one of {TEXTURES}, got {kind!r}")
+    one_of("table texture", kind, TEXTURES)
     rng = np.random.default_rng(seed)
     base = np.asarray(rgb, dtype=np.float64)[None, None, :]
     if kind == "plain":

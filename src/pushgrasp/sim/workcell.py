@@ -87,10 +87,7 @@ class WorkCellConfig:
     """Metres beyond the workspace at which the tool counts as outside the work cell (a fault)."""
 
     def __post_init__(self) -> None:
-        if self.heightmap_source not in HEIGHTMAP_SOURCES:
-            raise ValueError(
-                f"heightmap_source must be one of {HEIGHTMAP_SOURCES}, got {self.heightmap_source!r}"
-            )
+        one_of("heightmap_source", self.heightmap_source, HEIGHTMAP_SOURCES)
         if self.settle_steps < 0:
             raise ValueError(f"settle_steps must be ≥ 0, got {self.settle_steps}")
 

@@ -202,10 +202,7 @@ class MEDQNConfig:
         check_action_mask(self.action_mask)
         finite("push_mask_radius", self.push_mask_radius, 0.0)
         int_at_least("batch_size", self.batch_size, 1)
-        if self.epsilon_schedule not in _EPSILON_SCHEDULES:
-            raise ValueError(
-                f"epsilon_schedule must be one of {_EPSILON_SCHEDULES}, got {self.epsilon_schedule!r}"
-            )
+        one_of("epsilon_schedule", self.epsilon_schedule, _EPSILON_SCHEDULES)
         finite("epsilon_start", self.epsilon_start, 0.0, 1.0)
         finite("epsilon_end", self.epsilon_end, 0.0, 1.0)
         int_at_least("epsilon_decay_steps", self.epsilon_decay_steps, 0)

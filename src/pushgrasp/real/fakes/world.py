@@ -19,6 +19,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from pushgrasp.checks import one_of
 from pushgrasp.real.calibration import Calibration, board_points
 from pushgrasp.real.fakes.jaka import FakeJaka
 from pushgrasp.real.fakes.realsense import FakeRealSense
@@ -68,8 +69,7 @@ class FakeWorld:
         board_offset: Sequence[float] | None = None,
         table: str = "grey",
     ) -> None:
-        if table not in TABLES:
-            raise ValueError(f"table must be one of {tuple(TABLES)}, got {table!r}")
+        one_of("table", table, tuple(TABLES))
         self.cell = WorkCell(WorkCellConfig(robot="ur5", object_set=object_set))
         self.num_objects = num_objects
         if num_objects:

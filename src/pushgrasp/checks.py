@@ -4,11 +4,15 @@ and what was expected, before any work starts (and :func:`positive_int_arg` the 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 from collections.abc import Collection
-from typing import Any
+from pathlib import PurePath
+from typing import Any, TypeVar
 
 import numpy as np
+
+T = TypeVar("T")
 
 
 def is_int(value: Any) -> bool:
@@ -83,3 +87,14 @@ def add_overrides_argument(parser: argparse.ArgumentParser, help: str) -> None:
     parser.add_argument(
         "--set", dest="overrides", nargs="+", action="extend", default=[], metavar="KEY=VALUE", help=help
     )
+
+
+def config_from_args(cls: type[T], args: argparse.Namespace, **given: Any) -> T:
+    """The dataclass ``cls`` from the parsed ``args`` whose names are its fields (a path as text, as configs
+    keep it), ``given`` over them: a command's options named as its config's fields are not listed twice."""
+    values = {
+        f.name: str(v) if isinstance(v := getattr(args, f.name), PurePath) else v
+        for f in dataclasses.fields(cls)  # type: ignore[arg-type]
+        if f.name not in given and hasattr(args, f.name)
+    }
+    return cls(**values, **given)

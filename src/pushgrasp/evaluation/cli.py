@@ -8,7 +8,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from pushgrasp.checks import positive_int_arg, seed_arg
+from pushgrasp.checks import config_from_args, positive_int_arg, seed_arg
 from pushgrasp.distributed.runtime import RayNotInstalledError, RayOptions
 from pushgrasp.evaluation.protocols import PROTOCOLS
 from pushgrasp.io import check_writable
@@ -156,30 +156,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         (args.save_pictures, "--save-pictures", True),
         (args.vpg_logs, "--vpg-logs", True),
     )
-    config = EvaluationConfig(
-        protocol=args.protocol,
-        agent=args.agent,
-        checkpoint=None if args.checkpoint is None else str(args.checkpoint),
-        trials=args.trials,
-        objects=args.objects,
-        seed=args.seed,
-        object_set=args.object_set,
-        max_actions=args.max_actions,
-        cases_dir=None if args.cases is None else str(args.cases),
-        mesh_dir=None if args.mesh_dir is None else str(args.mesh_dir),
-        robot=args.robot,
-        resolution=args.resolution,
-        heightmap=args.heightmap,
-        appearance=args.appearance,
-        device=args.device,
-        torch_threads=args.torch_threads,
-        repeat_radius=args.repeat_radius,
-        action_mask=args.action_mask,
-        precision=args.precision,
-        save_pictures=None if args.save_pictures is None else str(args.save_pictures),
-        vpg_logs=None if args.vpg_logs is None else str(args.vpg_logs),
-        progress=not args.no_progress,
-    )
+    cases = None if args.cases is None else str(args.cases)
+    config = config_from_args(EvaluationConfig, args, cases_dir=cases, progress=not args.no_progress)
     try:
         # an actor runs --torch-threads threads: Ray reserves that many CPUs for it
         result = evaluate(config, ray=ray_options(args, "evaluate", args.torch_threads))
@@ -321,18 +299,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
     check_outputs("demo", (args.out, "--out", True))
     try:
-        config = DemoConfig(
-            checkpoint=str(args.checkpoint),
-            out=str(args.out),
-            tables=args.tables,
-            objects=args.objects,
-            object_set=args.object_set,
-            max_actions=args.max_actions,
-            seed=args.seed,
-            torch_threads=args.torch_threads,
-            precision=args.precision,
-            progress=not args.no_progress,
-        )
+        config = config_from_args(DemoConfig, args, progress=not args.no_progress)
         demo = run_demo(config)
     except (ValueError, KeyError, FileNotFoundError) as error:
         raise SystemExit(f"pushgrasp demo: {error}") from error

@@ -8,7 +8,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from pushgrasp.checks import add_overrides_argument, positive_int_arg, seed_arg
+from pushgrasp.checks import add_overrides_argument, config_from_args, positive_int_arg, seed_arg
 from pushgrasp.distributed.runtime import RayNotInstalledError, RayOptions
 from pushgrasp.evaluation.cli import PROTOCOL_CHOICES, add_ray_arguments, check_outputs, ray_options
 
@@ -136,23 +136,13 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from pushgrasp.study.compare import CompareConfig, compare
 
     try:
-        config = CompareConfig(
+        config = config_from_args(
+            CompareConfig,
+            args,
             agents=parse_agent_list(args.agents),
-            iterations=args.iterations,
-            out=str(args.out),
             seeds=tuple(args.seeds),
-            protocol=args.protocol,
-            preset=args.preset,
             overrides=tuple(args.overrides),
-            trials=args.trials,
-            objects=args.objects,
-            max_actions=args.max_actions,
-            eval_seed=args.eval_seed,
             cases_dir=None if args.cases is None else str(args.cases),
-            mesh_dir=None if args.mesh_dir is None else str(args.mesh_dir),
-            device=args.device,
-            repeat_radius=args.repeat_radius,
-            window=args.window,
             progress=not args.no_progress,
         )
         result = compare(config, ray=ray_options(args, "compare", args.cpus_per_run), jobs=args.jobs)

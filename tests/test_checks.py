@@ -27,9 +27,9 @@ def test_fields_by_name_paths_as_text_and_given_over_them() -> None:
     assert config_from_args(Settings, args, progress=False) == Settings(
         out="a/b.json", trials=3, progress=False
     )
-    assert (
-        config_from_args(Settings, argparse.Namespace()) == Settings()
-    )  # an option it lacks keeps the default
+    assert config_from_args(Settings, args, out=Path("c")).out == "c"  # a given path becomes text too
+    # an option it lacks keeps the default
+    assert config_from_args(Settings, argparse.Namespace()) == Settings()
     with pytest.raises(TypeError):
         config_from_args(Settings, args, colour="red")  # given names a field the config lacks
 

@@ -1,5 +1,6 @@
 """Argument checks shared by every floor: each raises ``ValueError`` naming the argument, the value given
-and what was expected, before any work starts (and :func:`positive_int_arg` the argparse form of it)."""
+and what was expected, before any work starts (and :func:`positive_int_arg` the argparse form of it); and
+:func:`config_from_args`, a command's parsed options into its config."""
 
 from __future__ import annotations
 
@@ -90,11 +91,9 @@ def add_overrides_argument(parser: argparse.ArgumentParser, help: str) -> None:
 
 
 def config_from_args(cls: type[T], args: argparse.Namespace, **given: Any) -> T:
-    """The dataclass ``cls`` from the parsed ``args`` whose names are its fields (a path as text, as configs
-    keep it), ``given`` over them: a command's options named as its config's fields are not listed twice."""
-    values = {
-        f.name: str(v) if isinstance(v := getattr(args, f.name), PurePath) else v
-        for f in dataclasses.fields(cls)  # type: ignore[arg-type]
-        if f.name not in given and hasattr(args, f.name)
-    }
-    return cls(**values, **given)
+    """The dataclass ``cls`` from the parsed ``args`` whose names are its fields, ``given`` over them, each path
+    as text (as configs keep it): a command's options named as its config's fields are not listed twice."""
+    fields = dataclasses.fields(cls)  # type: ignore[arg-type]
+    values = {f.name: getattr(args, f.name) for f in fields if hasattr(args, f.name)}
+    values.update(given)
+    return cls(**{name: str(v) if isinstance(v, PurePath) else v for name, v in values.items()})

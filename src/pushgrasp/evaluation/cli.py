@@ -156,8 +156,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         (args.save_pictures, "--save-pictures", True),
         (args.vpg_logs, "--vpg-logs", True),
     )
-    cases = None if args.cases is None else str(args.cases)
-    config = config_from_args(EvaluationConfig, args, cases_dir=cases, progress=not args.no_progress)
+    config = config_from_args(EvaluationConfig, args, cases_dir=args.cases, progress=not args.no_progress)
     try:
         # an actor runs --torch-threads threads: Ray reserves that many CPUs for it
         result = evaluate(config, ray=ray_options(args, "evaluate", args.torch_threads))

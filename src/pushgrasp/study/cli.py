@@ -142,7 +142,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
             agents=parse_agent_list(args.agents),
             seeds=tuple(args.seeds),
             overrides=tuple(args.overrides),
-            cases_dir=None if args.cases is None else str(args.cases),
+            cases_dir=args.cases,
             progress=not args.no_progress,
         )
         result = compare(config, ray=ray_options(args, "compare", args.cpus_per_run), jobs=args.jobs)

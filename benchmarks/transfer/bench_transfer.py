@@ -59,16 +59,18 @@ class BrownTable:
             reset()
 
 
-def depth_only_block(policy: Any) -> dict[str, Any]:
+def depth_only_block(policy: Any, at: tuple[float, float] = (0.25, 0.75)) -> dict[str, Any]:
     """The pretrained tests' hand-made table with a 5 cm block in the depth map only (its cells keep the
-    grey table's colour): the policy's first action, and whether it is a grasp within 2 cm of the block."""
+    grey table's colour): the policy's first action, and whether it is a grasp within 2 cm of the block.
+    ``at``: the block's corner nearest the table's top right as fractions of the rows and columns (the
+    tests' block by default)."""
     h, w = policy.heightmap_shape
     cell = float(policy.env_defaults.get("resolution") or 0.448 / w)
     color = np.empty((h, w, 3), np.uint8)
     color[:] = (71, 71, 76)
     depth = np.zeros((h, w), np.float32)
     half = max(round(0.024 / cell), 1)
-    row, col = h // 4 + half, (3 * w) // 4 - half
+    row, col = int(h * at[0]) + half, int(w * at[1]) - half
     depth[row - half : row + half, col - half : col + half] = 0.05
     if hasattr(policy, "reset"):
         policy.reset()

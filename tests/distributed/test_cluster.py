@@ -62,4 +62,6 @@ def test_a_training_run_across_both_nodes(two_nodes, tmp_path):
     )
     rows = read_csv_rows(tmp_path / "run" / "log.csv")
     assert result.iterations == 8 and len(rows) == 8
-    assert {int(r["episode"]) % 2 for r in rows} == {0, 1}  # both actors, one on each node
+    assert result.actor_nodes == 2  # one actor on each node
+    # both nodes' chunks reach the learner: the first chunks go out once both actors have started
+    assert {int(r["episode"]) % 2 for r in rows} == {0, 1}

@@ -90,3 +90,38 @@ def test_summarize_puts_runs_side_by_side(tmp_path):
     assert group["runs"] == ["run-a", "run-b"] and group["settings"]["none"]["cleared"] == 10
     bad = subprocess.run([*SCRIPT, "--summarize", "nothing"], cwd=REPO, capture_output=True, text=True)
     assert bad.returncode != 0 and "NAME=REPORT" in bad.stderr
+
+
+class _Fixed(_Looks):
+    """Grasps at one cell."""
+
+    def __init__(self, row, col):
+        super().__init__()
+        self.at = (row, col)
+
+    def act(self, obs, rng):
+        self.seen.append(obs)
+        return Action(1, 0, *self.at)
+
+
+class _SeesDepth(_Looks):
+    """Grasps at the middle of what depth shows."""
+
+    def act(self, obs, rng):
+        row, col = np.argwhere(obs["depth"] > 0).mean(axis=0).round().astype(int)
+        return Action(1, 0, int(row), int(col))
+
+
+def test_the_depth_only_grid_moves_the_block_and_holds_the_tests_place():
+    from benchmarks.transfer.depth_only_grid import TESTS_PLACE, grid
+
+    fixed = _Fixed(16, 10)  # the middle of the grid's first block (rows and columns 1/4)
+    found = grid(fixed)
+    blocks = {tuple(np.argwhere(obs["depth"] > 0).mean(axis=0)) for obs in fixed.seen}
+    assert len(found["places"]) == 9 and len(blocks) == 9
+    assert [p["grasped"] for p in found["places"]] == [True] + [False] * 8 and found["grasped"] == 1
+    assert not found["tests_place_grasped"]
+    at_tests = next(p for p in found["places"] if tuple(p["at"]) == TESTS_PLACE)
+    assert at_tests == {"at": list(TESTS_PLACE), **depth_only_block(_Fixed(16, 10))}
+    seeing = grid(_SeesDepth())
+    assert seeing["grasped"] == 9 and seeing["tests_place_grasped"]

@@ -201,6 +201,21 @@ def test_training_draws_cover_their_ranges():
     )
 
 
+def test_camouflage_gives_some_objects_the_tables_colour_and_draws_the_rest_as_drifted():
+    camouflage, drifted = APPEARANCES["camouflage"], APPEARANCES["drifted"]
+    same = total = 0
+    for seed in range(100):
+        look = camouflage.draw(np.random.default_rng(seed), 10)
+        base = drifted.draw(np.random.default_rng(seed), 10)
+        # the same draws up to the objects' colours: drifted's (and every other look's) are unchanged
+        assert replace(look, object_rgbs=None) == replace(base, object_rgbs=None)
+        for rgb, drawn in zip(look.object_rgbs, base.object_rgbs, strict=True):
+            assert rgb in (look.table_rgb, drawn)
+            same += rgb == look.table_rgb
+            total += 1
+    assert 0.15 < same / total < 0.25  # one object in five
+
+
 def test_unknown_names_and_bad_ranges_are_refused_before_a_simulator_starts():
     with pytest.raises(ValueError, match="appearance must be one of"):
         PushGraspEnv(appearance="marble")
@@ -210,6 +225,10 @@ def test_unknown_names_and_bad_ranges_are_refused_before_a_simulator_starts():
         Randomization(light_intensity=(1.0, 0.5))
     with pytest.raises(ValueError, match="table_textures"):
         Randomization(table_textures=("marble",))
+    with pytest.raises(ValueError, match="same_as_table must lie in"):
+        Randomization(same_as_table=1.5)
+    with pytest.raises(ValueError, match="same_as_table needs random_object_colors"):
+        Randomization(same_as_table=0.2, random_object_colors=False)
 
 
 def test_the_randomised_env_passes_gymnasiums_checker():

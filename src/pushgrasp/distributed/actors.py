@@ -123,6 +123,12 @@ class ApexActor:
         """The actor's process id (tests kill it)."""
         return os.getpid()
 
+    def node(self) -> str:
+        """The id of the Ray node the actor runs on."""
+        import ray  # only ever called inside a Ray actor
+
+        return ray.get_runtime_context().get_node_id()
+
     def run(
         self,
         steps: int,

@@ -103,15 +103,18 @@ def train_distributed(
                 run.close()
             learner.close()
         result = run.result(state, resumed_from)
+    nodes = len(set(loop.nodes))
     say(
-        f"pushgrasp train: {actors} actor(s); {loop.restarts} restart(s), {loop.lost} transition(s) lost; "
-        f"replay ratio {state.gradient_steps / max(state.iteration, 1):.2f} gradient steps per environment step"
+        f"pushgrasp train: {actors} actor(s) on {nodes} node(s); {loop.restarts} restart(s), {loop.lost} "
+        f"transition(s) lost; replay ratio {state.gradient_steps / max(state.iteration, 1):.2f} gradient "
+        "steps per environment step"
     )
-    return replace(result, actor_restarts=loop.restarts, lost_transitions=loop.lost)
+    return replace(result, actor_restarts=loop.restarts, lost_transitions=loop.lost, actor_nodes=nodes)
 
 
 _RESTART_POLLS = 600
 _RESTART_POLL_SECONDS = 0.5  # a restart builds a network and imports torch: seconds, not minutes
+_START_SECONDS = 600.0  # a new Ray worker imports torch and builds a network and a work cell
 
 
 def _next_episode(chunk: ActorChunk, used: int, actors: int) -> int:
@@ -157,11 +160,27 @@ class _ApexLoop:
             ).remote(config, i, self.n)
             for i in range(self.n)
         ]
+        self.nodes = self._started()
         self.has_version = [-1] * self.n  # the weights go with each actor's first chunk
         self.pending: dict[Any, int] = {}
         self.in_flight = [0] * self.n
         self.restarts = self.lost = 0
         self.deaths = [0] * self.n
+
+    def _started(self) -> list[str]:
+        """Each actor's node, once all have started: the first chunks go out together, so an actor on a
+        node slow to start a worker is not left behind by one that was warm (and a constructor that fails
+        fails the run here, before any learning)."""
+        try:
+            return self.ray.get([h.node.remote() for h in self.handles], timeout=_START_SECONDS)
+        except BaseException as error:
+            self.stop()  # the loop does not exist yet for train_distributed to stop
+            if isinstance(error, self.ray.exceptions.GetTimeoutError):
+                raise RuntimeError(
+                    f"the {self.n} actors did not all start within {_START_SECONDS:.0f} s: does the cluster "
+                    f"have a free CPU for each (distributed.actors = {self.n})?"
+                ) from error
+            raise
 
     def _publish(self) -> Any:
         weights = {k: v.detach().cpu() for k, v in self.learner.agent.online.state_dict().items()}

@@ -194,6 +194,10 @@ class Randomization:
     table_friction: Range | None = (0.5, 1.0)
     fixed_table_rgb: tuple[float, float, float] | None = None
     """A held-out table colour (overrides the hue/saturation/value ranges)."""
+    same_as_table: float = 0.0
+    """Chance that an object takes the table's colour, so only depth shows it: a grey part on a grey bench,
+    an unpainted wooden block on a wooden table (and the pretrained tests' depth-only block). Drawn after
+    everything else, and only when above 0, so the other looks' draws are unchanged."""
 
     def __post_init__(self) -> None:
         for name in (
@@ -223,6 +227,12 @@ class Randomization:
         for name in ("object_friction", "table_friction"):
             if getattr(self, name) is not None:
                 _check_range(name, getattr(self, name), 0.0, 5.0)
+        if not 0.0 <= self.same_as_table <= 1.0:
+            raise ValueError(f"appearance same_as_table must lie in [0, 1], got {self.same_as_table!r}")
+        if self.same_as_table > 0 and not self.random_object_colors:
+            raise ValueError(
+                "appearance same_as_table needs random_object_colors (the palette is the scene's)"
+            )
 
     def draw(
         self,
@@ -293,6 +303,9 @@ class Randomization:
         mass = _uniform(rng, self.mass_scale)
         friction = _uniform(rng, self.object_friction) if self.object_friction is not None else None
         table_friction = _uniform(rng, self.table_friction) if self.table_friction is not None else None
+        if self.same_as_table > 0 and objects is not None:
+            same = rng.random(len(objects)) < self.same_as_table
+            objects = tuple(table if s else rgb for s, rgb in zip(same, objects, strict=True))
         return Look(
             table_rgb=table,  # type: ignore[arg-type]
             table_texture=texture,
@@ -310,27 +323,30 @@ class Randomization:
 
 RANDOMIZED = Randomization()
 _WOOD = (150 / 255, 110 / 255, 70 / 255)
+# A cell drifted since its calibration (the ranges widened where a lab's light, a varnished surface, a
+# bumped camera mount and a D4xx's plain-scene noise take them): light 0.6-1.45 x, specular to 0.6 with up
+# to 60 % of saturated pixels' depth missing, the camera <= 3.5 mm and 0.8 deg off, depth noise 0.5-2.2 x
+# its RMS formula (sub-pixel 0.04-0.18: the tuning white paper's 0.05-0.1 on textured scenes, worse on
+# plain ones), bias +- 4 mm, up to 70 % of edge and dark pixels missing. Every held-out setting still
+# lies outside it (its test).
+DRIFTED = replace(
+    RANDOMIZED,
+    light_intensity=(0.6, 1.45),
+    specular=(0.0, 0.6),
+    bright_hole_rate=(0.0, 0.6),
+    camera_shift=(0.0, 0.0035),
+    camera_turn_deg=(0.0, 0.8),
+    depth_noise=(0.5, 2.2),
+    depth_bias=(-0.004, 0.004),
+    edge_hole_rate=(0.0, 0.7),
+    dark_hole_rate=(0.0, 0.7),
+)
 APPEARANCES: dict[str, Randomization | None] = {
     NOMINAL: None,
     "randomized": RANDOMIZED,
-    # A cell drifted since its calibration (the ranges widened where a lab's light, a varnished surface, a
-    # bumped camera mount and a D4xx's plain-scene noise take them): light 0.6-1.45 x, specular to 0.6 with up
-    # to 60 % of saturated pixels' depth missing, the camera <= 3.5 mm and 0.8 deg off, depth noise 0.5-2.2 x
-    # its RMS formula (sub-pixel 0.04-0.18: the tuning white paper's 0.05-0.1 on textured scenes, worse on
-    # plain ones), bias +- 4 mm, up to 70 % of edge and dark pixels missing. Every held-out setting still
-    # lies outside it (its test).
-    "drifted": replace(
-        RANDOMIZED,
-        light_intensity=(0.6, 1.45),
-        specular=(0.0, 0.6),
-        bright_hole_rate=(0.0, 0.6),
-        camera_shift=(0.0, 0.0035),
-        camera_turn_deg=(0.0, 0.8),
-        depth_noise=(0.5, 2.2),
-        depth_bias=(-0.004, 0.004),
-        edge_hole_rate=(0.0, 0.7),
-        dark_hole_rate=(0.0, 0.7),
-    ),
+    "drifted": DRIFTED,
+    # The drifted cell where one object in five has the table's colour (see same_as_table).
+    "camouflage": replace(DRIFTED, same_as_table=0.2),
     # Held out: each leaves the training ranges where its name says and draws the rest as training does.
     "wood": replace(
         RANDOMIZED, fixed_table_rgb=_WOOD, table_textures=("grain",), texture_contrast=(0.25, 0.35)
@@ -354,8 +370,9 @@ APPEARANCES: dict[str, Randomization | None] = {
     "camera-off": replace(RANDOMIZED, camera_shift=(0.005, 0.005), camera_turn_deg=(1.0, 1.0)),
 }
 """Appearances by name (``env.appearance``, ``pushgrasp evaluate --appearance``)."""
-TRAINING = ("randomized", "drifted")
-"""The appearances a training run draws from: today's ranges, and a drifted cell's wider ones."""
+TRAINING = ("randomized", "drifted", "camouflage")
+"""The appearances a training run draws from: today's ranges, a drifted cell's wider ones, and those with
+objects the table's colour."""
 HELD_OUT = tuple(name for name in APPEARANCES if name not in (NOMINAL, *TRAINING))
 """The appearances training never draws (the transfer benchmark's rows)."""
 

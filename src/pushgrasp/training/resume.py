@@ -58,6 +58,8 @@ class TrainResult:
     """Ray actor–learner runs: actors that died and were restarted."""
     lost_transitions: int = 0
     """… and the environment steps lost with them (the chunks they were acting)."""
+    actor_nodes: int = 0
+    """Ray actor–learner runs: the Ray nodes the actors started on."""
 
 
 def reporter(report: Callable[[str], None] | None) -> Callable[[str], None]:

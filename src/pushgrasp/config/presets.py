@@ -92,23 +92,31 @@ def _fast() -> TrainConfig:
     # wide range (BENCHMARKS.md, "A cheaper learning iteration"). Rotating the trunks' features instead of their input
     # (network.rotate="features") costs less still but learned far slower: the network is no longer
     # rotation-equivariant.
+    # attention_at "branch" (CBAM on each residual branch, as the paper and Woo et al.) and a 3 x 3 median over
+    # the depth: with the camouflage look below, three seeds of three learned, where CBAM on the stage output
+    # closed its spatial gate over depth on some seeds (BENCHMARKS.md, "Why some seeds do not learn"); the
+    # branch attention costs x1.04 a training step.
     network = QNetworkConfig(
         trunk="fast",
         precision="auto",
         channels_last=True,
         trunk_kwargs={"widths": (16, 32, 64), "blocks": (1, 2)},
+        attention_at="branch",
+        depth_median=3,
     )
     return TrainConfig(
         preset="fast",
         # 30 % generated arrangements (packs, rows at the edge, blocks side by side, and in 4 of 9 tight packs
         # wider than the stroke: 13 % of all scenes): scenes where a push can pay, which random drops of 10
         # blocks almost never are.
-        # appearance "randomized": table, objects' colours, light, camera error, D435-like depth, mass and
-        # friction drawn per episode. Three seeds × 2,000 iterations against three without: every held-out
-        # look (wood, dark, bright-specular, noisy-depth, camera-off) cleared more often (15, 15, 14, 12, 15 of
-        # 15 tables against 12, 14, 13, 9, 12), the unperturbed tables as well (clutter-10 argmax grasp success
-        # 72.8 ± 6.6 % against 67.3 ± 12.8); ≈ 0.07 s more per episode (BENCHMARKS.md, "Appearance and transfer").
-        env=EnvConfig(resolution=0.004, arranged_fraction=0.3, min_objects=1, appearance="randomized"),
+        # appearance "camouflage": table, objects' colours, light, camera error, D435-like depth, mass and
+        # friction drawn per episode, in a drifted cell's ranges, one object in five the table's colour. With the
+        # network above, three seeds x 2,500 iterations against "randomized"'s three: held-out looks wood,
+        # dark, bright-specular, noisy-depth, camera-off cleared 60, 59, 59, 57, 57 of 60 tables (against 60,
+        # 60, 58, 36, 57 at 2,000 iterations), clutter-10 argmax grasp success 74.1 % (72.8), VPG's cases 100 % completion, the
+        # depth-only block grasped by all three, by a rule written before the seeds started (BENCHMARKS.md,
+        # "Objects the table's colour").
+        env=EnvConfig(resolution=0.004, arranged_fraction=0.3, min_objects=1, appearance="camouflage"),
         network=network,
         # lr 1e-3 falling to the paper's 1e-4 over the run: at a constant 1e-3 one seed of four ended at 72 %
         # (argmax) and a 4,000-iteration run's validation fell from 80 % to 62 %; with the decay the five
@@ -130,8 +138,9 @@ PRESETS: dict[str, typing.Callable[[], TrainConfig]] = {"paper": _paper, "cpu": 
 fp32, 16 rotations, capacity 580,000, learning starts 5,000 — for a GPU. ``cpu``: DenseNet-121 at 112²
 (4 mm), channels_last, bf16 where the CPU computes it natively (``precision="auto"``). ``fast``: the small
 residual trunk (widths 16/32/64, blocks 1/2: stride 8) at 112², the same numerics, trained on 30 % generated
-arrangements in randomised looks and physics (``env.appearance="randomized"``), lr 1e-3 → 1e-4 over the run,
-actions on and near objects (``agent.action_mask="occupied"``).
+arrangements in randomised looks and physics (``env.appearance="camouflage"``), CBAM on the residual branches and
+a 3 × 3 median over the depth, lr 1e-3 → 1e-4 over the run, actions on and near objects
+(``agent.action_mask="occupied"``).
 All use GroupNorm (``network.norm``). The CPU presets keep 20,000 transitions and start learning after 200 / 100; their ε
 (``_CPU_EXPLORATION``) falls from 0.5 to 0.1 over the first 25 % of the run, on occupied cells. The paper
 preset's ε falls from 0.99 to 0.01 over the first 80 % (the paper: "gradually"). Exported copies:

@@ -211,12 +211,13 @@ def apply_overrides(config: TrainConfig, overrides: list[str] | dict[str, Any]) 
 
 
 def with_trunk(config: TrainConfig, trunk: str) -> TrainConfig:
-    """``config`` with another trunk, the one change Table 2 makes: the ``cpu`` preset's network (its DenseNet
-    settings, no ``trunk_kwargs``) given ``trunk``; ``config``'s own trunk keeps its network as it is."""
+    """``config`` with another trunk, the one change Table 2 makes: ``config``'s network with ``trunk`` at its
+    own defaults (no ``trunk_kwargs``: the ``cpu`` preset's DenseNet settings) and everything else as it was (the
+    attention's place, the depth median, numerics); ``config``'s own trunk keeps its network as it is."""
     if trunk == config.network.trunk:
         return config
     # TrainConfig keeps agent.network equal to the network section itself
-    return replace(config, network=replace(preset("cpu").network, trunk=trunk))
+    return replace(config, network=replace(config.network, trunk=trunk, trunk_kwargs={}))
 
 
 def make_config(

@@ -114,7 +114,8 @@ def _fast() -> TrainConfig:
         # network above, three seeds x 2,500 iterations against "randomized"'s three: held-out looks wood,
         # dark, bright-specular, noisy-depth, camera-off cleared 60, 59, 59, 57, 57 of 60 tables (against 60,
         # 60, 58, 36, 57 at 2,000 iterations), clutter-10 argmax grasp success 74.1 % (72.8), VPG's cases 100 % completion, the
-        # depth-only block grasped by all three, by a rule written before the seeds started (BENCHMARKS.md,
+        # depth-only block grasped by all three, by a rule written before the seeds started; on 50 more tables
+        # a look, noisy-depth and camera-off still cost about 7 points of grasp success (BENCHMARKS.md,
         # "Objects the table's colour").
         env=EnvConfig(resolution=0.004, arranged_fraction=0.3, min_objects=1, appearance="camouflage"),
         network=network,

@@ -35,6 +35,9 @@ WOOD = (150, 110, 70)
 """The brown of a wooden table (RGB), on which the model shipped before clears nothing."""
 TABLE_BELOW = 0.005
 """Metres: a cell this low is the table's (what the brown paint covers)."""
+DEPTH_ONLY_AT = (0.25, 0.75)
+"""Where the pretrained tests' depth-only block stands: its top-right corner at a quarter of the rows and three
+quarters of the columns."""
 
 
 class BrownTable:
@@ -59,11 +62,11 @@ class BrownTable:
             reset()
 
 
-def depth_only_block(policy: Any, at: tuple[float, float] = (0.25, 0.75)) -> dict[str, Any]:
+def depth_only_block(policy: Any, at: tuple[float, float] = DEPTH_ONLY_AT) -> dict[str, Any]:
     """The pretrained tests' hand-made table with a 5 cm block in the depth map only (its cells keep the
     grey table's colour): the policy's first action, and whether it is a grasp within 2 cm of the block.
-    ``at``: the block's corner nearest the table's top right as fractions of the rows and columns (the
-    tests' block by default)."""
+    ``at``: the block's top-right corner as fractions of the rows and columns (:data:`DEPTH_ONLY_AT` by
+    default)."""
     h, w = policy.heightmap_shape
     cell = float(policy.env_defaults.get("resolution") or 0.448 / w)
     color = np.empty((h, w, 3), np.uint8)

@@ -15,13 +15,11 @@ from typing import Any
 import torch
 
 from benchmarks.common import write_report
-from benchmarks.transfer.bench_transfer import depth_only_block
+from benchmarks.transfer.bench_transfer import DEPTH_ONLY_AT, depth_only_block
 from pushgrasp.runs.loading import load_policy
 
 FRACTIONS = (0.25, 0.5, 0.75)
-"""The block's corner nearest the table's top right, as fractions of the rows and of the columns."""
-TESTS_PLACE = (0.25, 0.75)
-"""The pretrained tests' block (bench_transfer's ``depth_only_block``)."""
+"""The block's top-right corner, as fractions of the rows and of the columns (the grid holds DEPTH_ONLY_AT)."""
 
 
 def grid(policy: Any) -> dict[str, Any]:
@@ -31,7 +29,7 @@ def grid(policy: Any) -> dict[str, Any]:
     return {
         "places": probes,
         "grasped": sum(p["grasped"] for p in probes),
-        "tests_place_grasped": probes[places.index(TESTS_PLACE)]["grasped"],
+        "tests_place_grasped": probes[places.index(DEPTH_ONLY_AT)]["grasped"],
     }
 
 

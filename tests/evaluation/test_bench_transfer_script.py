@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.transfer.bench_transfer import WOOD, BrownTable, depth_only_block
+from benchmarks.transfer.bench_transfer import DEPTH_ONLY_AT, WOOD, BrownTable, depth_only_block
 from pushgrasp.agents.policy import Action
 
 REPO = Path(__file__).resolve().parents[2]
@@ -113,7 +113,7 @@ class _SeesDepth(_Looks):
 
 
 def test_the_depth_only_grid_moves_the_block_and_holds_the_tests_place():
-    from benchmarks.transfer.depth_only_grid import TESTS_PLACE, grid
+    from benchmarks.transfer.depth_only_grid import grid
 
     fixed = _Fixed(16, 10)  # the middle of the grid's first block (rows and columns 1/4)
     found = grid(fixed)
@@ -121,7 +121,7 @@ def test_the_depth_only_grid_moves_the_block_and_holds_the_tests_place():
     assert len(found["places"]) == 9 and len(blocks) == 9
     assert [p["grasped"] for p in found["places"]] == [True] + [False] * 8 and found["grasped"] == 1
     assert not found["tests_place_grasped"]
-    at_tests = next(p for p in found["places"] if tuple(p["at"]) == TESTS_PLACE)
-    assert at_tests == {"at": list(TESTS_PLACE), **depth_only_block(_Fixed(16, 10))}
+    at_tests = next(p for p in found["places"] if tuple(p["at"]) == DEPTH_ONLY_AT)
+    assert at_tests == {"at": list(DEPTH_ONLY_AT), **depth_only_block(_Fixed(16, 10))}
     seeing = grid(_SeesDepth())
     assert seeing["grasped"] == 9 and seeing["tests_place_grasped"]

@@ -28,6 +28,7 @@ from benchmarks.common import time_calls, write_report
 from pushgrasp.agents import POLICIES, make_policy
 from pushgrasp.agents.policy import Action
 from pushgrasp.evaluation.evaluate import EvaluationConfig, evaluate
+from pushgrasp.perception.depth_filter import DEPTH_FILTERS
 from pushgrasp.runs.loading import load_policy
 from pushgrasp.sim.appearance import HELD_OUT, NOMINAL
 
@@ -118,6 +119,7 @@ def run_setting(who: str, policy: Any, appearance: str, brown: bool, args: argpa
         seed=args.seed,
         object_set="unknown-test",
         appearance=appearance,
+        depth_filter=args.depth_filter,
         action_mask=None if rule else args.action_mask,
         torch_threads=args.torch_threads,
         progress=False,
@@ -144,7 +146,8 @@ def _mean_sd(values: list[float]) -> str:
 
 
 def summarize(groups: list[str]) -> dict[str, Any]:
-    """``NAME=REPORT,REPORT,...`` groups of this script's reports → per group and setting, the figures over runs."""
+    """``NAME=REPORT,REPORT,...`` groups of this script's reports → per group and setting, the figures over runs,
+    and the GS gap per table (each run's gap weighted by its tables: a 20- and a 50-table run pooled)."""
     out: dict[str, Any] = {}
     for spec in groups:
         name, _, paths = spec.partition("=")
@@ -157,10 +160,21 @@ def summarize(groups: list[str]) -> dict[str, Any]:
         for _, run in runs:
             for setting, row in run["settings"].items():
                 into = settings.setdefault(
-                    setting, {"cleared": 0, "trials": 0, "completion": [], "gs": [], "gap": []}
+                    setting,
+                    {
+                        "cleared": 0,
+                        "trials": 0,
+                        "completion": [],
+                        "gs": [],
+                        "gap": [],
+                        "gap_tables": [0.0, 0],
+                    },
                 )
                 into["cleared"] += row["tables_cleared"]
                 into["trials"] += row["trials"]
+                if row["gs_gap"] is not None:
+                    into["gap_tables"][0] += row["gs_gap"] * row["trials"]
+                    into["gap_tables"][1] += row["trials"]
                 into["completion"].append(row["completion"])
                 for key, value in (("gs", row["grasp_success"]), ("gap", row["gs_gap"])):
                     if value is not None:
@@ -175,12 +189,16 @@ def summarize(groups: list[str]) -> dict[str, Any]:
         }
         print(f"\n{name} ({len(runs)} runs; depth-only block grasped by {sum(blocks)} of {len(blocks)})")
         print(
-            "| setting | tables cleared | completion | grasp success | GS − own |\n| --- | --- | --- | --- | --- |"
+            "| setting | tables cleared | completion | grasp success | GS − own | GS − own, per table |\n"
+            "| --- | --- | --- | --- | --- | --- |"
         )
         for setting, row in settings.items():
+            total, tables = row.pop("gap_tables")
+            row["gap_per_table"] = total / tables if tables else None
+            per_table = "–" if row["gap_per_table"] is None else f"{row['gap_per_table']:.1f}"
             print(
                 f"| {setting} | {row['cleared']} / {row['trials']} | {_mean_sd(row['completion'])} | "
-                f"{_mean_sd(row['gs'])} | {_mean_sd(row['gap'])} |"
+                f"{_mean_sd(row['gs'])} | {_mean_sd(row['gap'])} | {per_table} |"
             )
     return out
 
@@ -195,6 +213,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--resolution", type=float, default=0.004, help="a rule agent's heightmap cell (m)")
     parser.add_argument("--appearances", nargs="+", default=[NOMINAL, *HELD_OUT], help="rendered settings")
     parser.add_argument("--no-brown", action="store_true", help="skip the painted brown table row")
+    parser.add_argument(
+        "--depth-filter", choices=DEPTH_FILTERS, help="observations' depth filter (default: the checkpoint's)"
+    )
     parser.add_argument(
         "--action-mask", help="a checkpoint's action set (default: the one it was trained with)"
     )

@@ -1,55 +1,64 @@
-"""Which part of ``noisy-depth`` costs a policy, and what a depth filter gives back: :mod:`bench_transfer` with
-three more settings — each part of ``noisy-depth`` alone on top of training's draws (``nd-noise``: 3 × the
-D435's noise; ``nd-bias``: +5 mm; ``nd-holes``: 90 % of edge and dark pixels lost) — and, with ``--filter``,
-every observation changed before the policy and the primitives see it:
+"""Which part of ``noisy-depth`` or ``camera-off`` costs a policy, and what a depth filter gives back:
+:mod:`bench_transfer` with more settings — each part alone on top of training's draws (``nd-noise``: 3 × the
+D435's noise; ``nd-bias``: +5 mm; ``nd-holes``: 90 % of edge and dark pixels lost; ``co-shift``: the camera
+5 mm off its calibration; ``co-turn``: 1° off) — and, with ``--filter``, the observations changed before the
+policy or the primitives see them:
 
 * ``plan``: the primitives plan on a 3 × 3 median of the heightmap (the policy sees it raw);
 * ``median``: the observation's depth through a 3 × 3 median, holes (height 0) counted as cells;
-* ``seen``: a 3 × 3 median over the cells depth reached only (a hole — black, height 0 — counts for nothing):
-  ``network.depth_median``'s filter, but numpy's (an even count of seen cells takes the mean of the two middle
-  ones, where the network's takes the lower), as the stored results were made.
+* ``seen``: a 3 × 3 median over the cells depth reached only (``env.depth_filter=median``);
+* ``level``: that, then the table put back at height 0 (``env.depth_filter=median-level``, the package's
+  filter, which ``bench_transfer --depth-filter`` applies without a patch);
+* ``plan-seen``, ``plan-level``: ``seen`` or ``level`` for the primitives only (the policy sees it raw);
+* ``level-band``: ``level`` with every cell under 4 mm set to the table.
 
-    python -m benchmarks.transfer.noisy_depth_parts --filter seen --checkpoint M --appearances none noisy-depth \\
-        --no-brown --trials 8 --seed 1000 --out F
+    python -m benchmarks.transfer.noisy_depth_parts --filter level --checkpoint M \
+        --appearances none nd-noise noisy-depth camera-off --no-brown --trials 20 --seed 3000 --out F
 
-The filters patch the work cell's ``observe`` or the primitives' planners in this process: a diagnostic, not
-the package's behaviour.
+The filters patch the work cell's ``observe`` or ``execute`` in this process: a diagnostic.
 """
 
 from __future__ import annotations
 
 import sys
-import warnings
 from dataclasses import replace
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 from scipy.ndimage import median_filter
 
 from benchmarks.transfer import bench_transfer
+from pushgrasp.perception.depth_filter import level_table, seen_median
 from pushgrasp.sim import appearance, primitives, workcell
 
 PARTS = {
     "nd-noise": {"depth_noise": (3.0, 3.0)},
     "nd-bias": {"depth_bias": (0.005, 0.005)},
     "nd-holes": {"edge_hole_rate": (0.9, 0.9), "dark_hole_rate": (0.9, 0.9), "dark_below": 60.0},
+    "co-shift": {"camera_shift": (0.005, 0.005), "camera_turn_deg": (0.0, 0.0)},
+    "co-turn": {"camera_shift": (0.0, 0.0), "camera_turn_deg": (1.0, 1.0)},
 }
-FILTERS = ("none", "plan", "median", "seen")
+FILTERS = ("none", "plan", "median", "seen", "level", "plan-seen", "plan-level", "level-band")
+BAND = 0.004
+"""``level-band``: metres under which a levelled cell is set to the table."""
 
 
-def seen_median(color: np.ndarray, height: np.ndarray) -> np.ndarray:
-    """The 3 × 3 median of the cells depth reached (colour or height non-zero); 0 where none did."""
-    seen = (color.max(axis=-1) > 0) | (height > 0)
-    windows = sliding_window_view(np.pad(np.where(seen, height, np.nan), 1, mode="edge"), (3, 3))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # an all-hole window: NaN, then 0
-        out = np.nanmedian(windows.reshape(*height.shape, 9), axis=-1)
-    return np.nan_to_num(out, nan=0.0).astype(np.float32)
+def _filtered(kind: str, color: np.ndarray, height: np.ndarray) -> np.ndarray:
+    if kind == "median":
+        return median_filter(height, size=3, mode="nearest")
+    smooth = seen_median(color, height)
+    if kind in ("seen", "plan-seen"):
+        return smooth
+    out = level_table(smooth)
+    if kind == "level-band":
+        out[out < BAND] = 0.0
+    return out
 
 
 def install(kind: str) -> None:
     """Register the parts as appearances and patch in filter ``kind``."""
     appearance.APPEARANCES.update({name: replace(appearance.RANDOMIZED, **p) for name, p in PARTS.items()})
+    if kind == "none":
+        return
     if kind == "plan":
         for name in ("plan_grasp", "plan_push"):
             plan = getattr(primitives, name)
@@ -60,16 +69,24 @@ def install(kind: str) -> None:
                     ws, median_filter(np.asarray(hm), size=3, mode="nearest"), *a, **k
                 ),
             )
-    elif kind in ("median", "seen"):
-        observe = workcell.WorkCell.observe
+        return
+    observe, execute = workcell.WorkCell.observe, workcell.WorkCell.execute
+    if not kind.startswith("plan-"):
+        workcell.WorkCell.observe = lambda self, rng=None: (lambda c, h: (c, _filtered(kind, c, h)))(
+            *observe(self, rng)
+        )
+        return
+    planned: dict[int, np.ndarray] = {}  # per cell: the latest observation, filtered for the primitives
 
-        def filtered(self, rng=None):
-            color, height = observe(self, rng)
-            if kind == "median":
-                return color, median_filter(height, size=3, mode="nearest")
-            return color, seen_median(color, height)
+    def observed(self, rng=None):
+        color, height = observe(self, rng)
+        planned[id(self)] = _filtered(kind, color, height)
+        return color, height
 
-        workcell.WorkCell.observe = filtered
+    def executed(self, primitive, rotation, row, col, depth, num_rotations=16):
+        return execute(self, primitive, rotation, row, col, planned.get(id(self), depth), num_rotations)
+
+    workcell.WorkCell.observe, workcell.WorkCell.execute = observed, executed
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -33,6 +33,7 @@ def test_export_keeps_the_network_config_and_provenance(trained_run, tmp_path):
         "resolution": 0.008,
         "heightmap": "ortho",
         "object_set": "blocks",
+        "depth_filter": "none",
     }
     floats = [t for t in document["network"].values() if t.is_floating_point()]
     assert floats and all(t.dtype == torch.float16 for t in floats)
@@ -57,6 +58,7 @@ def test_an_exported_policy_acts_like_its_checkpoint(trained_run, tmp_path):
                 "resolution": 0.008,
                 "heightmap": "ortho",
                 "object_set": "blocks",
+                "depth_filter": "none",
             }
         )
         obs = _obs(exported.heightmap_shape)

@@ -68,10 +68,10 @@ def test_the_script_runs_a_rule_agent_across_appearances(tmp_path):
     assert report["checkpoints"]["heuristic"]["depth_only_block"] is None
 
 
-def _report(path, who, none_gs, wood_gs, grasped):
-    row = lambda cleared, gs, gap: {"tables_cleared": cleared, "trials": 5, "completion": 20.0 * cleared,  # noqa: E731
-                                    "grasp_success": gs, "gs_gap": gap}  # fmt: skip
-    settings = {"none": row(5, none_gs, 0.0), "wood": row(4, wood_gs, wood_gs - none_gs)}
+def _report(path, who, none_gs, wood_gs, grasped, trials=5):
+    row = lambda cleared, gs, gap: {"tables_cleared": cleared, "trials": trials,  # noqa: E731
+                                    "completion": 100.0 * cleared / trials, "grasp_success": gs, "gs_gap": gap}  # fmt: skip
+    settings = {"none": row(trials, none_gs, 0.0), "wood": row(trials - 1, wood_gs, wood_gs - none_gs)}
     path.write_text(
         json.dumps({"checkpoints": {who: {"settings": settings, "depth_only_block": {"grasped": grasped}}}})
     )
@@ -84,10 +84,16 @@ def test_summarize_puts_runs_side_by_side(tmp_path):
     out = tmp_path / "summary.json"
     done = subprocess.run([*SCRIPT, "--summarize", f"two={a},{b}", "--out", out],
                           cwd=REPO, capture_output=True, text=True, check=True)  # fmt: skip
-    assert "| wood | 8 / 10 | 80.0 ± 0.0 | 85.0 ± 7.1 | -7.0 ± 4.2 |" in done.stdout
+    assert "| wood | 8 / 10 | 80.0 ± 0.0 | 85.0 ± 7.1 | -7.0 ± 4.2 | -7.0 |" in done.stdout
     assert "depth-only block grasped by 1 of 2" in done.stdout
     group = json.loads(out.read_text())["groups"]["two"]
     assert group["runs"] == ["run-a", "run-b"] and group["settings"]["none"]["cleared"] == 10
+    # A 5- and a 15-table run pooled: each gap weighted by its tables (−10 × 5 − 4 × 15) / 20 = −5.5.
+    c = _report(tmp_path / "c.json", "run-c", 94.0, 90.0, False, trials=15)
+    done = subprocess.run(
+        [*SCRIPT, "--summarize", f"two={a},{c}"], cwd=REPO, capture_output=True, text=True, check=True
+    )
+    assert "| wood | 18 / 20 |" in done.stdout and done.stdout.rstrip().endswith("-5.5 |")
     bad = subprocess.run([*SCRIPT, "--summarize", "nothing"], cwd=REPO, capture_output=True, text=True)
     assert bad.returncode != 0 and "NAME=REPORT" in bad.stderr
 

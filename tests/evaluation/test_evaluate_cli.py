@@ -175,6 +175,7 @@ def test_evaluate_cases_on_two_copied_case_files(tmp_path):
         (["--agent", "heuristic", "--protocol", "clutter", "--robot", "r2d2"], "unknown robot"),
         (["--checkpoint", "/no/such/run", "--protocol", "clutter"], "does not exist"),
         (["--agent", "heuristic", "--appearance", "marble"], "invalid choice: 'marble'"),
+        (["--agent", "heuristic", "--depth-filter", "blur"], "invalid choice: 'blur'"),
     ],
 )
 def test_evaluate_rejects_bad_arguments_at_once(args, message):
@@ -190,6 +191,16 @@ def test_evaluate_in_a_held_out_appearance_says_so_in_its_result(tmp_path):
     )  # fmt: skip
     document = validate_result(json.loads(out.read_text()))
     assert document["protocol"] == "clutter@wood" and len(document["trials"]) == 1
+
+
+def test_evaluate_with_a_depth_filter_names_it_in_its_result(tmp_path):
+    out = tmp_path / "filtered.json"
+    pushgrasp(
+        "evaluate", "--agent", "heuristic", "--trials", "1", "--objects", "2", "--max-actions", "2",
+        "--resolution", "0.008", "--appearance", "noisy-depth", "--depth-filter", "median-level",
+        "--no-progress", "--out", out,
+    )  # fmt: skip
+    assert validate_result(json.loads(out.read_text()))["protocol"] == "clutter@noisy-depth+median-level"
 
 
 def test_plot_command(tmp_path):
@@ -260,6 +271,7 @@ def test_load_policy_from_a_checkpoint_dir_and_a_state_file(trained_run, tmp_pat
     from_dir = load_policy(newest)
     assert from_run.heightmap_shape == (56, 56) and from_run.num_rotations == 4
     assert from_run.env_defaults["resolution"] == pytest.approx(0.008)
+    assert from_run.env_defaults["depth_filter"] == "none"  # the training run's, carried with the model
     state = torch.load(newest / "agent.pt", weights_only=True)["agent"]
     torch.save(state, tmp_path / "agent.pt")
     from_file = load_policy(tmp_path / "agent.pt")

@@ -115,3 +115,18 @@ def test_the_fake_cell_can_stand_on_a_wooden_table_seen_only_in_colour():
         wood.close()
     with pytest.raises(ValueError, match="table must be one of"):
         FakeWorld(num_objects=0, table="marble")
+
+
+def test_the_real_cell_filters_its_heightmap_as_the_simulator_does(world):
+    from dataclasses import replace
+
+    from pushgrasp.perception.depth_filter import filter_heightmap
+
+    cell = _cell(world)
+    color, raw = cell.observe()
+    cell.config = replace(cell.config, depth_filter="median-level")
+    again, filtered = cell.observe()  # nothing moved: the same frame, through the filter
+    np.testing.assert_array_equal(again, color)
+    np.testing.assert_allclose(filtered, filter_heightmap("median-level", color, raw), atol=1e-6)
+    with pytest.raises(ValueError, match="depth_filter must be one of"):
+        RealCellConfig(depth_filter="blur")

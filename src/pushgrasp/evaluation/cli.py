@@ -14,6 +14,7 @@ from pushgrasp.evaluation.protocols import PROTOCOLS
 from pushgrasp.io import check_writable
 from pushgrasp.numerics import add_precision_argument
 from pushgrasp.perception.action_masks import ACTION_MASKS
+from pushgrasp.perception.depth_filter import DEPTH_FILTERS
 from pushgrasp.sim.appearance import APPEARANCES, HELD_OUT, NOMINAL, TRAINING
 from pushgrasp.sim.workcell import HEIGHTMAP_SOURCES
 
@@ -113,6 +114,8 @@ def add_evaluate_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--appearance", choices=tuple(APPEARANCES), default=NOMINAL,
                         help=f"the cell's look and physics: none (the simulator's own, default), {' or '.join(TRAINING)} (training's draws), or one "
                         f"held out of training: {', '.join(HELD_OUT)}; the result's protocol reads PROTOCOL@APPEARANCE")  # fmt: skip
+    parser.add_argument("--depth-filter", choices=DEPTH_FILTERS,
+                        help="what each observation's depth goes through (default: the checkpoint's, else none)")  # fmt: skip
     parser.add_argument("--device", default="cpu", help="torch device for a checkpoint's network")
     parser.add_argument(
         "--torch-threads", type=positive_int_arg, help="torch CPU threads for a checkpoint (default: torch's)"

@@ -47,6 +47,7 @@ from pushgrasp.evaluation.report import build_result, group_of
 from pushgrasp.geometry.workspace import Workspace, resolution_for_shape
 from pushgrasp.numerics import check_precision
 from pushgrasp.perception.action_masks import check_action_mask
+from pushgrasp.perception.depth_filter import DEPTH_FILTERS
 from pushgrasp.runs.loading import load_policy
 from pushgrasp.runs.vpg_session import evaluate_py_cannot_read, write_vpg_session
 from pushgrasp.sim.appearance import NOMINAL, get_appearance
@@ -87,6 +88,10 @@ class EvaluationConfig(EvalSettings):
     """The work cell's appearance by name (:data:`pushgrasp.sim.appearance.APPEARANCES`): ``none`` the
     simulator's own; a held-out one (``wood``, ``dark``, …) to measure a policy's transfer. The result's
     ``protocol`` then reads ``PROTOCOL@APPEARANCE`` (``clutter@wood``)."""
+    depth_filter: str | None = None
+    """What each observation's depth goes through (:data:`pushgrasp.perception.depth_filter.DEPTH_FILTERS`);
+    ``None``: the checkpoint's training run's, else ``none``. Any other than ``none`` is named in the result's
+    ``protocol``: ``PROTOCOL[@APPEARANCE]+FILTER`` (``clutter@noisy-depth+median-level``)."""
     save_pictures: str | None = None
     vpg_logs: str | None = None
     """Also write the trials in VPG's session layout here (:func:`write_vpg_logs`), so VPG's ``evaluate.py``
@@ -102,10 +107,16 @@ class EvaluationConfig(EvalSettings):
 
 
 def make_env(
-    plan: Plan, robot: str, resolution: float, num_rotations: int, heightmap: str, appearance: str = NOMINAL
+    plan: Plan,
+    robot: str,
+    resolution: float,
+    num_rotations: int,
+    heightmap: str,
+    appearance: str = NOMINAL,
+    depth_filter: str = "none",
 ) -> PushGraspEnv:
     """The environment every trial of ``plan`` runs in (random drops unless a trial's reset options name
-    its scene), in ``appearance``."""
+    its scene), in ``appearance``, its depth through ``depth_filter``."""
     spec = plan.env
     settings = EnvConfig(
         robot=robot,
@@ -116,13 +127,15 @@ def make_env(
         max_actions=spec.max_actions,
         heightmap_source=heightmap,
         appearance=appearance,
+        depth_filter=depth_filter,
     )
     return env_from(settings, num_rotations, mesh_dir=spec.mesh_dir)
 
 
 def make_policy_env(plan: Plan, policy: Any, appearance: str = NOMINAL) -> PushGraspEnv:
     """:func:`make_env` with the settings a loaded policy brings (``env_defaults``: robot, resolution,
-    heightmap source; the resolution its heightmap shape implies when it says none), in ``appearance``."""
+    heightmap source, depth filter; the resolution its heightmap shape implies when it says none), in
+    ``appearance``."""
     defaults = policy.env_defaults
     resolution = defaults.get("resolution") or resolution_for_shape(policy.heightmap_shape)
     return make_env(
@@ -132,6 +145,7 @@ def make_policy_env(plan: Plan, policy: Any, appearance: str = NOMINAL) -> PushG
         policy.num_rotations,
         defaults.get("heightmap") or "ortho",
         appearance,
+        defaults.get("depth_filter") or "none",
     )
 
 
@@ -223,6 +237,7 @@ class Setup:
     num_rotations: int
     heightmap: str
     appearance: str = NOMINAL
+    depth_filter: str = "none"
 
 
 def make_setup(config: EvaluationConfig, policy: Policy | None) -> Setup:
@@ -254,7 +269,8 @@ def make_setup(config: EvaluationConfig, policy: Policy | None) -> Setup:
     num_rotations = int(getattr(policy, "num_rotations", 16))
     if policy is None:
         policy = make_policy(config.agent, resolution=resolution, num_rotations=num_rotations)
-    return Setup(policy, robot, resolution, num_rotations, heightmap, config.appearance)
+    depth_filter = config.depth_filter or defaults.get("depth_filter") or "none"
+    return Setup(policy, robot, resolution, num_rotations, heightmap, config.appearance, depth_filter)
 
 
 def check_config(config: EvaluationConfig, policy_given: bool = False) -> None:
@@ -280,6 +296,8 @@ def check_config(config: EvaluationConfig, policy_given: bool = False) -> None:
     if config.heightmap is not None:
         one_of("heightmap", config.heightmap, HEIGHTMAP_SOURCES)
     get_appearance(config.appearance)
+    if config.depth_filter is not None:
+        one_of("depth_filter", config.depth_filter, DEPTH_FILTERS)
 
 
 @dataclass(frozen=True)
@@ -313,7 +331,13 @@ class TrialRunner:
             torch.set_num_threads(torch_threads)
         self.policy = setup.policy
         self.env = make_env(
-            plan, setup.robot, setup.resolution, setup.num_rotations, setup.heightmap, setup.appearance
+            plan,
+            setup.robot,
+            setup.resolution,
+            setup.num_rotations,
+            setup.heightmap,
+            setup.appearance,
+            setup.depth_filter,
         )
 
     def __call__(
@@ -403,6 +427,8 @@ def evaluate(
         bar.close()
     trials = [output.stats for output in outputs if output is not None]
     protocol = plan.protocol if config.appearance == NOMINAL else f"{plan.protocol}@{config.appearance}"
+    if setup.depth_filter != "none":
+        protocol += f"+{setup.depth_filter}"
     result = build_result(protocol, agent_name, config.checkpoint, config.seed, trials, plan.groups)
     if config.vpg_logs is not None:
         write_vpg_logs(config.vpg_logs, trials, result)

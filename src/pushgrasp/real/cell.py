@@ -25,7 +25,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from pushgrasp.checks import one_of
 from pushgrasp.geometry.workspace import VPG_WORKSPACE, Workspace
+from pushgrasp.perception.depth_filter import DEPTH_FILTERS, filter_heightmap
 from pushgrasp.perception.heightmap import rgbd_to_heightmap
 from pushgrasp.real.arm import Arm
 from pushgrasp.real.calibration import Calibration
@@ -60,6 +62,13 @@ class RealCellConfig:
     """The plans' heights (the simulator's, so a plan means the same on both)."""
     gripper: GripperSpec = field(default_factory=GripperSpec)
     """Its footprint keeps the approach clear of what is around the spot."""
+    depth_filter: str = "none"
+    """What the heightmap goes through before the policy and the plans read it, as in the simulator
+    (:data:`pushgrasp.perception.depth_filter.DEPTH_FILTERS`; ``pushgrasp real run`` takes the model's, the
+    filter its training run's simulator applied)."""
+
+    def __post_init__(self) -> None:
+        one_of("depth_filter", self.depth_filter, DEPTH_FILTERS)
 
 
 class RealWorkCell:
@@ -93,7 +102,7 @@ class RealWorkCell:
         rgb, depth = self.camera.capture()
         depth = depth * np.float32(self.calibration.depth_scale)
         color, heights = rgbd_to_heightmap(rgb, depth, self.camera_config, self.workspace)
-        return color, heights.astype(np.float32)
+        return color, filter_heightmap(self.config.depth_filter, color, heights)
 
     def execute(
         self, primitive: int, rotation: int, row: int, col: int, depth: np.ndarray, num_rotations: int = 16

@@ -314,13 +314,17 @@ def cmd_run(args: argparse.Namespace) -> int:
         check_writable(args.out, "--out", directory=True)
         cell_config, limits = _cell_settings(args.cell)
         calibration = None if args.calibration is None else Calibration.load(args.calibration)
+        depth_filter = "none"
         if args.checkpoint is not None:
             policy = load_policy(args.checkpoint, precision=args.precision)
             resolution = resolution_for_shape(policy.heightmap_shape)
+            depth_filter = policy.env_defaults.get("depth_filter") or "none"  # the model's, as it was trained
         else:
             resolution = 0.002
             policy = make_policy(args.agent, resolution=resolution)
-        cell_config = replace(cell_config, workspace=Workspace(resolution=resolution))
+        cell_config = replace(
+            cell_config, workspace=Workspace(resolution=resolution), depth_filter=depth_filter
+        )
     except ValueError as error:  # CalibrationError included
         return _fail("run", str(error))
     confirm = None if args.yes else (lambda prompt: input(prompt).strip().lower() == "yes")

@@ -64,6 +64,7 @@ ENV_DEFAULTS = {
     "resolution": "resolution",
     "heightmap": "heightmap_source",
     "object_set": "object_set",
+    "depth_filter": "depth_filter",
 }
 """What a trained policy carries of its training simulator (a pretrained file's ``env``; a policy's
 ``env_defaults``), by name → the :class:`EnvConfig` field it comes from."""

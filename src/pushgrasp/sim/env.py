@@ -51,12 +51,14 @@ class PushGraspEnv(gym.Env):
         cell_config: WorkCellConfig | None = None,
         arranged_fraction: float = 0.0,
         appearance: str = NOMINAL,
+        depth_filter: str = "none",
     ) -> None:
         """``arranged_fraction``: the chance that a reset into a drop scene (``random``, ``same``,
         ``different``) lays out a generated arrangement instead; not applied when reset options name a
         scene or objects. ``appearance``: a name in :data:`pushgrasp.sim.appearance.APPEARANCES` — each reset
         draws the table, object colours, light, camera error, depth artefacts and physics from it (``none``:
-        the simulator's own, nothing drawn)."""
+        the simulator's own, nothing drawn). ``depth_filter``: what every observation's depth goes through
+        before the policy and the primitives read it (:data:`pushgrasp.perception.depth_filter.DEPTH_FILTERS`)."""
         self.randomization = get_appearance(appearance)  # an unknown name fails before a simulator starts
         one_of("scene", scene, SCENES)
         if scene == "case" and not case_file:
@@ -83,6 +85,7 @@ class PushGraspEnv(gym.Env):
             mesh_dir=mesh_dir,
             resolution=resolution,
             heightmap_source=heightmap_source,
+            depth_filter=depth_filter,
             gui=gui,
         )
         self.reward_fn = make_reward(reward)

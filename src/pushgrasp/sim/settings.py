@@ -7,8 +7,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from pushgrasp.checks import int_at_least
+from pushgrasp.checks import int_at_least, one_of
 from pushgrasp.geometry.workspace import Workspace
+from pushgrasp.perception.depth_filter import DEPTH_FILTERS
 from pushgrasp.sim.appearance import NOMINAL
 
 if TYPE_CHECKING:
@@ -57,6 +58,11 @@ class EnvConfig:
     ``none`` the simulator's own (VPG's grey table and palette, nothing drawn); ``randomized`` the table's
     colour and texture, object colours, light, camera error, RealSense-like depth and the objects' mass
     and friction, each from its range (the module says where each comes from)."""
+    depth_filter: str = "none"
+    """What each observation's depth goes through before the policy and the primitives read it
+    (``pushgrasp.perception.depth_filter.DEPTH_FILTERS``): ``none`` the camera's as it is (VPG's);
+    ``median`` a 3 × 3 median of the cells depth reached; ``median-level`` that with the table put back at
+    height 0."""
     arranged_fraction: float = 0.0
     """Fraction of training episodes that are generated arranged scenes (tight packs, rows against the
     edge, blocks side by side: ``pushgrasp.sim.arranged``) instead of random drops, chosen per episode from
@@ -79,6 +85,7 @@ class EnvConfig:
         if self.num_objects > 30:
             raise ValueError(f"env.num_objects must be in 1..30, got {self.num_objects}")
         int_at_least("env.max_actions", self.max_actions, 1)
+        one_of("env.depth_filter", self.depth_filter, DEPTH_FILTERS)
         if not (isinstance(self.resolution, int | float) and 0 < self.resolution <= 0.05):
             raise ValueError(f"env.resolution must be in (0, 0.05] metres, got {self.resolution!r}")
 
@@ -113,6 +120,7 @@ def env_from(
         max_actions=max_actions or env.max_actions,
         reward=env.reward,
         heightmap_source=env.heightmap_source,
+        depth_filter=env.depth_filter,
         gui=gui,
         arranged_fraction=env.arranged_fraction,
         appearance=env.appearance,

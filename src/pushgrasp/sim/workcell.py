@@ -25,6 +25,7 @@ from pushgrasp.checks import one_of
 from pushgrasp.geometry.workspace import Workspace
 from pushgrasp.perception.camera import CameraConfig, dual_view_rig, realsense_d435i
 from pushgrasp.perception.depth_artifacts import heightmap_artifacts
+from pushgrasp.perception.depth_filter import DEPTH_FILTERS, filter_heightmap
 from pushgrasp.perception.heightmap import fuse_heightmaps
 from pushgrasp.sim import primitives, scenes
 from pushgrasp.sim.appearance import Look, apply_look, pose_error_matrix
@@ -77,6 +78,9 @@ class WorkCellConfig:
     """The RGB-D camera for ``heightmap_source="camera"``; ``None`` gives the RealSense D435i default."""
     rig: tuple[CameraConfig, ...] | None = None
     """The cameras for ``heightmap_source="rig"``; ``None`` gives two D435i on opposite sides."""
+    depth_filter: str = "none"
+    """What :meth:`WorkCell.observe` does to the heightmap before anyone reads it, by name from
+    :data:`pushgrasp.perception.depth_filter.DEPTH_FILTERS` (``none``: the camera's as it is)."""
     gui: bool = False
     settle_steps: int = 240
     """Physics steps allowed for the scene to come to rest after a primitive."""
@@ -88,6 +92,7 @@ class WorkCellConfig:
 
     def __post_init__(self) -> None:
         one_of("heightmap_source", self.heightmap_source, HEIGHTMAP_SOURCES)
+        one_of("depth_filter", self.depth_filter, DEPTH_FILTERS)
         if self.settle_steps < 0:
             raise ValueError(f"settle_steps must be ≥ 0, got {self.settle_steps}")
 
@@ -256,8 +261,14 @@ class WorkCell:
 
         The robot is parked out of view first. ``rng`` draws the camera's depth noise, if it has any, and the
         depth artefacts of a :attr:`look`; its light and camera error apply to every render (the heightmap
-        is computed from the nominal pose, as on a real cell).
+        is computed from the nominal pose, as on a real cell), then the config's ``depth_filter``.
         """
+        color, height = self._render(rng)
+        if self.config.depth_filter != "none":
+            height = filter_heightmap(self.config.depth_filter, color, height)
+        return color, height
+
+    def _render(self, rng: np.random.Generator | None) -> tuple[np.ndarray, np.ndarray]:
         self.robot.park()
         look = self.look
         light = look.light.kwargs() if look is not None and look.light is not None else None

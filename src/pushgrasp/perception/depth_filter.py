@@ -1,0 +1,74 @@
+"""What a depth camera's post-processing does to a heightmap before the policy and the primitives read it.
+
+A raw D4xx frame is noisy per pixel, and a heightmap keeps each cell's highest point, so the table reads
+as bumps of a few millimetres and a grasp planned on it (the local top, the floor under the open pads)
+stops higher than it should. The RealSense SDK ships the remedy with the camera (its spatial and
+hole-filling filters; Intel's "Depth Post-Processing for Intel RealSense D400 Depth Cameras"): this module
+is the same idea on the heightmap, pure numpy, the same on the simulated and the real cell.
+
+* ``median``: each cell becomes the median of the cells of its 3 × 3 neighbourhood that depth *reached*
+  (colour or height non-zero); a hole (black, height 0) counts for nothing and is filled from its seen
+  neighbours, as ``network.depth_median`` does inside the network.
+* ``median-level``: that, then the table is put back at height 0: the median height of the seen cells
+  lower than :data:`TABLE_BAND` (the table and its noise, never a block: VPG's are ≥ 25 mm tall) is taken
+  off every cell, so a depth bias or a camera that sank since its calibration no longer lifts the table.
+
+``none`` leaves the heightmap as the camera gave it (VPG's pipeline and every VPG-faithful figure).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
+
+from pushgrasp.checks import one_of
+
+__all__ = ["DEPTH_FILTERS", "TABLE_BAND", "filter_heightmap", "level_table", "seen_median"]
+
+DEPTH_FILTERS = ("none", "median", "median-level")
+"""The filters by name (``env.depth_filter``, ``pushgrasp evaluate --depth-filter``)."""
+TABLE_BAND = 0.012
+"""Metres over the table under which a seen cell counts as table for :func:`level_table`: 3 × the D435's
+depth RMS at the cell's 0.7 m (≈ 1.75 mm, :func:`~pushgrasp.perception.depth_artifacts.d435_rms`) at twice
+its nominal noise, well under the lowest block's 25 mm."""
+
+
+def _seen(color: np.ndarray, height: np.ndarray) -> np.ndarray:
+    return (np.asarray(color).max(axis=-1) > 0) | (height > 0)
+
+
+def seen_median(color: np.ndarray, height: np.ndarray) -> np.ndarray:
+    """The 3 × 3 median of the cells depth reached (colour or height non-zero); 0 where none did."""
+    height = np.asarray(height, dtype=np.float32)
+    windows = sliding_window_view(
+        np.pad(np.where(_seen(color, height), height, np.nan), 1, mode="edge"), (3, 3)
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # an all-hole window: NaN, then 0
+        out = np.nanmedian(windows.reshape(*height.shape, 9), axis=-1)
+    return np.nan_to_num(out, nan=0.0).astype(np.float32)
+
+
+def level_table(height: np.ndarray, band: float = TABLE_BAND) -> np.ndarray:
+    """``height`` less the median of its cells in (0, ``band``) metres (the table seen through its noise),
+    clipped at 0; unchanged when no cell is in that band."""
+    height = np.asarray(height, dtype=np.float32)
+    low = height[(height > 0) & (height < band)]
+    if not low.size:
+        return height.copy()
+    return np.clip(height - np.float32(np.median(low)), 0.0, None).astype(np.float32)
+
+
+def filter_heightmap(name: str, color: np.ndarray, height: np.ndarray) -> np.ndarray:
+    """The height map ``height`` (metres over the table; ``color`` the same cells' uint8 RGB) through the
+    filter ``name`` of :data:`DEPTH_FILTERS`: a new float32 array."""
+    one_of("depth_filter", name, DEPTH_FILTERS)
+    height = np.asarray(height, dtype=np.float32)
+    if color.shape[:2] != height.shape:
+        raise ValueError(f"color {color.shape} must cover the height map's {height.shape} cells")
+    if name == "none":
+        return height.copy()
+    smooth = seen_median(color, height)
+    return level_table(smooth) if name == "median-level" else smooth

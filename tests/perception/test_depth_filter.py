@@ -1,0 +1,92 @@
+"""The heightmap's depth filter: a median over what depth reached, the table put back at 0, and the work
+cell, the environment and evaluation passing the chosen filter to what reads the heightmap."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pushgrasp.perception.depth_filter import (
+    DEPTH_FILTERS,
+    TABLE_BAND,
+    filter_heightmap,
+    level_table,
+    seen_median,
+)
+from pushgrasp.sim.env import PushGraspEnv
+from pushgrasp.sim.settings import EnvConfig, env_from
+from pushgrasp.sim.workcell import WorkCellConfig
+
+
+def _scene(noise: float = 0.0, offset: float = 0.0, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """A grey 56² table, a 5 cm block on rows/cols 20–31, Gaussian noise and an offset on every height."""
+    rng = np.random.default_rng(seed)
+    height = np.zeros((56, 56), np.float32)
+    height[20:32, 20:32] = 0.05
+    height = np.clip(height + offset + rng.normal(0.0, noise, height.shape), 0.0, None).astype(np.float32)
+    return np.full((56, 56, 3), 120, np.uint8), height
+
+
+def test_the_median_fills_a_hole_from_what_depth_reached_and_keeps_a_block_where_it_was():
+    color, height = _scene()
+    color[25, 25], height[25, 25] = 0, 0.0  # a hole on the block's top: black, height 0
+    out = seen_median(color, height)
+    assert out[25, 25] == pytest.approx(0.05)  # filled from its seen neighbours, not pulled to the table
+    np.testing.assert_array_equal(out[21:31, 21:31], np.float32(0.05))
+    assert out[:18].max() == 0.0 and out[34:].max() == 0.0  # the table stays flat
+    all_holes = seen_median(np.zeros_like(color), np.zeros_like(height))
+    assert not all_holes.any()  # nothing seen: height 0, no NaN
+
+
+def test_the_median_takes_most_of_the_tables_noise_off():
+    color, height = _scene(noise=0.005)
+    table = np.s_[:15, :]
+    raw, out = height[table], seen_median(color, height)[table]
+    assert np.percentile(out, 90) < 0.6 * np.percentile(raw, 90)
+
+
+def test_levelling_puts_a_lifted_table_back_at_zero_and_the_block_at_its_height():
+    _, height = _scene(offset=0.004)
+    out = level_table(height)
+    assert out[:15].max() == pytest.approx(0.0, abs=1e-6)
+    assert out[25, 25] == pytest.approx(0.05, abs=1e-6)
+    # Nothing in the table band (a clean table at 0): nothing is changed.
+    _, clean = _scene()
+    np.testing.assert_array_equal(level_table(clean), clean)
+    assert 0.01 <= TABLE_BAND < 0.025  # under the lowest block's height
+
+
+def test_the_named_filters_and_bad_input():
+    color, height = _scene(noise=0.003, offset=0.003)
+    assert DEPTH_FILTERS[0] == "none"
+    np.testing.assert_array_equal(filter_heightmap("none", color, height), height)
+    np.testing.assert_array_equal(filter_heightmap("median", color, height), seen_median(color, height))
+    np.testing.assert_array_equal(
+        filter_heightmap("median-level", color, height), level_table(seen_median(color, height))
+    )
+    with pytest.raises(ValueError, match="depth_filter must be one of"):
+        filter_heightmap("bilateral", color, height)
+    with pytest.raises(ValueError, match="must cover"):
+        filter_heightmap("median", color[:10], height)
+    with pytest.raises(ValueError, match=r"env\.depth_filter must be one of"):
+        EnvConfig(depth_filter="bilateral")
+    with pytest.raises(ValueError, match="depth_filter must be one of"):
+        WorkCellConfig(depth_filter="bilateral")
+
+
+def test_the_env_filters_what_the_policy_and_the_primitives_see():
+    kwargs = {"num_objects": 3, "resolution": 0.008, "appearance": "noisy-depth"}
+    raw = PushGraspEnv(**kwargs, num_rotations=4)
+    filtered = env_from(EnvConfig(**kwargs, depth_filter="median-level"), 4)
+    try:
+        assert filtered.cell.config.depth_filter == "median-level"
+        obs_raw, _ = raw.reset(seed=5)
+        obs, _ = filtered.reset(seed=5)
+        # The same draw, filtered: the table's noise reads lower, the objects are still there.
+        table = obs_raw["depth"] < TABLE_BAND
+        assert np.percentile(obs["depth"][table], 95) < np.percentile(obs_raw["depth"][table], 95)
+        assert obs["depth"].max() > 0.02
+        np.testing.assert_array_equal(obs["color"], obs_raw["color"])
+    finally:
+        raw.close()
+        filtered.close()

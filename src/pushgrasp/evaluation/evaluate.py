@@ -47,7 +47,7 @@ from pushgrasp.evaluation.report import build_result, group_of
 from pushgrasp.geometry.workspace import Workspace, resolution_for_shape
 from pushgrasp.numerics import check_precision
 from pushgrasp.perception.action_masks import check_action_mask
-from pushgrasp.perception.depth_filter import DEPTH_FILTERS
+from pushgrasp.perception.depth_filter import DEPTH_FILTERS, NO_FILTER
 from pushgrasp.runs.loading import load_policy
 from pushgrasp.runs.vpg_session import evaluate_py_cannot_read, write_vpg_session
 from pushgrasp.sim.appearance import NOMINAL, get_appearance
@@ -113,7 +113,7 @@ def make_env(
     num_rotations: int,
     heightmap: str,
     appearance: str = NOMINAL,
-    depth_filter: str = "none",
+    depth_filter: str = NO_FILTER,
 ) -> PushGraspEnv:
     """The environment every trial of ``plan`` runs in (random drops unless a trial's reset options name
     its scene), in ``appearance``, its depth through ``depth_filter``."""
@@ -145,7 +145,7 @@ def make_policy_env(plan: Plan, policy: Any, appearance: str = NOMINAL) -> PushG
         policy.num_rotations,
         defaults.get("heightmap") or "ortho",
         appearance,
-        defaults.get("depth_filter") or "none",
+        defaults.get("depth_filter") or NO_FILTER,
     )
 
 
@@ -237,7 +237,7 @@ class Setup:
     num_rotations: int
     heightmap: str
     appearance: str = NOMINAL
-    depth_filter: str = "none"
+    depth_filter: str = NO_FILTER
 
 
 def make_setup(config: EvaluationConfig, policy: Policy | None) -> Setup:
@@ -269,7 +269,7 @@ def make_setup(config: EvaluationConfig, policy: Policy | None) -> Setup:
     num_rotations = int(getattr(policy, "num_rotations", 16))
     if policy is None:
         policy = make_policy(config.agent, resolution=resolution, num_rotations=num_rotations)
-    depth_filter = config.depth_filter or defaults.get("depth_filter") or "none"
+    depth_filter = config.depth_filter or defaults.get("depth_filter") or NO_FILTER
     return Setup(policy, robot, resolution, num_rotations, heightmap, config.appearance, depth_filter)
 
 
@@ -427,7 +427,7 @@ def evaluate(
         bar.close()
     trials = [output.stats for output in outputs if output is not None]
     protocol = plan.protocol if config.appearance == NOMINAL else f"{plan.protocol}@{config.appearance}"
-    if setup.depth_filter != "none":
+    if setup.depth_filter != NO_FILTER:
         protocol += f"+{setup.depth_filter}"
     result = build_result(protocol, agent_name, config.checkpoint, config.seed, trials, plan.groups)
     if config.vpg_logs is not None:

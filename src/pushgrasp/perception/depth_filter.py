@@ -25,9 +25,11 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from pushgrasp.checks import one_of
 
-__all__ = ["DEPTH_FILTERS", "TABLE_BAND", "filter_heightmap", "level_table", "seen_median"]
+__all__ = ["DEPTH_FILTERS", "NO_FILTER", "TABLE_BAND", "filter_heightmap", "level_table", "seen_median"]
 
-DEPTH_FILTERS = ("none", "median", "median-level")
+NO_FILTER = "none"
+"""The heightmap as the camera gave it (VPG's pipeline; every default)."""
+DEPTH_FILTERS = (NO_FILTER, "median", "median-level")
 """The filters by name (``env.depth_filter``, ``pushgrasp evaluate --depth-filter``)."""
 TABLE_BAND = 0.012
 """Metres over the table under which a seen cell counts as table for :func:`level_table`: 3 × the D435's
@@ -68,7 +70,7 @@ def filter_heightmap(name: str, color: np.ndarray, height: np.ndarray) -> np.nda
     height = np.asarray(height, dtype=np.float32)
     if color.shape[:2] != height.shape:
         raise ValueError(f"color {color.shape} must cover the height map's {height.shape} cells")
-    if name == "none":
+    if name == NO_FILTER:
         return height.copy()
     smooth = seen_median(color, height)
     return level_table(smooth) if name == "median-level" else smooth

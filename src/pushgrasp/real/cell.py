@@ -27,7 +27,7 @@ import numpy as np
 
 from pushgrasp.checks import one_of
 from pushgrasp.geometry.workspace import VPG_WORKSPACE, Workspace
-from pushgrasp.perception.depth_filter import DEPTH_FILTERS, filter_heightmap
+from pushgrasp.perception.depth_filter import DEPTH_FILTERS, NO_FILTER, filter_heightmap
 from pushgrasp.perception.heightmap import rgbd_to_heightmap
 from pushgrasp.real.arm import Arm
 from pushgrasp.real.calibration import Calibration
@@ -62,7 +62,7 @@ class RealCellConfig:
     """The plans' heights (the simulator's, so a plan means the same on both)."""
     gripper: GripperSpec = field(default_factory=GripperSpec)
     """Its footprint keeps the approach clear of what is around the spot."""
-    depth_filter: str = "none"
+    depth_filter: str = NO_FILTER
     """What the heightmap goes through before the policy and the plans read it, as in the simulator
     (:data:`pushgrasp.perception.depth_filter.DEPTH_FILTERS`; ``pushgrasp real run`` takes the model's, the
     filter its training run's simulator applied)."""

@@ -301,6 +301,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from pushgrasp.evaluation.qmaps import episode_gif
     from pushgrasp.evaluation.report import build_result
     from pushgrasp.geometry.workspace import Workspace, resolution_for_shape
+    from pushgrasp.perception.depth_filter import NO_FILTER
     from pushgrasp.real.calibration import Calibration
     from pushgrasp.real.cell import RealWorkCell
     from pushgrasp.real.env import RealPushGraspEnv
@@ -314,11 +315,13 @@ def cmd_run(args: argparse.Namespace) -> int:
         check_writable(args.out, "--out", directory=True)
         cell_config, limits = _cell_settings(args.cell)
         calibration = None if args.calibration is None else Calibration.load(args.calibration)
-        depth_filter = "none"
+        depth_filter = NO_FILTER
         if args.checkpoint is not None:
             policy = load_policy(args.checkpoint, precision=args.precision)
             resolution = resolution_for_shape(policy.heightmap_shape)
-            depth_filter = policy.env_defaults.get("depth_filter") or "none"  # the model's, as it was trained
+            depth_filter = (
+                policy.env_defaults.get("depth_filter") or NO_FILTER
+            )  # the model's, as it was trained
         else:
             resolution = 0.002
             policy = make_policy(args.agent, resolution=resolution)

@@ -22,6 +22,7 @@ import numpy as np
 from gymnasium import spaces
 
 from pushgrasp.checks import one_of
+from pushgrasp.perception.depth_filter import NO_FILTER
 from pushgrasp.sim.appearance import NOMINAL, get_appearance
 from pushgrasp.sim.arranged import ARRANGED
 from pushgrasp.sim.rewards import PUSH, RewardContext, make_reward, scene_changed
@@ -51,7 +52,7 @@ class PushGraspEnv(gym.Env):
         cell_config: WorkCellConfig | None = None,
         arranged_fraction: float = 0.0,
         appearance: str = NOMINAL,
-        depth_filter: str = "none",
+        depth_filter: str = NO_FILTER,
     ) -> None:
         """``arranged_fraction``: the chance that a reset into a drop scene (``random``, ``same``,
         ``different``) lays out a generated arrangement instead; not applied when reset options name a

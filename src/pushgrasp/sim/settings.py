@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 
 from pushgrasp.checks import int_at_least, one_of
 from pushgrasp.geometry.workspace import Workspace
-from pushgrasp.perception.depth_filter import DEPTH_FILTERS
+from pushgrasp.perception.depth_filter import DEPTH_FILTERS, NO_FILTER
 from pushgrasp.sim.appearance import NOMINAL
 
 if TYPE_CHECKING:
@@ -58,7 +58,7 @@ class EnvConfig:
     ``none`` the simulator's own (VPG's grey table and palette, nothing drawn); ``randomized`` the table's
     colour and texture, object colours, light, camera error, RealSense-like depth and the objects' mass
     and friction, each from its range (the module says where each comes from)."""
-    depth_filter: str = "none"
+    depth_filter: str = NO_FILTER
     """What each observation's depth goes through before the policy and the primitives read it
     (``pushgrasp.perception.depth_filter.DEPTH_FILTERS``): ``none`` the camera's as it is (VPG's);
     ``median`` a 3 × 3 median of the cells depth reached; ``median-level`` that with the table put back at

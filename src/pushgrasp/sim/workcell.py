@@ -25,7 +25,7 @@ from pushgrasp.checks import one_of
 from pushgrasp.geometry.workspace import Workspace
 from pushgrasp.perception.camera import CameraConfig, dual_view_rig, realsense_d435i
 from pushgrasp.perception.depth_artifacts import heightmap_artifacts
-from pushgrasp.perception.depth_filter import DEPTH_FILTERS, filter_heightmap
+from pushgrasp.perception.depth_filter import DEPTH_FILTERS, NO_FILTER, filter_heightmap
 from pushgrasp.perception.heightmap import fuse_heightmaps
 from pushgrasp.sim import primitives, scenes
 from pushgrasp.sim.appearance import Look, apply_look, pose_error_matrix
@@ -78,7 +78,7 @@ class WorkCellConfig:
     """The RGB-D camera for ``heightmap_source="camera"``; ``None`` gives the RealSense D435i default."""
     rig: tuple[CameraConfig, ...] | None = None
     """The cameras for ``heightmap_source="rig"``; ``None`` gives two D435i on opposite sides."""
-    depth_filter: str = "none"
+    depth_filter: str = NO_FILTER
     """What :meth:`WorkCell.observe` does to the heightmap before anyone reads it, by name from
     :data:`pushgrasp.perception.depth_filter.DEPTH_FILTERS` (``none``: the camera's as it is)."""
     gui: bool = False
@@ -264,7 +264,7 @@ class WorkCell:
         is computed from the nominal pose, as on a real cell), then the config's ``depth_filter``.
         """
         color, height = self._render(rng)
-        if self.config.depth_filter != "none":
+        if self.config.depth_filter != NO_FILTER:
             height = filter_heightmap(self.config.depth_filter, color, height)
         return color, height
 

@@ -27,7 +27,7 @@ import numpy as np
 from scipy.ndimage import median_filter
 
 from benchmarks.transfer import bench_transfer
-from pushgrasp.perception.depth_filter import level_table, seen_median
+from pushgrasp.perception.depth_filter import filter_heightmap
 from pushgrasp.sim import appearance, primitives, workcell
 
 PARTS = {
@@ -42,16 +42,23 @@ BAND = 0.004
 """``level-band``: metres under which a levelled cell is set to the table."""
 
 
+PACKAGE_FILTER = {
+    "seen": "median",
+    "plan-seen": "median",
+    "level": "median-level",
+    "plan-level": "median-level",
+}
+"""The diagnostic's filters that are the package's (``env.depth_filter``), by the package's name."""
+
+
 def _filtered(kind: str, color: np.ndarray, height: np.ndarray) -> np.ndarray:
     if kind == "median":
         return median_filter(height, size=3, mode="nearest")
-    smooth = seen_median(color, height)
-    if kind in ("seen", "plan-seen"):
-        return smooth
-    out = level_table(smooth)
     if kind == "level-band":
+        out = filter_heightmap("median-level", color, height)
         out[out < BAND] = 0.0
-    return out
+        return out
+    return filter_heightmap(PACKAGE_FILTER[kind], color, height)
 
 
 def install(kind: str) -> None:
@@ -72,9 +79,12 @@ def install(kind: str) -> None:
         return
     observe, execute = workcell.WorkCell.observe, workcell.WorkCell.execute
     if not kind.startswith("plan-"):
-        workcell.WorkCell.observe = lambda self, rng=None: (lambda c, h: (c, _filtered(kind, c, h)))(
-            *observe(self, rng)
-        )
+
+        def filtered(self, rng=None):
+            color, height = observe(self, rng)
+            return color, _filtered(kind, color, height)
+
+        workcell.WorkCell.observe = filtered
         return
     planned: dict[int, np.ndarray] = {}  # per cell: the latest observation, filtered for the primitives
 

@@ -56,6 +56,26 @@ def test_levelling_puts_a_lifted_table_back_at_zero_and_the_block_at_its_height(
     assert 0.01 <= TABLE_BAND < 0.025  # under the lowest block's height
 
 
+def test_levelling_leaves_a_table_seen_at_zero_and_its_low_objects_alone():
+    # A clean (or bias-clipped) table at 0 with a flat 15 mm object whose edge cells read 8 mm: the table,
+    # not the object's low cells, is what the band holds, so nothing moves. (Counting only cells above 0
+    # took the edges' 8 mm off every cell and flattened the object to 7 mm.)
+    color, height = _scene()
+    height[40:48, 40:48] = 0.015
+    height[39, 39:49] = height[48, 39:49] = 0.008
+    for seen in (None, np.ones(height.shape, bool)):
+        np.testing.assert_array_equal(level_table(height, seen), height)
+    np.testing.assert_array_equal(filter_heightmap("median-level", color, height), seen_median(color, height))
+    # Unseen cells (holes, black at 0) do not vote for the table: a lifted table is still put back at 0.
+    _, lifted = _scene(offset=0.004)
+    holes = np.zeros(lifted.shape, bool)
+    holes[:, 34:] = True  # the table's right part has no depth
+    lifted[holes] = 0.0
+    out = level_table(lifted, ~holes)
+    assert out[:15, :34].max() == pytest.approx(0.0, abs=1e-6)
+    assert out[25, 25] == pytest.approx(0.05, abs=1e-6)
+
+
 def test_the_named_filters_and_bad_input():
     color, height = _scene(noise=0.003, offset=0.003)
     assert DEPTH_FILTERS[0] == "none"
@@ -63,7 +83,7 @@ def test_the_named_filters_and_bad_input():
     np.testing.assert_array_equal(filter_heightmap("median", color, height), seen_median(color, height))
     np.testing.assert_array_equal(
         filter_heightmap("median-level", color, height), level_table(seen_median(color, height))
-    )
+    )  # every cell seen here, so every cell votes
     with pytest.raises(ValueError, match="depth_filter must be one of"):
         filter_heightmap("bilateral", color, height)
     with pytest.raises(ValueError, match="must cover"):

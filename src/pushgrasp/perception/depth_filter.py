@@ -10,8 +10,10 @@ is the same idea on the heightmap, pure numpy, the same on the simulated and the
   (colour or height non-zero); a hole (black, height 0) counts for nothing and is filled from its seen
   neighbours, as ``network.depth_median`` does inside the network.
 * ``median-level``: that, then the table is put back at height 0: the median height of the seen cells
-  lower than :data:`TABLE_BAND` (the table and its noise, never a block: VPG's are ≥ 25 mm tall) is taken
-  off every cell, so a depth bias or a camera that sank since its calibration no longer lifts the table.
+  lower than :data:`TABLE_BAND` (the table and its noise: most of the workspace) is taken off every cell,
+  so a depth bias or a camera that sank since its calibration no longer lifts the table. A table seen at 0
+  counts: left out, a clean or clipped table leaves only objects' low cells (edges, flat objects) in the
+  band, and taking their median off flattened the objects themselves.
 
 ``none`` leaves the heightmap as the camera gave it (VPG's pipeline and every VPG-faithful figure).
 """
@@ -53,14 +55,20 @@ def seen_median(color: np.ndarray, height: np.ndarray) -> np.ndarray:
     return np.nan_to_num(out, nan=0.0).astype(np.float32)
 
 
-def level_table(height: np.ndarray, band: float = TABLE_BAND) -> np.ndarray:
-    """``height`` less the median of its cells in (0, ``band``) metres (the table seen through its noise),
-    clipped at 0; unchanged when no cell is in that band."""
+def level_table(height: np.ndarray, seen: np.ndarray | None = None, band: float = TABLE_BAND) -> np.ndarray:
+    """``height`` less the median of its ``seen`` cells (default: all) under ``band`` metres, a table at 0
+    among them (the table seen through its noise), clipped at 0; unchanged when that median is 0 or no
+    seen cell is under the band."""
     height = np.asarray(height, dtype=np.float32)
-    low = height[(height > 0) & (height < band)]
-    if not low.size:
+    low = height < band
+    if seen is not None:
+        low &= np.asarray(seen, dtype=bool)
+    if not low.any():
         return height.copy()
-    return np.clip(height - np.float32(np.median(low)), 0.0, None).astype(np.float32)
+    table = np.float32(np.median(height[low]))
+    if table <= 0:
+        return height.copy()
+    return np.clip(height - table, 0.0, None).astype(np.float32)
 
 
 def filter_heightmap(name: str, color: np.ndarray, height: np.ndarray) -> np.ndarray:
@@ -73,4 +81,8 @@ def filter_heightmap(name: str, color: np.ndarray, height: np.ndarray) -> np.nda
     if name == NO_FILTER:
         return height.copy()
     smooth = seen_median(color, height)
-    return level_table(smooth) if name == "median-level" else smooth
+    if name != "median-level":
+        return smooth
+    seen = _seen(color, height)
+    reached = sliding_window_view(np.pad(seen, 1), (3, 3)).any(axis=(-2, -1))  # what the median filled
+    return level_table(smooth, reached)

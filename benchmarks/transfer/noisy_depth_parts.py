@@ -1,6 +1,7 @@
 """Which part of ``noisy-depth`` or ``camera-off`` costs a policy, and what a depth filter gives back:
 :mod:`bench_transfer` with more settings — each part alone on top of training's draws (``nd-noise``: 3 × the
-D435's noise; ``nd-bias``: +5 mm; ``nd-holes``: 90 % of edge and dark pixels lost; ``co-shift``: the camera
+D435's noise; ``nd-bias``: +5 mm; ``nd-holes``: 90 % of edge and dark pixels lost; ``nd-noise-bias``,
+``nd-noise-holes``: the noise with one other part; ``co-shift``: the camera
 5 mm off its calibration; ``co-turn``: 1° off) — and, with ``--filter``, the observations changed before the
 policy or the primitives see them:
 
@@ -34,6 +35,13 @@ PARTS = {
     "nd-noise": {"depth_noise": (3.0, 3.0)},
     "nd-bias": {"depth_bias": (0.005, 0.005)},
     "nd-holes": {"edge_hole_rate": (0.9, 0.9), "dark_hole_rate": (0.9, 0.9), "dark_below": 60.0},
+    "nd-noise-bias": {"depth_noise": (3.0, 3.0), "depth_bias": (0.005, 0.005)},
+    "nd-noise-holes": {
+        "depth_noise": (3.0, 3.0),
+        "edge_hole_rate": (0.9, 0.9),
+        "dark_hole_rate": (0.9, 0.9),
+        "dark_below": 60.0,
+    },
     "co-shift": {"camera_shift": (0.005, 0.005), "camera_turn_deg": (0.0, 0.0)},
     "co-turn": {"camera_shift": (0.0, 0.0), "camera_turn_deg": (1.0, 1.0)},
 }

@@ -35,16 +35,10 @@ PARTS = {
     "nd-noise": {"depth_noise": (3.0, 3.0)},
     "nd-bias": {"depth_bias": (0.005, 0.005)},
     "nd-holes": {"edge_hole_rate": (0.9, 0.9), "dark_hole_rate": (0.9, 0.9), "dark_below": 60.0},
-    "nd-noise-bias": {"depth_noise": (3.0, 3.0), "depth_bias": (0.005, 0.005)},
-    "nd-noise-holes": {
-        "depth_noise": (3.0, 3.0),
-        "edge_hole_rate": (0.9, 0.9),
-        "dark_hole_rate": (0.9, 0.9),
-        "dark_below": 60.0,
-    },
     "co-shift": {"camera_shift": (0.005, 0.005), "camera_turn_deg": (0.0, 0.0)},
     "co-turn": {"camera_shift": (0.0, 0.0), "camera_turn_deg": (1.0, 1.0)},
 }
+PARTS |= {f"nd-noise-{part}": PARTS["nd-noise"] | PARTS[f"nd-{part}"] for part in ("bias", "holes")}
 FILTERS = ("none", "plan", "median", "seen", "level", "plan-seen", "plan-level", "level-band")
 BAND = 0.004
 """``level-band``: metres under which a levelled cell is set to the table."""

@@ -41,7 +41,7 @@ def measure(look: str, scenes: int, objects: int, resolution: float, seed: int) 
     try:
         for index in range(scenes):
             env.reset(seed=seed + index)
-            color, height = env.cell._render(env.np_random)
+            color, height = env.cell.observe(env.np_random)  # unfiltered: the env's filter is none
             smooth = seen_median(color, height)
             old, shift = flawed_level(smooth)
             new = filter_heightmap("median-level", color, height)

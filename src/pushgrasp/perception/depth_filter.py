@@ -43,16 +43,20 @@ def _seen(color: np.ndarray, height: np.ndarray) -> np.ndarray:
     return (np.asarray(color).max(axis=-1) > 0) | (height > 0)
 
 
-def seen_median(color: np.ndarray, height: np.ndarray) -> np.ndarray:
-    """The 3 × 3 median of the cells depth reached (colour or height non-zero); 0 where none did."""
+def _median_of_seen(color: np.ndarray, height: np.ndarray) -> np.ndarray:
+    """The 3 × 3 median of the cells depth reached; NaN where no cell of the window was reached."""
     height = np.asarray(height, dtype=np.float32)
     windows = sliding_window_view(
         np.pad(np.where(_seen(color, height), height, np.nan), 1, mode="edge"), (3, 3)
     )
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # an all-hole window: NaN, then 0
-        out = np.nanmedian(windows.reshape(*height.shape, 9), axis=-1)
-    return np.nan_to_num(out, nan=0.0).astype(np.float32)
+        warnings.simplefilter("ignore", RuntimeWarning)  # an all-hole window
+        return np.nanmedian(windows.reshape(*height.shape, 9), axis=-1)
+
+
+def seen_median(color: np.ndarray, height: np.ndarray) -> np.ndarray:
+    """The 3 × 3 median of the cells depth reached (colour or height non-zero); 0 where none did."""
+    return np.nan_to_num(_median_of_seen(color, height), nan=0.0).astype(np.float32)
 
 
 def level_table(height: np.ndarray, seen: np.ndarray | None = None, band: float = TABLE_BAND) -> np.ndarray:
@@ -80,9 +84,8 @@ def filter_heightmap(name: str, color: np.ndarray, height: np.ndarray) -> np.nda
         raise ValueError(f"color {color.shape} must cover the height map's {height.shape} cells")
     if name == NO_FILTER:
         return height.copy()
-    smooth = seen_median(color, height)
+    median = _median_of_seen(color, height)
+    smooth = np.nan_to_num(median, nan=0.0).astype(np.float32)
     if name != "median-level":
         return smooth
-    seen = _seen(color, height)
-    reached = sliding_window_view(np.pad(seen, 1), (3, 3)).any(axis=(-2, -1))  # what the median filled
-    return level_table(smooth, reached)
+    return level_table(smooth, seen=~np.isnan(median))  # the cells the median filled vote for the table

@@ -319,9 +319,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         if args.checkpoint is not None:
             policy = load_policy(args.checkpoint, precision=args.precision)
             resolution = resolution_for_shape(policy.heightmap_shape)
-            depth_filter = (
-                policy.env_defaults.get("depth_filter") or NO_FILTER
-            )  # the model's, as it was trained
+            # the model's filter, as it was trained
+            depth_filter = policy.env_defaults.get("depth_filter") or NO_FILTER
         else:
             resolution = 0.002
             policy = make_policy(args.agent, resolution=resolution)

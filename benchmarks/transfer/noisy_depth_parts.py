@@ -1,9 +1,11 @@
-"""Which part of ``noisy-depth`` or ``camera-off`` costs a policy, and what a depth filter gives back:
-:mod:`bench_transfer` with more settings — each part alone on top of training's draws (``nd-noise``: 3 × the
-D435's noise; ``nd-bias``: +5 mm; ``nd-holes``: 90 % of edge and dark pixels lost; ``nd-noise-bias``,
-``nd-noise-holes``: the noise with one other part; ``co-shift``: the camera
-5 mm off its calibration; ``co-turn``: 1° off) — and, with ``--filter``, the observations changed before the
-policy or the primitives see them:
+"""Which part of ``noisy-depth``, ``camera-off`` or ``bright-specular`` costs a policy, and what a depth filter
+gives back: :mod:`bench_transfer` with more settings — each part alone on top of training's draws
+(``nd-noise``: 3 × the D435's noise; ``nd-bias``: +5 mm; ``nd-holes``: 90 % of edge and dark pixels lost;
+``nd-noise-bias``, ``nd-noise-holes``: the noise with one other part; ``co-shift``: the camera 5 mm off its
+calibration; ``co-turn``: 1° off; ``bs-light``: 1.6 × the light; ``bs-specular``: specular 0.9; ``bs-shine``:
+both, the saturated pixels' depth lost as in training; ``bs-holes``: 90 % of the pixels brighter than 230
+lost, in training's light) — and, with ``--filter``, the observations changed before the policy or the
+primitives see them:
 
 * ``plan``: the primitives plan on a 3 × 3 median of the heightmap (the policy sees it raw);
 * ``median``: the observation's depth through a 3 × 3 median, holes (height 0) counted as cells;
@@ -37,7 +39,11 @@ PARTS = {
     "nd-holes": {"edge_hole_rate": (0.9, 0.9), "dark_hole_rate": (0.9, 0.9), "dark_below": 60.0},
     "co-shift": {"camera_shift": (0.005, 0.005), "camera_turn_deg": (0.0, 0.0)},
     "co-turn": {"camera_shift": (0.0, 0.0), "camera_turn_deg": (1.0, 1.0)},
+    "bs-light": {"light_intensity": (1.6, 1.6)},
+    "bs-specular": {"specular": (0.9, 0.9)},
+    "bs-holes": {"bright_hole_rate": (0.9, 0.9), "bright_above": 230.0},
 }
+PARTS["bs-shine"] = PARTS["bs-light"] | PARTS["bs-specular"]
 PARTS |= {f"nd-noise-{part}": PARTS["nd-noise"] | PARTS[f"nd-{part}"] for part in ("bias", "holes")}
 FILTERS = ("none", "plan", "median", "seen", "level", "plan-seen", "plan-level", "level-band")
 BAND = 0.004

@@ -1,6 +1,7 @@
 """Pretrained files: export from a training checkpoint, load anywhere ``--checkpoint`` is taken, and the
 model shipped in the package."""
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -70,6 +71,18 @@ def test_an_exported_policy_acts_like_its_checkpoint(trained_run, tmp_path):
     assert float32.act(obs, rng) == checkpoint.act(obs, np.random.default_rng(0))
 
 
+def test_export_sets_the_deployed_depth_filter_and_keeps_the_trained_one(trained_run, tmp_path):
+    out = export_pretrained(trained_run, tmp_path / "filtered.pt", depth_filter="median-level")
+    document = torch.load(out, weights_only=True)
+    assert document["env"]["depth_filter"] == "median-level"
+    assert document["provenance"]["trained_depth_filter"] == "none"
+    assert document["train_config"]["env"]["depth_filter"] == "none"
+    assert load_policy(out).env_defaults["depth_filter"] == "median-level"
+    with pytest.raises(ValueError, match=r"depth_filter.*'blur'"):
+        export_pretrained(trained_run, tmp_path / "bad.pt", depth_filter="blur")
+    assert not (tmp_path / "bad.pt").exists()
+
+
 def test_bad_files_and_names_are_reported(tmp_path):
     with pytest.raises(ValueError, match="unknown pretrained model 'nope'"):
         pretrained_path("nope")
@@ -95,6 +108,14 @@ def test_export_cli_writes_a_file_evaluate_accepts(trained_run, tmp_path):
         "--max-actions", "2", "--no-progress", "--torch-threads", "1",
     )  # fmt: skip
     assert "Table 4" in evaluated.stdout
+    filtered = tmp_path / "filtered.pt"
+    pushgrasp("export", "--checkpoint", trained_run, "--out", filtered, "--depth-filter", "median-level")
+    result_path = tmp_path / "filtered.json"
+    pushgrasp(
+        "evaluate", "--checkpoint", filtered, "--protocol", "clutter", "--trials", "1", "--objects", "2",
+        "--max-actions", "2", "--no-progress", "--torch-threads", "1", "--out", result_path,
+    )  # fmt: skip
+    assert json.loads(result_path.read_text())["protocol"].endswith("+median-level")
     missing = pushgrasp("export", "--checkpoint", tmp_path / "none", "--out", out, check=False)
     assert missing.returncode != 0 and "does not exist; export takes a training run" in missing.stderr
 

@@ -334,6 +334,12 @@ def add_export_parser(subparsers) -> argparse.ArgumentParser:
         "--dtype", default="float32", help="weight storage: float32, or float16 / bfloat16 for half the size"
     )
     parser.add_argument("--command", dest="train_command", help="the training command, for the provenance")
+    parser.add_argument(
+        "--depth-filter",
+        choices=DEPTH_FILTERS,
+        help="the depth filter the model is deployed with (evaluate and real run apply it); "
+        "default: the one it was trained with",
+    )
     parser.set_defaults(handler=cmd_export)
     return parser
 
@@ -371,7 +377,13 @@ def cmd_export(args: argparse.Namespace) -> int:
         )
     check_outputs("export", (args.out, "--out", False))
     try:
-        path = export_pretrained(args.checkpoint, args.out, dtype=args.dtype, command=args.train_command)
+        path = export_pretrained(
+            args.checkpoint,
+            args.out,
+            dtype=args.dtype,
+            command=args.train_command,
+            depth_filter=args.depth_filter,
+        )
     except ValueError as error:
         raise SystemExit(f"pushgrasp export: {error}") from error
     print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")

@@ -39,6 +39,7 @@ from pushgrasp.io import atomic_write
 from pushgrasp.models import check_device
 from pushgrasp.numerics import check_precision
 from pushgrasp.perception.action_masks import check_action_mask
+from pushgrasp.perception.depth_filter import DEPTH_FILTERS
 from pushgrasp.runs.checkpoint import MANIFEST_NAME, CheckpointError, latest_checkpoint, verify_checkpoint
 from pushgrasp.runs.logs import read_csv_rows
 from pushgrasp.sim.settings import EnvConfig
@@ -275,13 +276,19 @@ def export_pretrained(
     out: str | os.PathLike[str],
     dtype: str = "float32",
     command: str | Sequence[str] | None = None,
+    depth_filter: str | None = None,
 ) -> Path:
     """Write the pretrained file of a training ``checkpoint`` (a checkpoint directory, or a run directory
     and its newest checkpoint that verifies) to ``out``, atomically; returns ``out``.
 
     ``dtype`` stores the floating-point weights as ``float32`` (default), ``float16`` or ``bfloat16``;
-    ``command`` (the training command line) is recorded in the provenance."""
+    ``command`` (the training command line) is recorded in the provenance. ``depth_filter`` (one of
+    :data:`~pushgrasp.perception.depth_filter.DEPTH_FILTERS`) is the filter the model is deployed with,
+    which evaluation and the real cell then apply without a flag; default: the one it was trained with.
+    The provenance keeps the training's."""
     one_of("dtype", dtype, sorted(WEIGHT_DTYPES))
+    if depth_filter is not None:
+        one_of("depth_filter", depth_filter, DEPTH_FILTERS)
     directory = checkpoint_directory(Path(checkpoint))
     loaded = verify_checkpoint(directory)
     train_dict = loaded.metadata["config"]
@@ -301,7 +308,7 @@ def export_pretrained(
         "heightmap_shape": list(agent.heightmap_shape),
         "network": weights,
         "dtype": dtype,
-        "env": env_defaults(config.env),
+        "env": env_defaults(config.env) | ({} if depth_filter is None else {"depth_filter": depth_filter}),
         "train_config": train_dict,
         "provenance": {
             "run": run_dir.name,
@@ -311,6 +318,7 @@ def export_pretrained(
             "seed": config.training.seed,
             "preset": config.preset,
             "command": command,
+            "trained_depth_filter": config.env.depth_filter,
             "training_wall_seconds": _training_wall_seconds(run_dir, loaded.iteration),
             "versions": loaded.manifest.get("versions", {}),
         },

@@ -13,7 +13,9 @@ primitives see them:
 * ``level``: that, then the table put back at height 0 (``env.depth_filter=median-level``, the package's
   filter, which ``bench_transfer --depth-filter`` applies without a patch);
 * ``plan-seen``, ``plan-level``: ``seen`` or ``level`` for the primitives only (the policy sees it raw);
-* ``level-band``: ``level`` with every cell under 4 mm set to the table.
+* ``level-band``: ``level`` with every cell under 4 mm set to the table;
+* ``level-far``: ``level`` with each hole filled from the lowest cell of its window depth reached
+  (``env.depth_filter=median-level-far``).
 
     python -m benchmarks.transfer.noisy_depth_parts --filter level --checkpoint M \
         --appearances none nd-noise noisy-depth camera-off --no-brown --trials 20 --seed 3000 --out F
@@ -45,7 +47,7 @@ PARTS = {
 }
 PARTS["bs-shine"] = PARTS["bs-light"] | PARTS["bs-specular"]
 PARTS |= {f"nd-noise-{part}": PARTS["nd-noise"] | PARTS[f"nd-{part}"] for part in ("bias", "holes")}
-FILTERS = ("none", "plan", "median", "seen", "level", "plan-seen", "plan-level", "level-band")
+FILTERS = ("none", "plan", "median", "seen", "level", "plan-seen", "plan-level", "level-band", "level-far")
 BAND = 0.004
 """``level-band``: metres under which a levelled cell is set to the table."""
 
@@ -55,6 +57,7 @@ PACKAGE_FILTER = {
     "plan-seen": "median",
     "level": "median-level",
     "plan-level": "median-level",
+    "level-far": "median-level-far",
 }
 """The diagnostic's filters that are the package's (``env.depth_filter``), by the package's name."""
 

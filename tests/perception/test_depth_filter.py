@@ -84,6 +84,9 @@ def test_the_named_filters_and_bad_input():
     np.testing.assert_array_equal(
         filter_heightmap("median-level", color, height), level_table(seen_median(color, height))
     )  # every cell seen here, so every cell votes
+    np.testing.assert_array_equal(
+        filter_heightmap("median-level-far", color, height), filter_heightmap("median-level", color, height)
+    )  # no hole, nothing for the fill to do
     with pytest.raises(ValueError, match="depth_filter must be one of"):
         filter_heightmap("bilateral", color, height)
     with pytest.raises(ValueError, match="must cover"):
@@ -92,6 +95,29 @@ def test_the_named_filters_and_bad_input():
         EnvConfig(depth_filter="bilateral")
     with pytest.raises(ValueError, match="depth_filter must be one of"):
         WorkCellConfig(depth_filter="bilateral")
+
+
+def test_the_far_fill_does_not_widen_an_object_into_the_holes_beside_it():
+    # A 5 cm block (rows/cols 20-31) on a table that lost most of its depth around it: the hole at (19, 25),
+    # above the block's edge, sees six block cells and one table cell in its window. The median makes it
+    # block; the SDK's farthest-neighbour fill makes it table. A hole inside the block is block either way.
+    color, height = _scene()
+    holes = np.zeros(height.shape, bool)
+    holes[17:20, :] = True
+    holes[18, 24] = False  # one table cell reached above the hole
+    holes[25, 25] = True  # a hole inside the block
+    holes[2:7, 2:7] = True  # a 5 x 5 hole in the table: its centre's window reaches nothing
+    color[holes], height[holes] = 0, 0.0
+    median = filter_heightmap("median-level", color, height)
+    far = filter_heightmap("median-level-far", color, height)
+    assert median[19, 25] == pytest.approx(0.05) and far[19, 25] == 0.0
+    assert median[25, 25] == pytest.approx(0.05) and far[25, 25] == pytest.approx(0.05)
+    assert far[4, 4] == 0.0
+    # Only a hole whose window reached nothing but block is filled as block: fewer than the median's.
+    assert 144 < (far > 0.01).sum() < (median > 0.01).sum()
+    assert (far[19, 23:26] == 0.0).all() and (median[19, 20:32] > 0.01).all()
+    seen = ~holes
+    np.testing.assert_array_equal(far[seen], median[seen])  # what depth reached is smoothed as before
 
 
 def test_the_env_filters_what_the_policy_and_the_primitives_see():

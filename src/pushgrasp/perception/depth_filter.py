@@ -14,6 +14,12 @@ is the same idea on the heightmap, pure numpy, the same on the simulated and the
   so a depth bias or a camera that sank since its calibration no longer lifts the table. A table seen at 0
   counts: left out, a clean or clipped table leaves only objects' low cells (edges, flat objects) in the
   band, and taking their median off flattened the objects themselves.
+* ``median-level-far``: ``median-level``, but a hole takes the *lowest* cell of its window that depth
+  reached, not their median: the SDK's hole filling in its default mode (``farest_from_around``, the
+  neighbour farthest from the camera; librealsense's ``hole_fill_def``). A median over a hole beside an
+  object, where most of what depth reached is the object, widens the object into the hole: on a white
+  table that lost most of its depth (``bright-specular``) the objects doubled in area and grasps planned on
+  their false edges closed on air.
 
 ``none`` leaves the heightmap as the camera gave it (VPG's pipeline and every VPG-faithful figure).
 """
@@ -31,7 +37,7 @@ __all__ = ["DEPTH_FILTERS", "NO_FILTER", "TABLE_BAND", "filter_heightmap", "leve
 
 NO_FILTER = "none"
 """The heightmap as the camera gave it (VPG's pipeline; every default)."""
-DEPTH_FILTERS = (NO_FILTER, "median", "median-level")
+DEPTH_FILTERS = (NO_FILTER, "median", "median-level", "median-level-far")
 """The filters by name (``env.depth_filter``, ``pushgrasp evaluate --depth-filter``)."""
 TABLE_BAND = 0.012
 """Metres over the table under which a seen cell counts as table for :func:`level_table`: 3 × the D435's
@@ -52,6 +58,16 @@ def _median_of_seen(color: np.ndarray, height: np.ndarray) -> np.ndarray:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # an all-hole window
         return np.nanmedian(windows.reshape(*height.shape, 9), axis=-1)
+
+
+def _far_filled(color: np.ndarray, height: np.ndarray, median: np.ndarray) -> np.ndarray:
+    """``median`` (of :func:`_median_of_seen`) with each hole given the lowest cell of its 3 × 3 window that
+    depth reached (NaN where none did)."""
+    height = np.asarray(height, dtype=np.float32)
+    seen = _seen(color, height)
+    windows = sliding_window_view(np.pad(np.where(seen, height, np.inf), 1, mode="edge"), (3, 3))
+    lowest = windows.reshape(*height.shape, 9).min(axis=-1)
+    return np.where(seen, median, np.where(np.isfinite(lowest), lowest, np.nan)).astype(np.float32)
 
 
 def seen_median(color: np.ndarray, height: np.ndarray) -> np.ndarray:
@@ -85,7 +101,9 @@ def filter_heightmap(name: str, color: np.ndarray, height: np.ndarray) -> np.nda
     if name == NO_FILTER:
         return height.copy()
     median = _median_of_seen(color, height)
+    if name == "median-level-far":
+        median = _far_filled(color, height, median)
     smooth = np.nan_to_num(median, nan=0.0).astype(np.float32)
-    if name != "median-level":
+    if name == "median":
         return smooth
     return level_table(smooth, seen=~np.isnan(median))  # the cells the median filled vote for the table

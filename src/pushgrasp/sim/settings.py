@@ -62,7 +62,8 @@ class EnvConfig:
     """What each observation's depth goes through before the policy and the primitives read it
     (``pushgrasp.perception.depth_filter.DEPTH_FILTERS``): ``none`` the camera's as it is (VPG's);
     ``median`` a 3 × 3 median of the cells depth reached; ``median-level`` that with the table put back at
-    height 0."""
+    height 0; ``median-level-far`` that with each hole filled from the lowest reached cell beside it (the
+    RealSense SDK's hole filling)."""
     arranged_fraction: float = 0.0
     """Fraction of training episodes that are generated arranged scenes (tight packs, rows against the
     edge, blocks side by side: ``pushgrasp.sim.arranged``) instead of random drops, chosen per episode from

@@ -1,7 +1,8 @@
 """The real path end to end on the fake cell, as a user rehearses it (docs/REAL_ROBOT.md, First run):
 
     python -m benchmarks.transfer.bench_real_fake [--checkpoint default] [--objects 10] [--trials 3] [--seed 0]
-        [--fake-table grey|wood] [--work-dir runs/bench-real-fake] [--out benchmarks/results/real_fake.json]
+        [--fake-table grey|wood] [--depth-filter NAME] [--work-dir runs/bench-real-fake]
+        [--out benchmarks/results/real_fake.json]
 
 1. ``pushgrasp real calibrate --fake-hardware`` — the simulated UR5 carries the rendered board through the
    default grid; the fitted calibration is compared with the simulated camera's true pose;
@@ -19,6 +20,7 @@ import json
 from pathlib import Path
 
 from benchmarks.common import machine, pushgrasp, write_json
+from pushgrasp.perception.depth_filter import DEPTH_FILTERS
 from pushgrasp.real.calibration import Calibration, pose_error
 from pushgrasp.real.fakes.world import FakeWorld
 
@@ -32,6 +34,9 @@ def main() -> int:
     parser.add_argument("--trials", type=int, default=3)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--fake-table", default="grey", help="the fake cell's table: grey (default) or wood")
+    parser.add_argument(
+        "--depth-filter", choices=DEPTH_FILTERS, help="passed to real run (default: the model's)"
+    )
     parser.add_argument("--work-dir", type=Path, default=Path("runs/bench-real-fake"))
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/real_fake.json"))
     args = parser.parse_args()
@@ -67,6 +72,8 @@ def main() -> int:
     out = args.work_dir / "run"
     run = ["real", "run", "--fake-hardware", "--fake-table", args.fake_table, "--calibration", path, "--checkpoint", args.checkpoint, "--objects",
            args.objects, "--trials", args.trials, "--seed", args.seed, "--out", out, "--yes"]  # fmt: skip
+    if args.depth_filter:
+        run += ["--depth-filter", args.depth_filter]
     run_s = pushgrasp(*run)
     result = json.loads((out / "result.json").read_text())
     trials = result["trials"]

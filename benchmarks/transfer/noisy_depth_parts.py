@@ -15,7 +15,10 @@ primitives see them:
 * ``plan-seen``, ``plan-level``: ``seen`` or ``level`` for the primitives only (the policy sees it raw);
 * ``level-band``: ``level`` with every cell under 4 mm set to the table;
 * ``level-far``: ``level`` with each hole filled from the lowest cell of its window depth reached
-  (``env.depth_filter=median-level-far``).
+  (``env.depth_filter=median-level-far``);
+* ``level-keep``: ``level`` but a hole stays a hole (only the cells depth reached are smoothed);
+* ``level-fill``: ``level``, and each hole the median filled given the per-channel median colour of the same
+  cells (the colour imager sees where depth was lost; the heightmap leaves such a cell black).
 
     python -m benchmarks.transfer.noisy_depth_parts --filter level --checkpoint M \
         --appearances none nd-noise noisy-depth camera-off --no-brown --trials 20 --seed 3000 --out F
@@ -26,13 +29,15 @@ The filters patch the work cell's ``observe`` or ``execute`` in this process: a 
 from __future__ import annotations
 
 import sys
+import warnings
 from dataclasses import replace
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 from scipy.ndimage import median_filter
 
 from benchmarks.transfer import bench_transfer
-from pushgrasp.perception.depth_filter import filter_heightmap
+from pushgrasp.perception.depth_filter import filter_heightmap, level_table, seen_median
 from pushgrasp.sim import appearance, primitives, workcell
 
 PARTS = {
@@ -47,7 +52,19 @@ PARTS = {
 }
 PARTS["bs-shine"] = PARTS["bs-light"] | PARTS["bs-specular"]
 PARTS |= {f"nd-noise-{part}": PARTS["nd-noise"] | PARTS[f"nd-{part}"] for part in ("bias", "holes")}
-FILTERS = ("none", "plan", "median", "seen", "level", "plan-seen", "plan-level", "level-band", "level-far")
+FILTERS = (
+    "none",
+    "plan",
+    "median",
+    "seen",
+    "level",
+    "plan-seen",
+    "plan-level",
+    "level-band",
+    "level-far",
+    "level-keep",
+    "level-fill",
+)
 BAND = 0.004
 """``level-band``: metres under which a levelled cell is set to the table."""
 
@@ -58,11 +75,36 @@ PACKAGE_FILTER = {
     "level": "median-level",
     "plan-level": "median-level",
     "level-far": "median-level-far",
+    "level-fill": "median-level",
 }
 """The diagnostic's filters that are the package's (``env.depth_filter``), by the package's name."""
 
 
+def _seen(color: np.ndarray, height: np.ndarray) -> np.ndarray:
+    return (np.asarray(color).max(axis=-1) > 0) | (height > 0)
+
+
+def _kept(color: np.ndarray, height: np.ndarray) -> np.ndarray:
+    seen = _seen(color, height)
+    return level_table(np.where(seen, seen_median(color, height), 0.0).astype(np.float32), seen=seen)
+
+
+def _fill_color(color: np.ndarray, height: np.ndarray) -> np.ndarray:
+    seen = _seen(color, height)
+    values = np.where(seen[..., None], color.astype(np.float32), np.nan)
+    windows = sliding_window_view(np.pad(values, ((1, 1), (1, 1), (0, 0)), mode="edge"), (3, 3), axis=(0, 1))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # an all-hole window
+        median = np.nanmedian(windows.reshape(*color.shape, 9), axis=-1)
+    out = color.copy()
+    fill = ~seen & np.isfinite(median).all(axis=-1)
+    out[fill] = np.round(median[fill]).astype(np.uint8)
+    return out
+
+
 def _filtered(kind: str, color: np.ndarray, height: np.ndarray) -> np.ndarray:
+    if kind == "level-keep":
+        return _kept(color, height)
     if kind == "median":
         return median_filter(height, size=3, mode="nearest")
     if kind == "level-band":
@@ -93,6 +135,8 @@ def install(kind: str) -> None:
 
         def filtered(self, rng=None):
             color, height = observe(self, rng)
+            if kind == "level-fill":
+                return _fill_color(color, height), _filtered(kind, color, height)
             return color, _filtered(kind, color, height)
 
         workcell.WorkCell.observe = filtered

@@ -27,8 +27,10 @@ def test_the_jaka_arm_checks_and_runs_through_the_same_commands(tmp_path):
     )
     out = tmp_path / "jaka"
     pushgrasp("real", "run", "--fake-hardware", "--fake-table", "wood", "--arm", "jaka", "--agent", "heuristic",
-              "--objects", 2, "--trials", 2, "--out", out, "--yes")  # fmt: skip
-    trials = json.loads((out / "result.json").read_text())["trials"]
+              "--objects", 2, "--trials", 2, "--depth-filter", "median-level-far", "--out", out, "--yes")  # fmt: skip
+    document = json.loads((out / "result.json").read_text())
+    assert document["protocol"] == "real+median-level-far"  # the filter the command named, in the label
+    trials = document["trials"]
     # the fake table is laid again for the second trial, as a person would; a wooden table changes nothing for
     # a policy that reads depth only
     assert [(t["cleared"], t["grasp_successes"] >= 2) for t in trials] == [(True, True)] * 2

@@ -16,6 +16,7 @@ from typing import Any
 from pushgrasp.checks import is_number, positive_int_arg
 from pushgrasp.io import INTERRUPTED, atomic_write_json, check_writable
 from pushgrasp.numerics import add_precision_argument
+from pushgrasp.perception.depth_filter import DEPTH_FILTERS
 from pushgrasp.sim.appearance import TABLES
 
 
@@ -71,6 +72,12 @@ def add_real_parser(subparsers) -> argparse.ArgumentParser:
         "--objects", type=positive_int_arg, default=10, help="objects put on the table per trial"
     )
     run.add_argument("--trials", type=positive_int_arg, default=1)
+    run.add_argument(
+        "--depth-filter",
+        choices=DEPTH_FILTERS,
+        help="what each heightmap's depth goes through before the policy and the primitives (default: the "
+        "model's, as pushgrasp export --depth-filter set it, else its training's; a rule agent: none)",
+    )
     add_precision_argument(run)
     run.add_argument("--max-actions", type=positive_int_arg, default=30)
     run.add_argument("--out", type=Path, required=True,
@@ -315,12 +322,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         check_writable(args.out, "--out", directory=True)
         cell_config, limits = _cell_settings(args.cell)
         calibration = None if args.calibration is None else Calibration.load(args.calibration)
-        depth_filter = NO_FILTER
+        depth_filter = args.depth_filter or NO_FILTER
         if args.checkpoint is not None:
             policy = load_policy(args.checkpoint, precision=args.precision)
             resolution = resolution_for_shape(policy.heightmap_shape)
-            # the model's filter, as it was trained
-            depth_filter = policy.env_defaults.get("depth_filter") or NO_FILTER
+            # the model's filter unless the command names one
+            depth_filter = args.depth_filter or policy.env_defaults.get("depth_filter") or NO_FILTER
         else:
             resolution = 0.002
             policy = make_policy(args.agent, resolution=resolution)
@@ -364,7 +371,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             episode_gif(frames, out / f"trial-{index:03d}.gif")
             if qmaps:
                 save_qmap_pictures(qmaps, out / f"trial-{index:03d}-qmaps")
-            atomic_write_json(out / "result.json", build_result("real", name, args.checkpoint and str(args.checkpoint),
+            protocol = "real" if depth_filter == NO_FILTER else f"real+{depth_filter}"  # as evaluate names it
+            atomic_write_json(out / "result.json", build_result(protocol, name, args.checkpoint and str(args.checkpoint),
                                                                 args.seed, trials))  # fmt: skip
             print(f"trial {index + 1}: {t.grasp_successes}/{t.grasp_attempts} grasps, {t.actions} actions, "
                   f"{'cleared' if t.cleared else 'not cleared'}")  # fmt: skip

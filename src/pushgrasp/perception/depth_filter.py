@@ -14,12 +14,13 @@ is the same idea on the heightmap, pure numpy, the same on the simulated and the
   so a depth bias or a camera that sank since its calibration no longer lifts the table. A table seen at 0
   counts: left out, a clean or clipped table leaves only objects' low cells (edges, flat objects) in the
   band, and taking their median off flattened the objects themselves.
-* ``median-level-far``: ``median-level``, but a hole takes the *lowest* cell of its window that depth
+* ``median-level-far``: ``median-level``, but a hole takes the *lowest* cell of its 3 × 3 window that depth
   reached, not their median: the SDK's hole filling in its default mode (``farest_from_around``, the
-  neighbour farthest from the camera; librealsense's ``hole_fill_def``). A median over a hole beside an
-  object, where most of what depth reached is the object, widens the object into the hole: on a white
-  table that lost most of its depth (``bright-specular``) the objects doubled in area and grasps planned on
-  their false edges closed on air.
+  neighbour farthest from the camera; librealsense's ``hole_fill_def``; the SDK looks at the four nearest
+  pixels, this at the median's window). A median over a hole beside an object, where most of what depth
+  reached is the object, widens the object into the hole: on tables that lost most of their depth
+  (``bright-specular``) grasps planned on the false edges closed on air
+  (``benchmarks/transfer/hole_trace.py``).
 
 ``none`` leaves the heightmap as the camera gave it (VPG's pipeline and every VPG-faithful figure).
 """

@@ -22,7 +22,7 @@ import numpy as np
 
 from benchmarks.common import write_report
 from pushgrasp.evaluation.evaluate import EvaluationConfig, evaluate
-from pushgrasp.perception.depth_filter import DEPTH_FILTERS, filter_heightmap
+from pushgrasp.perception.depth_filter import DEPTH_FILTERS, filter_heightmap, seen_cells
 from pushgrasp.runs.loading import load_policy
 from pushgrasp.sim import workcell
 from pushgrasp.sim.env import PushGraspEnv
@@ -74,7 +74,7 @@ class _Recording:
     def act(self, obs: dict[str, np.ndarray], rng: np.random.Generator):
         action = self.policy.act(obs, rng)
         color, height = self.frames.last
-        hole = (color.max(axis=-1) == 0) & (height == 0)
+        hole = ~seen_cells(color, height)
         self.actions.append(
             {
                 "primitive": action.primitive,

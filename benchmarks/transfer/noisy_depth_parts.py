@@ -33,11 +33,16 @@ import warnings
 from dataclasses import replace
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 from scipy.ndimage import median_filter
 
 from benchmarks.transfer import bench_transfer
-from pushgrasp.perception.depth_filter import filter_heightmap, level_table, seen_median
+from pushgrasp.perception.depth_filter import (
+    filter_heightmap,
+    level_table,
+    seen_cells,
+    seen_median,
+    seen_windows,
+)
 from pushgrasp.sim import appearance, primitives, workcell
 
 PARTS = {
@@ -80,22 +85,16 @@ PACKAGE_FILTER = {
 """The diagnostic's filters that are the package's (``env.depth_filter``), by the package's name."""
 
 
-def _seen(color: np.ndarray, height: np.ndarray) -> np.ndarray:
-    return (np.asarray(color).max(axis=-1) > 0) | (height > 0)
-
-
 def _kept(color: np.ndarray, height: np.ndarray) -> np.ndarray:
-    seen = _seen(color, height)
+    seen = seen_cells(color, height)
     return level_table(np.where(seen, seen_median(color, height), 0.0).astype(np.float32), seen=seen)
 
 
 def _fill_color(color: np.ndarray, height: np.ndarray) -> np.ndarray:
-    seen = _seen(color, height)
-    values = np.where(seen[..., None], color.astype(np.float32), np.nan)
-    windows = sliding_window_view(np.pad(values, ((1, 1), (1, 1), (0, 0)), mode="edge"), (3, 3), axis=(0, 1))
+    seen = seen_cells(color, height)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # an all-hole window
-        median = np.nanmedian(windows.reshape(*color.shape, 9), axis=-1)
+        median = np.nanmedian(seen_windows(color.astype(np.float32), seen, np.nan), axis=-1)
     out = color.copy()
     fill = ~seen & np.isfinite(median).all(axis=-1)
     out[fill] = np.round(median[fill]).astype(np.uint8)

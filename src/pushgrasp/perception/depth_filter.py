@@ -34,7 +34,16 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from pushgrasp.checks import one_of
 
-__all__ = ["DEPTH_FILTERS", "NO_FILTER", "TABLE_BAND", "filter_heightmap", "level_table", "seen_median"]
+__all__ = [
+    "DEPTH_FILTERS",
+    "NO_FILTER",
+    "TABLE_BAND",
+    "filter_heightmap",
+    "level_table",
+    "seen_cells",
+    "seen_median",
+    "seen_windows",
+]
 
 NO_FILTER = "none"
 """The heightmap as the camera gave it (VPG's pipeline; every default)."""
@@ -46,34 +55,38 @@ depth RMS at the cell's 0.7 m (≈ 1.75 mm, :func:`~pushgrasp.perception.depth_a
 its nominal noise, well under the lowest block's 25 mm."""
 
 
-def _seen(color: np.ndarray, height: np.ndarray) -> np.ndarray:
-    return (np.asarray(color).max(axis=-1) > 0) | (height > 0)
+def seen_cells(color: np.ndarray, height: np.ndarray) -> np.ndarray:
+    """The cells depth reached: colour or height non-zero (a hole is black at height 0)."""
+    return (np.asarray(color).max(axis=-1) > 0) | (np.asarray(height) > 0)
 
 
-def _median_of_seen(color: np.ndarray, height: np.ndarray) -> np.ndarray:
-    """The 3 × 3 median of the cells depth reached; NaN where no cell of the window was reached."""
-    height = np.asarray(height, dtype=np.float32)
-    windows = sliding_window_view(
-        np.pad(np.where(_seen(color, height), height, np.nan), 1, mode="edge"), (3, 3)
-    )
+def seen_windows(values: np.ndarray, seen: np.ndarray, fill: float) -> np.ndarray:
+    """The 3 × 3 window of every cell of ``values`` (H × W, or H × W × C per channel) as its last axis of 9,
+    the cells not ``seen`` replaced by ``fill`` (the map's edge repeated outward)."""
+    values = np.where(seen if values.ndim == 2 else seen[..., None], values, fill)
+    pad = ((1, 1), (1, 1)) + ((0, 0),) * (values.ndim - 2)
+    windows = sliding_window_view(np.pad(values, pad, mode="edge"), (3, 3), axis=(0, 1))
+    return windows.reshape(*values.shape, 9)
+
+
+def _median_of_seen(height: np.ndarray, seen: np.ndarray) -> np.ndarray:
+    """The 3 × 3 median of the ``seen`` cells; NaN where no cell of the window was seen."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # an all-hole window
-        return np.nanmedian(windows.reshape(*height.shape, 9), axis=-1)
+        return np.nanmedian(seen_windows(height, seen, np.nan), axis=-1)
 
 
-def _far_filled(color: np.ndarray, height: np.ndarray, median: np.ndarray) -> np.ndarray:
+def _far_filled(height: np.ndarray, seen: np.ndarray, median: np.ndarray) -> np.ndarray:
     """``median`` (of :func:`_median_of_seen`) with each hole given the lowest cell of its 3 × 3 window that
     depth reached (NaN where none did)."""
-    height = np.asarray(height, dtype=np.float32)
-    seen = _seen(color, height)
-    windows = sliding_window_view(np.pad(np.where(seen, height, np.inf), 1, mode="edge"), (3, 3))
-    lowest = windows.reshape(*height.shape, 9).min(axis=-1)
+    lowest = seen_windows(height, seen, np.inf).min(axis=-1)
     return np.where(seen, median, np.where(np.isfinite(lowest), lowest, np.nan)).astype(np.float32)
 
 
 def seen_median(color: np.ndarray, height: np.ndarray) -> np.ndarray:
     """The 3 × 3 median of the cells depth reached (colour or height non-zero); 0 where none did."""
-    return np.nan_to_num(_median_of_seen(color, height), nan=0.0).astype(np.float32)
+    height = np.asarray(height, dtype=np.float32)
+    return np.nan_to_num(_median_of_seen(height, seen_cells(color, height)), nan=0.0).astype(np.float32)
 
 
 def level_table(height: np.ndarray, seen: np.ndarray | None = None, band: float = TABLE_BAND) -> np.ndarray:
@@ -101,9 +114,10 @@ def filter_heightmap(name: str, color: np.ndarray, height: np.ndarray) -> np.nda
         raise ValueError(f"color {color.shape} must cover the height map's {height.shape} cells")
     if name == NO_FILTER:
         return height.copy()
-    median = _median_of_seen(color, height)
+    seen = seen_cells(color, height)
+    median = _median_of_seen(height, seen)
     if name == "median-level-far":
-        median = _far_filled(color, height, median)
+        median = _far_filled(height, seen, median)
     smooth = np.nan_to_num(median, nan=0.0).astype(np.float32)
     if name == "median":
         return smooth

@@ -56,6 +56,8 @@ EVALUATIONS: dict[str, EvalSettings] = {
     "clutter": EvalSettings("clutter"),
     # Generated arranged scenes (packs, grids, rows against the edge, ...), never drawn in training.
     "arranged": EvalSettings("arranged"),
+    # Tight packs: complete grids wider than the stroke, opened by a push or a corner pinch, 20 trials.
+    "tight": EvalSettings("tight", trials=20),
     # Table 3: 10 blocks of one shape / of mixed shapes, alternating, 20 trials, at most 30 actions.
     "structure": EvalSettings("structure"),
     # Table 2: one unknown object a trial, cube / cylinder / other in turn, 48 trials, at most 3 attempts.

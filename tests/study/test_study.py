@@ -129,3 +129,33 @@ def test_the_commands_run_jobs_in_local_processes_and_rebuild_the_tables(tmp_pat
     )
     assert str(tmp_path / "t" / "tables.md") in tables.stdout
     assert "heuristic × 1" in (tmp_path / "t" / "tables.md").read_text()
+
+
+def test_an_evaluation_in_another_look_plays_it_and_is_keyed_by_it(tmp_path):
+    """A transfer row: the rule agent's clutter table in the wooden look, depth through the far fill; the
+    result names both, and the same trial in the nominal look is another result, not a reused one."""
+    from pushgrasp.study.plan import LookSettings
+
+    tiny = EvalSettings("clutter", trials=1, objects=1, max_actions=1)
+    wood = LookSettings(**vars(tiny), appearance="wood", depth_filter="median-level-far")
+    config = _config(tmp_path, agents=("heuristic",), evaluations={"nominal": tiny, "wood": wood})
+    result = compare(config, report=lambda _: None)
+    assert result.evaluated == ["nominal/heuristic", "wood/heuristic"]
+    results = tmp_path / "store" / "heuristic" / "results"
+    assert json.loads((results / "wood.json").read_text())["protocol"] == "clutter@wood+median-level-far"
+    assert json.loads((results / "nominal.json").read_text())["protocol"] == "clutter"
+
+
+@pytest.mark.parametrize(
+    ("look", "message"),
+    [
+        ({"appearance": "plaid"}, "evaluation 'x': unknown appearance 'plaid'; expected one of none, "),
+        ({"depth_filter": "blur"}, "evaluation 'x': unknown depth filter 'blur'; expected one of none, "),
+    ],
+)
+def test_a_study_refuses_an_unknown_look_or_filter_before_work(tmp_path, look, message):
+    from pushgrasp.study.plan import CompareError, LookSettings
+
+    with pytest.raises(CompareError, match=message):
+        _config(tmp_path, evaluations={"x": LookSettings("clutter", **look)})
+    assert not (tmp_path / "work").exists()

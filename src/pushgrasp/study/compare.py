@@ -57,7 +57,6 @@ from pushgrasp.distributed.pool import map_ordered, map_processes
 from pushgrasp.distributed.runtime import RayOptions
 from pushgrasp.evaluation.diagnose import probe_checkpoint
 from pushgrasp.evaluation.evaluate import EvaluationConfig, evaluate
-from pushgrasp.evaluation.protocols import EvalSettings
 from pushgrasp.evaluation.report import load_result
 from pushgrasp.io import atomic_write_json, atomic_write_text, exclusive_lock
 from pushgrasp.runs.checkpoint import latest_checkpoint
@@ -76,6 +75,7 @@ from pushgrasp.study.plan import (
     CompareResult,
     EvalJob,
     JobsFailed,
+    LookSettings,
     RunJob,
     plan_compare,
     trials_text,
@@ -163,6 +163,8 @@ def _eval_key(plan: ComparePlan, job: EvalJob, checkpoint: Any) -> dict[str, Any
     }
     if e.object_set is not None:  # absent at the protocol's own: keys written before it existed still match
         key["object_set"] = e.object_set
+    if isinstance(e, LookSettings):  # likewise absent in the nominal look
+        key.update(appearance=e.appearance, depth_filter=e.depth_filter)
     if checkpoint is None:  # a rule agent: the simulator settings are given, not read from a checkpoint
         key.update(
             robot=env.robot,
@@ -197,7 +199,7 @@ def _read_state(path: Path) -> dict[str, Any]:
 
 def _evaluate(plan: ComparePlan, job: EvalJob, checkpoint: Path | None) -> dict[str, Any]:
     c = plan.config
-    common = {f.name: getattr(job.settings, f.name) for f in fields(EvalSettings)}
+    common = {f.name: getattr(job.settings, f.name) for f in fields(job.settings)}
     common.update(device=c.device, torch_threads=job.config.training.torch_threads, progress=c.progress)
     if c.store is not None:  # the store keeps each evaluation's VPG sessions
         vpg = vpg_logs_of(plan, job)

@@ -28,13 +28,17 @@ from __future__ import annotations
 from pathlib import Path
 
 from pushgrasp.evaluation.protocols import EvalSettings
-from pushgrasp.study.plan import CompareConfig
+from pushgrasp.sim.appearance import HELD_OUT, NOMINAL
+from pushgrasp.study.plan import CompareConfig, LookSettings
 
 __all__ = [
     "EVALUATIONS",
     "ITERATIONS",
     "OVERRIDES",
     "PRESET",
+    "TRANSFER_FILTER",
+    "TRANSFER_PREFIX",
+    "TRANSFER_SEED",
     "TRUNK_EVALUATIONS",
     "TRUNK_ITERATIONS",
     "study_config",
@@ -44,6 +48,11 @@ PRESET = "fast"
 ITERATIONS = 2500
 """The study's training budget: the paper trains 4,000; two runs of 2,500 fit a 3-hour session on 2 cores."""
 OVERRIDES = ("training.torch_threads=1", "training.eval_every=0")
+
+TRANSFER_PREFIX = "transfer-"
+TRANSFER_SEED = 1000
+"""The transfer benchmark's test tables (its validation tables, seed 3000, chose the filter)."""
+TRANSFER_FILTER = "median-level-far"
 
 EVALUATIONS: dict[str, EvalSettings] = {
     # VPG's simulated random arrangements: 30 of its blocks dropped at random. VPG's test had no action
@@ -62,8 +71,16 @@ EVALUATIONS: dict[str, EvalSettings] = {
     "structure": EvalSettings("structure"),
     # Table 2: one unknown object a trial, cube / cylinder / other in turn, 48 trials, at most 3 attempts.
     "single": EvalSettings("single"),
+    # The transfer table: the same 20 clutter tables (the transfer benchmark's test seed) in the nominal look
+    # and each look training never draws, depth through the filter these networks are deployed with.
+    **{
+        f"{TRANSFER_PREFIX}{look}": LookSettings(
+            "clutter", trials=20, seed=TRANSFER_SEED, appearance=look, depth_filter=TRANSFER_FILTER
+        )
+        for look in (NOMINAL, *HELD_OUT)
+    },
 }
-"""Evaluations of every unit by name (evaluation seed 0)."""
+"""Evaluations of every unit by name (evaluation seed 0, the transfer rows' :data:`TRANSFER_SEED`)."""
 TRUNK_ITERATIONS = 500
 """Table 2 units' default budget: a DenseNet-121 unit's training fits one core of a 3-hour session here."""
 TRUNK_EVALUATIONS = {"single": EVALUATIONS["single"]}

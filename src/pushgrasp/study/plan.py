@@ -15,7 +15,9 @@ from pushgrasp.config.schema import ConfigError, config_to_dict, load_config
 from pushgrasp.evaluation.protocols import PROTOCOLS as REGISTERED_PROTOCOLS
 from pushgrasp.evaluation.protocols import EvalSettings, make_plan
 from pushgrasp.models.trunks import TRUNKS
+from pushgrasp.perception.depth_filter import DEPTH_FILTERS
 from pushgrasp.runs.directory import config_diff, read_rule_run
+from pushgrasp.sim.appearance import APPEARANCES, NOMINAL
 
 __all__ = [
     "COMPARE_FORMAT",
@@ -26,6 +28,7 @@ __all__ = [
     "CompareResult",
     "EvalJob",
     "JobsFailed",
+    "LookSettings",
     "RunJob",
     "plan_compare",
     "trials_text",
@@ -42,6 +45,17 @@ class CompareError(ValueError):
 
 class JobsFailed(CompareError):
     """Jobs of a compare failed: the others' work is kept, written and tabulated."""
+
+
+@dataclass(frozen=True)
+class LookSettings(EvalSettings):
+    """An evaluation in another look of the work cell, each observation's depth through a filter: the
+    transfer table's rows (``pushgrasp evaluate --appearance A --depth-filter F``)."""
+
+    appearance: str = NOMINAL
+    """By name, :data:`pushgrasp.sim.appearance.APPEARANCES`."""
+    depth_filter: str | None = None
+    """By name, :data:`pushgrasp.perception.depth_filter.DEPTH_FILTERS`; ``None``: the checkpoint's."""
 
 
 @dataclass(frozen=True)
@@ -127,6 +141,8 @@ class CompareConfig:
                     raise CompareError(
                         f"evaluations: {name!r} must name EvalSettings (no '/'), got {settings!r}"
                     )
+                if isinstance(settings, LookSettings):
+                    _check_look(name, settings)
         if self.trunks is not None:
             unknown = [t for t in self.trunks if t not in TRUNKS]
             if not self.trunks or unknown or len(set(self.trunks)) != len(self.trunks):
@@ -265,6 +281,19 @@ def _check_existing(job: RunJob) -> None:
         raise CompareError(
             f"{str(job.run_dir)!r} was trained with another config ({'; '.join(diff)}); compare reuses runs only "
             "with the same preset and overrides: use another --out, or the settings of that run"
+        )
+
+
+def _check_look(name: str, settings: LookSettings) -> None:
+    if settings.appearance not in APPEARANCES:
+        raise CompareError(
+            f"evaluation {name!r}: unknown appearance {settings.appearance!r}; expected one of "
+            f"{', '.join(APPEARANCES)}"
+        )
+    if settings.depth_filter is not None and settings.depth_filter not in DEPTH_FILTERS:
+        raise CompareError(
+            f"evaluation {name!r}: unknown depth filter {settings.depth_filter!r}; expected one of "
+            f"{', '.join(DEPTH_FILTERS)}"
         )
 
 

@@ -21,6 +21,7 @@ from pathlib import Path
 
 from pushgrasp.io import atomic_write_json, machine
 from pushgrasp.runs.vpg_session import session_from_training_log, write_vpg_session
+from pushgrasp.sim.workcell import SIMULATOR_VERSION
 from pushgrasp.study.plan import ComparePlan, EvalJob, RunJob, vpg_logs_of
 
 __all__ = ["VALUES", "store_unit"]
@@ -52,6 +53,7 @@ def store_unit(
         "seed": None if run is None else run.seed,
         "trunk": None if run is None else run.trunk,
         "evaluations": {job.evaluation: asdict(job.settings) for job in evals},
+        "simulator": SIMULATOR_VERSION,  # units of another work cell are tabulated apart, not beside these
         "machine": machine(),
     }
     if run is not None:

@@ -211,3 +211,70 @@ def test_training_cost_comes_from_each_units_log(tmp_path):
     assert "| vpg | study | 2,500 | 2 | 2.00 ± 0.00 (2.00–2.00) | 0.00 ± 0.00 (0.00–0.00) |" in text
     cost = json.loads((out / "tables.json").read_text())["training_cost"]["vpg/study/2,500"]
     assert cost["hours"]["values"] == [4.0 / 3600, 2.0 / 3600]
+
+
+def _result(store: Path, unit: str, evaluation: str, trials: list[EpisodeStats], **about) -> None:
+    root = store / unit
+    (root / "results").mkdir(parents=True, exist_ok=True)
+    protocol = {"vpg-cases": "cases"}.get(evaluation, "clutter")
+    (root / "results" / f"{evaluation}.json").write_text(
+        json.dumps(build_result(protocol, unit, None, 0, trials))
+    )
+    path = root / "unit.json"
+    document = json.loads(path.read_text()) if path.exists() else {}
+    document.update(about)
+    document.setdefault("evaluations", {})[evaluation] = {"trials": len(trials), "seed": 1000,
+                                                         "depth_filter": "median-level-far"}  # fmt: skip
+    path.write_text(json.dumps(document))
+
+
+def _played(outcomes: str, objects: int = 10) -> EpisodeStats:
+    grasps = sum(c in "GFf" for c in outcomes)
+    successes = outcomes.count("G")
+    return EpisodeStats(
+        scene="clutter-10", objects=objects, actions=len(outcomes), grasp_attempts=grasps,
+        grasp_successes=successes, pushes=sum(c in "Pp" for c in outcomes), cleared=successes == objects,
+        sim_seconds=1.0, wall_seconds=1.0, outcomes=outcomes,
+    )  # fmt: skip
+
+
+def test_the_transfer_table_the_push_then_grasp_column_the_tests_and_the_targets(tmp_path):
+    """Each seed's gap to its own nominal tables, push-then-grasp success over the seeds that pushed, ME-DQN
+    ranked test by test and against its targets, the simulator named."""
+    store, out = tmp_path / "store", tmp_path / "out"
+    for seed, wood in (
+        (1, "GGGGGGGGGf"),
+        (2, "GGGGGGGGff"),
+        (3, "GGGGGGGGGG"),
+    ):  # own 100 %; wood 90, 80, 100
+        unit = f"medqn-s{seed}"
+        about = {"agent": "medqn", "seed": seed, "iterations": 2500, "simulator": 3}
+        _result(store, unit, "transfer-none", [_played("G" * 10)], **about)
+        _result(store, unit, "transfer-wood", [_played(wood)])
+        _result(store, unit, "tight", [_played("pPG" + "G" * 9)])  # one grasp right after a push: it succeeds
+        _result(store, unit, "clutter", [_played("G" * 10)])
+        _result(store, unit, "vpg-cases", [_played("G" * 10)])
+    for seed in (1, 2, 3):
+        about = {"agent": "vpg", "seed": seed, "iterations": 2500, "simulator": 3}
+        _result(store, f"vpg-s{seed}", "clutter", [_played("G" * 9 + "fG")], **about)  # 90.9 %
+        _result(store, f"vpg-s{seed}", "tight", [_played("PfG" + "G" * 9)])  # the grasp after the push fails
+    write_tables(store, out)
+    text = (out / "tables.md").read_text()
+    assert "played on simulator 3." in text
+    assert (
+        "1 clutter tables of 10 unknown objects (evaluation seed 1000), each observation's depth through `median-level-far`"
+        in text
+    )
+    assert "| medqn | 3 | 100.0 ± 0.0 (100.0–100.0) | -10.0 ± 10.0 (-20.0–0.0) (1/3) | – |" in text
+    tight = text.split("**20 tight packs")[1]
+    assert "| medqn | 3 | 100.0 ± 0.0 (100.0–100.0) |" in tight
+    assert "100.0 ± 0.0 (100.0–100.0) (n 3) |" in tight and "0.0 ± 0.0 (0.0–0.0) (n 3) |" in tight
+    assert (
+        "| vpg | yes | not measured yet | not measured yet | not separable at 3 seeds | not measured yet |"
+        in text
+    )
+    assert "| Clutter-10 GS (the paper's 92.4) | 92.0 | 100.0 ± 0.0 (100.0–100.0) | yes |" in text
+    assert "| VPG's 30 random blocks: completion (VPG's paper 100) | 90.0 | – | – |" in text
+    document = json.loads((out / "tables.json").read_text())
+    assert document["transfer"]["medqn"]["wood"]["gap"]["values"] == [-10.0, -20.0, 0.0]
+    assert document["table4"]["tight/vpg"]["push_then_grasp"]["grasps"] == 3

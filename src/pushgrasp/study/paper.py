@@ -30,6 +30,7 @@ from pathlib import Path
 from pushgrasp.evaluation.protocols import EvalSettings
 from pushgrasp.sim.appearance import HELD_OUT, NOMINAL
 from pushgrasp.study.plan import CompareConfig, LookSettings
+from pushgrasp.study.transfer_table import TRANSFER_PREFIX
 
 __all__ = [
     "EVALUATIONS",
@@ -49,7 +50,6 @@ ITERATIONS = 2500
 """The study's training budget: the paper trains 4,000; two runs of 2,500 fit a 3-hour session on 2 cores."""
 OVERRIDES = ("training.torch_threads=1", "training.eval_every=0")
 
-TRANSFER_PREFIX = "transfer-"
 TRANSFER_SEED = 1000
 """The transfer benchmark's test tables (its validation tables, seed 3000, chose the filter)."""
 TRANSFER_FILTER = "median-level-far"

@@ -23,6 +23,7 @@ from pushgrasp.io import atomic_write_json, atomic_write_text
 from pushgrasp.models.trunks import TRUNKS
 from pushgrasp.sim.objects import SHAPE_CLASSES
 from pushgrasp.study.plots import plot_bars, plot_curves
+from pushgrasp.study.transfer_table import transfer_table
 from pushgrasp.study.units import (
     WINDOW,
     Groups,
@@ -34,6 +35,7 @@ from pushgrasp.study.units import (
     group_over_seeds,
     load_units,
     per_trial_over_seeds,
+    push_then_grasp_over_seeds,
     rolling_at,
     seeds_text,
     spread,
@@ -71,10 +73,11 @@ PAPER_TABLE2 = {
 assert set(PAPER_TABLE2) <= set(TRUNKS), "PAPER_TABLE2 is keyed by names of pushgrasp.models.trunks.TRUNKS"
 PAPER_TABLE4_MEDQN = {"completion": 98.0, "grasp_success": 92.4}
 """The paper's ME-DQN row of Table 4; its baselines' rows are garbled in our copy of the text."""
-TABLE4_EVALUATIONS = ("clutter", "vpg-cases", "arranged")
+TABLE4_EVALUATIONS = ("clutter", "vpg-cases", "arranged", "tight")
 FIGURES = (("completion", "Completion"), ("grasp_success", "GS"), ("action_efficiency", "Action efficiency"))
 VPG_FIGURES = (("vpg_completion", "Completion"), ("vpg_grasp_success", "GS"),
                ("vpg_action_efficiency", "Action efficiency"))  # fmt: skip
+AFTER_PUSH = "Push-then-grasp (%, grasps right after a push)"
 
 
 # ------------------------------------------------------------------------------------------ tables
@@ -130,25 +133,27 @@ def _evaluation_row(
     per_trial: Sequence[str],
 ) -> tuple[dict[str, Any], str] | None:
     """The agent's figures on ``evaluation`` over the units that have it (``<key>_per_trial`` for the
-    per-trial counts) and its table cells from the agent on; ``None`` when no unit has the evaluation."""
+    per-trial counts, then the push-then-grasp success) and its table cells from the agent on; ``None`` when
+    no unit has the evaluation."""
     done = [u for u in units if evaluation in u["results"]]
     if not done:
         return None
     stats = {key: figure_over_seeds(done, evaluation, key) for key, _ in figures}
     stats |= {f"{key}_per_trial": per_trial_over_seeds(done, evaluation, key) for key in per_trial}
-    cells = " | ".join(map(cell, stats.values()))
-    return stats, f"{agent} | {seeds_text(agent, len(done))} | {cells} |"
+    after_push = push_then_grasp_over_seeds(done, evaluation)
+    cells = " | ".join([*map(cell, stats.values()), f"{cell(after_push)} (n {after_push['grasps']})"])
+    return {**stats, "push_then_grasp": after_push}, f"{agent} | {seeds_text(agent, len(done))} | {cells} |"
 
 
 def vpg_tests(groups: Groups) -> Section:
     """Every agent on VPG's two simulated tests, under VPG's rules, beside VPG's paper."""
     lines = ["## Every agent on VPG's tests (VPG's rules)", "",
-             "| Test | Agent | Seeds | " + " | ".join(label for _, label in VPG_FIGURES) + " | Pushed out / trial |",
-             "| --- | --- | --- |" + " --- |" * (len(VPG_FIGURES) + 1)]  # fmt: skip
+             "| Test | Agent | Seeds | " + " | ".join(label for _, label in VPG_FIGURES) + " | Pushed out / trial | "
+             f"{AFTER_PUSH} |", "| --- | --- | --- |" + " --- |" * (len(VPG_FIGURES) + 2)]  # fmt: skip
     data: dict[str, Any] = {}
     for evaluation, paper in VPG_PAPER.items():
         lines.append(f"| {evaluation} | VPG's paper | – | " + " | ".join(f"{paper[k]:.1f}" for k, _ in VPG_FIGURES)
-                     + " | – |")  # fmt: skip
+                     + " | – | – |")  # fmt: skip
         for agent, units in groups.items():
             row = _evaluation_row(agent, units, evaluation, VPG_FIGURES, ("pushed_out",))
             if row is not None:
@@ -164,11 +169,13 @@ def table4(groups: Groups) -> Section:
         "clutter": "20 trials of 10 unknown objects, ≤ 30 actions (the paper's protocol)",
         "vpg-cases": "VPG's 11 hard cases, ≤ 30 actions",
         "arranged": "20 generated arranged scenes of 10 blocks, never drawn in training, ≤ 30 actions",
+        "tight": "20 tight packs of 10 blocks (grids wider than the stroke: a push or a corner pinch opens "
+        "them), ≤ 30 actions",
     }
     for evaluation in TABLE4_EVALUATIONS:
         lines += [f"**{titles[evaluation]}**", "", "| Agent | Seeds | " + " | ".join(f"{t} (%)" for _, t in FIGURES)
-                  + " | Pushes / trial | Pushed out / trial |",
-                  "| --- | --- |" + " --- |" * (len(FIGURES) + 2)]  # fmt: skip
+                  + f" | Pushes / trial | Pushed out / trial | {AFTER_PUSH} |",
+                  "| --- | --- |" + " --- |" * (len(FIGURES) + 3)]  # fmt: skip
         for agent, units in groups.items():
             row = _evaluation_row(agent, units, evaluation, FIGURES, ("pushes", "pushed_out"))
             if row is not None:
@@ -385,6 +392,68 @@ def verdicts(
     return [*lines, ""], rows
 
 
+TESTS = (
+    ("clutter", "grasp_success", "Clutter GS"),
+    ("vpg-cases", "vpg_completion", "VPG's cases completion"),
+    ("vpg-cases", "vpg_grasp_success", "VPG's cases GS"),
+    ("tight", "completion", "Tight packs completion"),
+    ("vpg-random-30", "vpg_completion", "30 blocks completion"),
+)
+"""The tests ME-DQN is ranked on against every other agent: (evaluation, figure, label); VPG's tests in VPG's
+rules, as its paper."""
+TARGETS = (
+    ("vpg-cases", "vpg_completion", 90.0, "VPG's hard cases: completion (VPG's paper 82.7)"),
+    ("vpg-cases", "vpg_grasp_success", 80.0, "VPG's hard cases: GS (VPG's paper 77.2)"),
+    ("clutter", "grasp_success", 92.0, "Clutter-10 GS (the paper's 92.4)"),
+    ("vpg-random-30", "vpg_completion", 90.0, "VPG's 30 random blocks: completion (VPG's paper 100)"),
+)
+"""ME-DQN's targets on the mean over seeds: at least the papers' figures, rounded (VPG's tests in its rules)."""
+
+
+def _values(groups: Groups, agent: str, evaluation: str, key: str) -> list[float]:
+    return [u["results"][evaluation][key] for u in groups.get(agent, []) if evaluation in u["results"]]
+
+
+def verdicts_by_test(groups: Groups) -> Section:
+    """ME-DQN against each other agent on each of :data:`TESTS`, by the rule of :func:`verdicts`."""
+    lines = _head(
+        "ME-DQN against each method, test by test",
+        "The rule of the claims above on each test (VPG's tests in VPG's rules); the per-seed values are in "
+        "`tables.json`.",
+        " | ".join(["ME-DQN above", *(label for _, _, label in TESTS)]),
+    )
+    data: dict[str, Any] = {}
+    for other in groups:
+        if other == "medqn" or "medqn" not in groups:
+            continue
+        rule = AGENTS[other].kind == RULE
+        row = {}
+        for evaluation, key, label in TESTS:
+            ours, theirs = _values(groups, "medqn", evaluation, key), _values(groups, other, evaluation, key)
+            row[label] = {"verdict": separable(ours, theirs, b_rule=rule), "medqn": ours, "other": theirs}
+        data[other] = row
+        lines.append(f"| {other} | " + " | ".join(v["verdict"] for v in row.values()) + " |")
+    return [*lines, ""], data
+
+
+def targets(groups: Groups) -> Section:
+    """ME-DQN's mean over seeds against :data:`TARGETS`."""
+    lines = _head(
+        "ME-DQN against its targets (mean over seeds, final checkpoints)",
+        "Met when the mean over ME-DQN's seeds reaches the target; the spread beside it.",
+        "Target | At least | ME-DQN: mean ± sd (range) | Met",
+    )
+    data: dict[str, Any] = {}
+    for evaluation, key, bar, label in TARGETS:
+        stat = spread(_values(groups, "medqn", evaluation, key))
+        met = None if stat["mean"] is None else stat["mean"] >= bar
+        data[label] = {**stat, "target": bar, "met": met}
+        lines.append(
+            f"| {label} | {bar:.1f} | {cell(stat)} | {'–' if met is None else 'yes' if met else 'no'} |"
+        )
+    return [*lines, ""], data
+
+
 def values_check(groups: Groups) -> Section:
     """The stored value probes (``pushgrasp diagnose``) per learned agent: max Q − G over all probe steps and
     by objects on the table, and the steps whose max Q exceeded the bound, over seeds."""
@@ -448,6 +517,17 @@ def training_cost(groups: Groups, trunks: TrunkGroups) -> Section:
 # ------------------------------------------------------------------------------------------ all
 
 
+def _simulators(units: Sequence[dict[str, Any]]) -> str:
+    """Which simulator versions the units name (``pushgrasp.sim.workcell.SIMULATOR_VERSION``); units stored
+    before the store recorded it are counted apart."""
+    versions = sorted({u["simulator"] for u in units if u.get("simulator") is not None})
+    unknown = sum(u.get("simulator") is None for u in units)
+    parts = [f"simulator {', '.join(map(str, versions))}"] if versions else []
+    plural = "s" if unknown != 1 else ""
+    parts += [f"{unknown} unit{plural} stored before units named their simulator"] if unknown else []
+    return "; ".join(parts) or "no simulator yet"
+
+
 def write_tables(store: Path, out: Path) -> list[Path]:
     """``out/tables.md``, ``out/tables.json`` and the plots, from every unit in ``store``."""
     units = load_units(store)
@@ -458,7 +538,7 @@ def write_tables(store: Path, out: Path) -> list[Path]:
         "# The paper's study: the paper's tables, side by side",
         "",
         f"Generated by `pushgrasp study --tables-only` from the units `pushgrasp study` stored in `{store}` "
-        f"(units: {units_text}). Do not edit by hand.",
+        f"(units: {units_text}), played on {_simulators(units)}. Do not edit by hand.",
         "",
     ]
     document: dict[str, Any] = {
@@ -467,8 +547,9 @@ def write_tables(store: Path, out: Path) -> list[Path]:
     }
     for part, build in (("vpg_reproduction", vpg_reproduction), ("vpg_tests", vpg_tests), ("table4", table4),
                         ("table2", partial(table2, trunks=trunks)), ("table3", table3),
-                        ("table5", table5), ("values", values_check), ("verdicts", partial(verdicts, trunks=trunks)),
-                        ("training_cost", partial(training_cost, trunks=trunks))):  # fmt: skip
+                        ("table5", table5), ("transfer", transfer_table), ("values", values_check),
+                        ("verdicts", partial(verdicts, trunks=trunks)), ("verdicts_by_test", verdicts_by_test),
+                        ("targets", targets), ("training_cost", partial(training_cost, trunks=trunks))):  # fmt: skip
         text, data = build(groups)
         lines += text
         document[part] = data

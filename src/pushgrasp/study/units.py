@@ -12,8 +12,9 @@ from typing import Any
 import numpy as np
 
 from pushgrasp.agents.registry import AGENTS, RULE
+from pushgrasp.evaluation.metrics import push_then_grasp
 from pushgrasp.evaluation.plots import TrainingLog, grasps_seen, read_training_log, rolling_grasp_success
-from pushgrasp.evaluation.report import load_result
+from pushgrasp.evaluation.report import load_result, trial_stats
 from pushgrasp.models.trunks import TRUNKS
 
 WINDOW = 200
@@ -114,6 +115,18 @@ def per_trial_over_seeds(units: Sequence[dict[str, Any]], evaluation: str, key: 
         float(np.mean([t[key] for t in u["results"][evaluation]["trials"]]))
         for u in units if evaluation in u["results"]
     ])  # fmt: skip
+
+
+def push_then_grasp_over_seeds(units: Sequence[dict[str, Any]], evaluation: str) -> dict[str, Any]:
+    """The spread over seeds of each unit's push-then-grasp success on ``evaluation`` (``None`` for a seed
+    with no grasp right after a push), and ``grasps``: how many such grasps over all seeds."""
+    rates, grasps = [], 0
+    for unit in units:
+        if evaluation in unit["results"]:
+            rate, n = push_then_grasp([trial_stats(t) for t in unit["results"][evaluation]["trials"]])
+            rates.append(rate)
+            grasps += n
+    return {**spread(rates), "grasps": grasps}
 
 
 def group_over_seeds(

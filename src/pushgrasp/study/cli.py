@@ -14,10 +14,11 @@ from pushgrasp.evaluation.cli import PROTOCOL_CHOICES, add_ray_arguments, check_
 
 __all__ = ["add_compare_parser", "add_study_parser", "cmd_compare", "cmd_study"]
 
-DEFAULT_STORE = Path("docs/results/study")
-"""Where ``pushgrasp study`` keeps its units (the repository's stored study)."""
-DEFAULT_TABLES = Path("docs/results")
-DEFAULT_WORK = Path("runs/paper")
+DEFAULT_STORE = Path("docs/results/sim3/study")
+"""Where ``pushgrasp study`` keeps its units (the repository's stored study, on today's simulator; the earlier
+simulator's units are in ``docs/results/sim2/``)."""
+DEFAULT_TABLES = Path("docs/results/sim3")
+DEFAULT_WORK = Path("runs/study")
 """Where ``pushgrasp study`` trains and evaluates (checkpoints with their replay: large, not kept)."""
 
 

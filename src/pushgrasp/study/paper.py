@@ -2,9 +2,9 @@
 evaluated on the same scenes under every evaluation below, value-probed and kept in a store.
 
     pushgrasp study --agents vpg,medqn,heuristic --seeds 1,2,3 [--jobs 2] [--iterations 2500]
-        [--work-dir runs/paper] [--store docs/results/study] [--ray-address auto]
+        [--work-dir runs/study] [--store docs/results/sim3/study] [--ray-address auto]
     pushgrasp study --agents medqn --trunks densenet121,densenet169,densenet201,fast --seeds 1 [--iterations 500]
-    pushgrasp study --tables-only      # rebuild docs/results/tables.md from the store
+    pushgrasp study --tables-only      # rebuild docs/results/sim3/tables.md from the store
 
 A *unit* is one learned agent and seed (trained, then its final checkpoint evaluated under every evaluation of
 :data:`EVALUATIONS` and probed for honest values), or one rule agent (evaluated once: its scenes and random

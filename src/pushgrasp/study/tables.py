@@ -1,7 +1,7 @@
 """The paper's tables from the units ``pushgrasp study`` stored (:mod:`pushgrasp.study.store`): VPG against its own paper, the paper's
 Tables 2, 3, 4 and 5 forms, the learned units' value probes, the verdict per claim, and the plots.
 
-    pushgrasp study --tables-only [--store docs/results/study] [--tables-out docs/results]
+    pushgrasp study --tables-only [--store docs/results/sim3/study] [--tables-out docs/results/sim3]
 
 Writes ``OUT/tables.md``, ``OUT/tables.json`` and ``OUT/plots/`` from every unit stored in ``--store``.
 Across seeds: mean ± standard deviation (n − 1) with the per-seed range in brackets; a rule agent has one

@@ -174,9 +174,9 @@ def add_study_parser(subparsers) -> argparse.ArgumentParser:
         help="the paper's study: agents x seeds trained on one budget, every evaluation, value probes, a store "
         "of units, and the paper's tables from it",
         description="Train each learned agent per seed (rule agents: evaluate once), evaluate the final "
-        "checkpoint under VPG's tests, clutter, arrangements, structures and single objects, probe its "
-        "values, keep the unit in --store, then write the paper's tables from every stored unit. A unit "
-        "stored whole is skipped; a killed study continues where it stopped.",
+        "checkpoint under VPG's tests, clutter, arrangements, tight packs, structures, single objects and "
+        "the transfer looks, probe its values, keep the unit in --store, then write the paper's tables from "
+        "every stored unit. A unit stored whole is skipped; a killed study continues where it stopped.",
     )
     parser.add_argument("--agents", help="comma-separated agent names (pushgrasp compare --list-agents)")
     parser.add_argument("--seeds", type=_seed_list, default=(1, 2, 3), help="training seeds (default 1,2,3)")

@@ -186,7 +186,7 @@ def add_study_parser(subparsers) -> argparse.ArgumentParser:
         help="Table 2's units instead: the learned agents with each of these trunks, evaluated on single only",
     )
     parser.add_argument(
-        "--iterations", type=positive_int_arg, help="training budget (default 2500, or 500 with --trunks)"
+        "--iterations", type=positive_int_arg, help="training budget (default 4000, or 500 with --trunks)"
     )
     parser.add_argument(
         "--jobs", type=positive_int_arg, default=2, help="units at a time, one CPU each (default 2)"

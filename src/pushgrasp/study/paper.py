@@ -1,7 +1,7 @@
 """The paper's study as a comparison (``pushgrasp study``): every method trained on one budget and seeds,
 evaluated on the same scenes under every evaluation below, value-probed and kept in a store.
 
-    pushgrasp study --agents vpg,medqn,heuristic --seeds 1,2,3 [--jobs 2] [--iterations 2500]
+    pushgrasp study --agents vpg,medqn,heuristic --seeds 1,2,3 [--jobs 2] [--iterations 4000]
         [--work-dir runs/study] [--store docs/results/sim3/study] [--ray-address auto]
     pushgrasp study --agents medqn --trunks densenet121,densenet169,densenet201,fast --seeds 1 [--iterations 500]
     pushgrasp study --tables-only      # rebuild docs/results/sim3/tables.md from the store
@@ -46,8 +46,10 @@ __all__ = [
 ]
 
 PRESET = "fast"
-ITERATIONS = 2500
-"""The study's training budget: the paper trains 4,000; two runs of 2,500 fit a 3-hour session on 2 cores."""
+ITERATIONS = 4000
+"""The study's training budget, the paper's: with the `fast` preset's narrower trunks an iteration takes
+0.5-0.7 s on one core here, so two units of 4,000 train side by side in about an hour (2,500 on simulator 2,
+where it took 1.6 s)."""
 OVERRIDES = ("training.torch_threads=1", "training.eval_every=0")
 
 TRANSFER_SEED = 1000

@@ -23,6 +23,7 @@ FLOORS = {
     "geometry": 1,
     "io": 1,
     "lazy": 1,  # lazy package exports: importlib only
+    "quiet_import": 1,  # PyBullet imported without its banner: os and sys only
     "numerics": 1,
     "models": 1,
     "perception": 1,

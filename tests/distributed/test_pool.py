@@ -1,6 +1,8 @@
 """The ordered map over Ray actors and the Ray runtime's checks."""
 
 import os
+import subprocess
+import sys
 from functools import partial
 from pathlib import Path
 
@@ -87,3 +89,21 @@ def test_without_ray_the_error_says_how_to_install_it(monkeypatch):
     monkeypatch.setattr(importlib, "import_module", no_ray)
     with pytest.raises(RayNotInstalledError, match=r"pip install -e '\.\[ray\]'"):
         import_ray()
+
+
+def test_worker_processes_do_not_print_pybullets_banner():
+    """A factory from a module that imports the simulator: the spawned workers import PyBullet quietly before
+    unpickling it, so the command's stderr stays clear of the build-time line."""
+    script = (
+        "from functools import partial\n"
+        "from pushgrasp.distributed.pool import map_processes\n"
+        "from pushgrasp.quiet_import import import_pybullet_quietly\n"
+        "import_pybullet_quietly()\n"
+        "from pushgrasp.sim.workcell import WorkCell\n"
+        "if __name__ == '__main__':\n"
+        "    print(map_processes(partial(partial, issubclass, WorkCell), [object, int], workers=2))\n"
+    )
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "[True, False]"
+    assert "pybullet build time" not in result.stderr

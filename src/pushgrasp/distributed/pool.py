@@ -16,11 +16,13 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import pickle
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any, Generic, TypeVar
 
 from pushgrasp.distributed.runtime import RayOptions, ray_session
+from pushgrasp.quiet_import import import_pybullet_quietly
 
 __all__ = ["WorkerHost", "map_ordered", "map_processes"]
 
@@ -108,9 +110,12 @@ _WORK: Callable[[Any], Any] | None = None
 process, as an actor's is per actor)."""
 
 
-def _build_worker(factory: Callable[[], Callable[[Any], Any]]) -> None:
+def _build_worker(pickled_factory: bytes) -> None:
+    # The factory comes pickled, so that unpickling it — which imports its module, and with it the simulator —
+    # happens after PyBullet was imported with its banner silenced.
     global _WORK
-    _WORK = factory()
+    import_pybullet_quietly()
+    _WORK = pickle.loads(pickled_factory)()
 
 
 def _work(item: Any) -> Any:
@@ -132,7 +137,7 @@ def map_processes(
     context = multiprocessing.get_context("spawn")
     count = min(workers, len(items))
     with ProcessPoolExecutor(
-        count, mp_context=context, initializer=_build_worker, initargs=(factory,)
+        count, mp_context=context, initializer=_build_worker, initargs=(pickle.dumps(factory),)
     ) as pool:
         queue = iter(enumerate(items))
         pending = {}

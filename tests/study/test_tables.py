@@ -261,6 +261,12 @@ def test_the_transfer_table_the_push_then_grasp_column_the_tests_and_the_targets
     write_tables(store, out)
     text = (out / "tables.md").read_text()
     assert "played on simulator 3." in text
+    top = text.split("## Headline")[1].split("##")[0]
+    assert (
+        "| medqn | 3 | 100.0 ± 0.0 (100.0–100.0) | 100.0 ± 0.0 (100.0–100.0) | 100.0 ± 0.0 (100.0–100.0) | 100.0 ± 0.0 (100.0–100.0) | – | 0.0 ± 0.0 (0.0–0.0) |"
+        in top
+    )
+    assert "| vpg | 3 | – | – | 100.0 ± 0.0 (100.0–100.0) | 90.9 ± 0.0 (90.9–90.9) | – | – |" in top
     assert (
         "1 clutter tables of 10 unknown objects (evaluation seed 1000), each observation's depth through `median-level-far`"
         in text

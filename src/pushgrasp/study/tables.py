@@ -22,11 +22,13 @@ from pushgrasp.evaluation.plots import THRESHOLDS, iterations_to_reach
 from pushgrasp.io import atomic_write_json, atomic_write_text
 from pushgrasp.models.trunks import TRUNKS
 from pushgrasp.sim.objects import SHAPE_CLASSES
+from pushgrasp.study.claims import headline, targets, verdicts_by_test
 from pushgrasp.study.plots import plot_bars, plot_curves
 from pushgrasp.study.transfer_table import transfer_table
 from pushgrasp.study.units import (
     WINDOW,
     Groups,
+    Section,
     TrunkGroups,
     by_agent,
     by_trunk,
@@ -37,12 +39,11 @@ from pushgrasp.study.units import (
     per_trial_over_seeds,
     push_then_grasp_over_seeds,
     rolling_at,
+    section_head,
     seeds_text,
+    separable,
     spread,
 )
-
-Section = tuple[list[str], dict[str, Any]]
-"""A table's Markdown lines and the figures behind them (``tables.json``)."""
 
 VPG_PAPER = {
     # Zeng et al. 2018, simulation: Table I (random arrangements, 30 objects) and Table II (11 hard cases).
@@ -81,12 +82,6 @@ AFTER_PUSH = "Push-then-grasp (%, grasps right after a push)"
 
 
 # ------------------------------------------------------------------------------------------ tables
-
-
-def _head(title: str, about: str, columns: str) -> list[str]:
-    """A section's heading, what it shows and its table's header: ``columns`` (names between ``" | "``) and
-    their rule, one ``---`` a column, so the two cannot disagree."""
-    return [f"## {title}", "", about, "", f"| {columns} |", "|" + " --- |" * (columns.count(" | ") + 1)]
 
 
 def vpg_reproduction(groups: Groups) -> Section:
@@ -205,7 +200,7 @@ def _single_rows(units: Sequence[dict[str, Any]], key: str, label: Callable[[int
 
 
 def table2(groups: Groups, trunks: TrunkGroups) -> Section:
-    lines = _head(
+    lines = section_head(
         "Table 2 form: single unknown objects by class (`single` evaluation)",
         "One held-out object per trial, cube / cylinder / other in turn (48 trials, 16 a class), at most 3 "
         "grasp attempts. Cleared: the object grasped within them; GS: successful grasps / attempts; GE and GT "
@@ -236,7 +231,7 @@ def table2(groups: Groups, trunks: TrunkGroups) -> Section:
 
 
 def table3(groups: Groups) -> Section:
-    lines = _head(
+    lines = section_head(
         "Table 3 form: same-structure and different-structure scenes (`structure` evaluation)",
         "10 blocks of one shape (`same`) or of mixed shapes (`different`), 10 trials each, ≤ 30 actions. GE: "
         "successful grasps per hour and GT: seconds per grasped object, in *simulated* robot time (the "
@@ -264,7 +259,7 @@ def table3(groups: Groups) -> Section:
 
 
 def table5(groups: Groups) -> Section:
-    lines = _head(
+    lines = section_head(
         "Table 5 form: iterations to reach a rolling grasp success (last 200 grasps, once 200 exist)",
         "Mean over the seeds that reach the level, how many of them do (k/n), and the per-seed values in brackets "
         "(– never); the paper's beside.",
@@ -293,21 +288,6 @@ def table5(groups: Groups) -> Section:
 # ------------------------------------------------------------------------------------------ verdicts
 
 
-def separable(a: Sequence[float], b: Sequence[float], a_rule: bool = False, b_rule: bool = False) -> str:
-    """ "yes" when every seed of ``a`` is above every seed of ``b``, "no" when every one is below, otherwise
-    "not separable at n seeds" (n: the fewest seeds of a learned side); a learned side needs >= 3 seeds for a
-    "yes" or "no". A rule side is one evaluation."""
-    if not a or not b:
-        return "not measured yet"
-    learned = [len(x) for x, rule in ((a, a_rule), (b, b_rule)) if not rule]
-    n = min(learned) if learned else 1
-    if n >= 3 and min(a) > max(b):
-        return "yes"
-    if n >= 3 and max(a) < min(b):
-        return "no"
-    return f"not separable at {n} seed{'s' if n != 1 else ''}"
-
-
 def _trunk_claims(trunks: TrunkGroups) -> list[dict[str, Any]]:
     """Table 2's claim, the paper's best trunk above each of its others, for ME-DQN's trunk units of each
     budget: grasp success on single objects."""
@@ -332,7 +312,7 @@ def verdicts(
     groups: Groups,
     trunks: TrunkGroups | None = None,
 ) -> tuple[list[str], list[dict[str, Any]]]:
-    lines = _head(
+    lines = section_head(
         "The paper's claims, here",
         'A claim holds ("yes") when every seed of ME-DQN is above every seed of the other method (a rule agent: '
         'its one evaluation); "no" when every seed is below; otherwise, or with fewer than 3 seeds of a learned '
@@ -392,72 +372,10 @@ def verdicts(
     return [*lines, ""], rows
 
 
-TESTS = (
-    ("clutter", "grasp_success", "Clutter GS"),
-    ("vpg-cases", "vpg_completion", "VPG's cases completion"),
-    ("vpg-cases", "vpg_grasp_success", "VPG's cases GS"),
-    ("tight", "completion", "Tight packs completion"),
-    ("vpg-random-30", "vpg_completion", "30 blocks completion"),
-)
-"""The tests ME-DQN is ranked on against every other agent: (evaluation, figure, label); VPG's tests in VPG's
-rules, as its paper."""
-TARGETS = (
-    ("vpg-cases", "vpg_completion", 90.0, "VPG's hard cases: completion (VPG's paper 82.7)"),
-    ("vpg-cases", "vpg_grasp_success", 80.0, "VPG's hard cases: GS (VPG's paper 77.2)"),
-    ("clutter", "grasp_success", 92.0, "Clutter-10 GS (the paper's 92.4)"),
-    ("vpg-random-30", "vpg_completion", 90.0, "VPG's 30 random blocks: completion (VPG's paper 100)"),
-)
-"""ME-DQN's targets on the mean over seeds: at least the papers' figures, rounded (VPG's tests in its rules)."""
-
-
-def _values(groups: Groups, agent: str, evaluation: str, key: str) -> list[float]:
-    return [u["results"][evaluation][key] for u in groups.get(agent, []) if evaluation in u["results"]]
-
-
-def verdicts_by_test(groups: Groups) -> Section:
-    """ME-DQN against each other agent on each of :data:`TESTS`, by the rule of :func:`verdicts`."""
-    lines = _head(
-        "ME-DQN against each method, test by test",
-        "The rule of the claims above on each test (VPG's tests in VPG's rules); the per-seed values are in "
-        "`tables.json`.",
-        " | ".join(["ME-DQN above", *(label for _, _, label in TESTS)]),
-    )
-    data: dict[str, Any] = {}
-    for other in groups:
-        if other == "medqn" or "medqn" not in groups:
-            continue
-        rule = AGENTS[other].kind == RULE
-        row = {}
-        for evaluation, key, label in TESTS:
-            ours, theirs = _values(groups, "medqn", evaluation, key), _values(groups, other, evaluation, key)
-            row[label] = {"verdict": separable(ours, theirs, b_rule=rule), "medqn": ours, "other": theirs}
-        data[other] = row
-        lines.append(f"| {other} | " + " | ".join(v["verdict"] for v in row.values()) + " |")
-    return [*lines, ""], data
-
-
-def targets(groups: Groups) -> Section:
-    """ME-DQN's mean over seeds against :data:`TARGETS`."""
-    lines = _head(
-        "ME-DQN against its targets (mean over seeds, final checkpoints)",
-        "Met when the mean over ME-DQN's seeds reaches the target; the spread beside it.",
-        "Target | At least | ME-DQN: mean ± sd (range) | Met",
-    )
-    data: dict[str, Any] = {}
-    for evaluation, key, bar, label in TARGETS:
-        stat = spread(_values(groups, "medqn", evaluation, key))
-        met = None if stat["mean"] is None else stat["mean"] >= bar
-        data[label] = {**stat, "target": bar, "met": met}
-        lines.append(
-            f"| {label} | {bar:.1f} | {cell(stat)} | {'–' if met is None else 'yes' if met else 'no'} |"
-        )
-    return [*lines, ""], data
-
-
 def values_check(groups: Groups) -> Section:
     """The stored value probes (``pushgrasp diagnose``) per learned agent: max Q − G over all probe steps and
     by objects on the table, and the steps whose max Q exceeded the bound, over seeds."""
-    lines = _head(
+    lines = section_head(
         "Are the values honest? (value probe of each final checkpoint)",
         "`pushgrasp diagnose` on each learned unit's final checkpoint: greedy episodes on the probe's fixed "
         "scenes; at every step the greedy max Q against the discounted return the episode then achieved (G), "
@@ -490,7 +408,7 @@ def values_check(groups: Groups) -> Section:
 
 def training_cost(groups: Groups, trunks: TrunkGroups) -> Section:
     """Each learned group's training time per iteration and per unit, from the stored logs."""
-    lines = _head(
+    lines = section_head(
         "Training cost (each unit's training log)",
         "The training loop's wall time per iteration (simulator, decision, learning and logging; checkpoints and "
         "evaluations not counted: the log's `seconds` column) and in all per unit, on the machine each unit ran "
@@ -545,7 +463,7 @@ def write_tables(store: Path, out: Path) -> list[Path]:
         "units": {a: [u["name"] for u in us] for a, us in groups.items()},
         "trunk_units": {"/".join(map(str, key)): [u["name"] for u in us] for key, us in trunks.items()},
     }
-    for part, build in (("vpg_reproduction", vpg_reproduction), ("vpg_tests", vpg_tests), ("table4", table4),
+    for part, build in (("headline", headline), ("vpg_reproduction", vpg_reproduction), ("vpg_tests", vpg_tests), ("table4", table4),
                         ("table2", partial(table2, trunks=trunks)), ("table3", table3),
                         ("table5", table5), ("transfer", transfer_table), ("values", values_check),
                         ("verdicts", partial(verdicts, trunks=trunks)), ("verdicts_by_test", verdicts_by_test),

@@ -20,6 +20,8 @@ from pushgrasp.models.trunks import TRUNKS
 WINDOW = 200
 """Rolling window in grasps (VPG's ``plot.py``)."""
 
+Section = tuple[list[str], dict[str, Any]]
+"""A table's Markdown lines and the figures behind them (``tables.json``)."""
 Unit = dict[str, Any]
 """One stored unit as :func:`load_units` reads it."""
 Groups = dict[str, list[Unit]]
@@ -149,3 +151,27 @@ def rolling_at(log: TrainingLog | None, iteration: int) -> float | None:
     curve = rolling_grasp_success(log.primitive, log.grasp_success, WINDOW)
     full = grasps_seen(log.primitive, log.grasp_success) >= WINDOW
     return float(curve[iteration - 1]) if full[iteration - 1] else None
+
+
+# ------------------------------------------------------------------------------------------ tables
+
+
+def section_head(title: str, about: str, columns: str) -> list[str]:
+    """A section's heading, what it shows and its table's header: ``columns`` (names between ``" | "``) and
+    their rule, one ``---`` a column, so the two cannot disagree."""
+    return [f"## {title}", "", about, "", f"| {columns} |", "|" + " --- |" * (columns.count(" | ") + 1)]
+
+
+def separable(a: Sequence[float], b: Sequence[float], a_rule: bool = False, b_rule: bool = False) -> str:
+    """ "yes" when every seed of ``a`` is above every seed of ``b``, "no" when every one is below, otherwise
+    "not separable at n seeds" (n: the fewest seeds of a learned side); a learned side needs >= 3 seeds for a
+    "yes" or "no". A rule side is one evaluation."""
+    if not a or not b:
+        return "not measured yet"
+    learned = [len(x) for x, rule in ((a, a_rule), (b, b_rule)) if not rule]
+    n = min(learned) if learned else 1
+    if n >= 3 and min(a) > max(b):
+        return "yes"
+    if n >= 3 and max(a) < min(b):
+        return "no"
+    return f"not separable at {n} seed{'s' if n != 1 else ''}"

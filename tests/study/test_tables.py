@@ -276,7 +276,7 @@ def test_the_transfer_table_the_push_then_grasp_column_the_tests_and_the_targets
     assert "| medqn | 3 | 100.0 ± 0.0 (100.0–100.0) |" in tight
     assert "100.0 ± 0.0 (100.0–100.0) (n 3) |" in tight and "0.0 ± 0.0 (0.0–0.0) (n 3) |" in tight
     assert (
-        "| vpg | yes | not measured yet | not measured yet | not separable at 3 seeds | not measured yet |"
+        "| vpg | not measured yet | not measured yet | not separable at 3 seeds | yes | not measured yet |"
         in text
     )
     assert "| Clutter-10 GS (the paper's 92.4) | 92.0 | 100.0 ± 0.0 (100.0–100.0) | yes |" in text

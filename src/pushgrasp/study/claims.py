@@ -17,17 +17,17 @@ from pushgrasp.study.units import (
     spread,
 )
 
-__all__ = ["HEADLINE", "TARGETS", "TESTS", "headline", "targets", "verdicts_by_test"]
+__all__ = ["TARGETS", "TESTS", "headline", "targets", "verdicts_by_test"]
 
 TESTS = (
-    ("clutter", "grasp_success", "Clutter GS"),
-    ("vpg-cases", "vpg_completion", "VPG's cases completion"),
-    ("vpg-cases", "vpg_grasp_success", "VPG's cases GS"),
-    ("tight", "completion", "Tight packs completion"),
-    ("vpg-random-30", "vpg_completion", "30 blocks completion"),
+    ("vpg-cases", "vpg_completion", "VPG's cases: completion"),
+    ("vpg-cases", "vpg_grasp_success", "VPG's cases: GS"),
+    ("tight", "completion", "Tight packs: completion"),
+    ("clutter", "grasp_success", "Clutter-10: GS"),
+    ("vpg-random-30", "vpg_completion", "30 blocks: completion"),
 )
-"""The tests ME-DQN is ranked on against every other agent: (evaluation, figure, label); VPG's tests in VPG's
-rules, as its paper."""
+"""The tests of the headline and those ME-DQN is ranked on against every other agent: (evaluation, figure,
+label); VPG's tests in VPG's rules, as its paper."""
 TARGETS = (
     ("vpg-cases", "vpg_completion", 90.0, "VPG's hard cases: completion (VPG's paper 82.7)"),
     ("vpg-cases", "vpg_grasp_success", 80.0, "VPG's hard cases: GS (VPG's paper 77.2)"),
@@ -42,7 +42,8 @@ def _values(groups: Groups, agent: str, evaluation: str, key: str) -> list[float
 
 
 def verdicts_by_test(groups: Groups) -> Section:
-    """ME-DQN against each other agent on each of :data:`TESTS`, by the rule of :func:`verdicts`."""
+    """ME-DQN against each other agent on each of :data:`TESTS`, by the rule of
+    :func:`~pushgrasp.study.units.separable`."""
     lines = section_head(
         "ME-DQN against each method, test by test",
         "The rule of the claims above on each test (VPG's tests in VPG's rules); the per-seed values are in "
@@ -81,19 +82,10 @@ def targets(groups: Groups) -> Section:
     return [*lines, ""], data
 
 
-HEADLINE = (
-    ("vpg-cases", "vpg_completion", "VPG's cases: completion"),
-    ("vpg-cases", "vpg_grasp_success", "VPG's cases: GS"),
-    ("tight", "completion", "Tight packs: completion"),
-    ("clutter", "grasp_success", "Clutter-10: GS"),
-    ("vpg-random-30", "vpg_completion", "30 blocks: completion"),
-)
-"""The headline's columns (VPG's tests in VPG's rules), then pushes per trial on VPG's cases."""
-
-
 def headline(groups: Groups) -> Section:
-    """Every agent on the tests of :data:`HEADLINE`: mean ± sd over seeds (range), final checkpoints."""
-    columns = [label + " (%)" for _, _, label in HEADLINE]
+    """Every agent on the tests of :data:`TESTS`, then pushes per trial on VPG's cases: mean ± sd over seeds
+    (range) of the final checkpoints."""
+    columns = [label + " (%)" for _, _, label in TESTS]
     lines = section_head(
         "Headline: every agent on the tests that need pushes, and on clutter",
         "Mean ± sd over seeds (per-seed range) of each agent's final checkpoints; VPG's tests in VPG's rules. "
@@ -102,7 +94,7 @@ def headline(groups: Groups) -> Section:
     )
     data: dict[str, Any] = {}
     for agent, units in groups.items():
-        stats = {label: spread(_values(groups, agent, e, key)) for e, key, label in HEADLINE}
+        stats = {label: spread(_values(groups, agent, e, key)) for e, key, label in TESTS}
         done = [u for u in units if "vpg-cases" in u["results"]]
         stats["pushes per case"] = per_trial_over_seeds(done, "vpg-cases", "pushes")
         data[agent] = stats

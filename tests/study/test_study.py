@@ -2,6 +2,7 @@
 not run again, a failed job said while the others are stored, the paper's tables from the store."""
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -118,6 +119,10 @@ def test_the_commands_run_jobs_in_local_processes_and_rebuild_the_tables(tmp_pat
                      "--objects", "1", "--max-actions", "1", "--jobs", "2", "--out", out,
                      "--set", *TINY_TRAINING, timeout=600)  # fmt: skip
     assert "jobs in 2 local processes" in done.stderr
+    # the workers say what they do as they do it, time-stamped; the driver, which job is done
+    assert re.search(r"^\d\d:\d\d:\d\d heuristic: evaluating \(rule agent\)", done.stderr, re.MULTILINE)
+    assert re.search(r"^\[\d/4\] random: done$", done.stderr, re.MULTILINE)
+    assert "pybullet build time" not in done.stderr
     assert sorted(p.name for p in (out / "results").glob("*.json")) == ["heuristic.json", "random.json"]
     assert "| heuristic | rule |" in done.stdout
     store = tmp_path / "store" / "heuristic"

@@ -92,7 +92,7 @@ def train_distributed(
         run: RunLogs | None = None
         loop: _ApexLoop | None = None
         try:
-            run = RunLogs.open(learner, config, paths, state, hooks, progress)
+            run = RunLogs.open(learner, config, paths, state, hooks, progress, say)
             loop = _ApexLoop(ray_module, config, paths, learner, state, run, say)
             learner.write_run_config(paths)
             loop.run()

@@ -100,6 +100,11 @@ def _stderr(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
 
 
+def _worker_stderr(message: str) -> None:
+    """A local worker process's messages, as they happen (the driver shares its stderr)."""
+    print(f"{time.strftime('%H:%M:%S')} {message}", file=sys.stderr, flush=True)
+
+
 def _job_tag(done: int, total: int, start: float) -> str:
     """``[k/N]`` of the job about to start, with the time so far and a guess at what is left (the mean
     job so far: the first jobs, a learned agent's runs, are the long ones)."""
@@ -366,7 +371,7 @@ def _run_units(
         map_ordered(partial(UnitRunner, plan, False), units, ray, on_result=finished)
     elif jobs > 1 and len(units) > 1:
         say(f"compare: {len(units)} jobs in {min(jobs, len(units))} local processes")
-        map_processes(partial(UnitRunner, plan, False), units, jobs, on_result=finished)
+        map_processes(partial(UnitRunner, plan, False, _worker_stderr), units, jobs, on_result=finished)
     else:
         runner = UnitRunner(plan, plan.config.progress)
         start = time.perf_counter()
@@ -406,9 +411,11 @@ def compare(
         def finished(_index: int, outcome: UnitOutcome) -> None:
             nonlocal finished_count
             finished_count += 1
-            if ray is not None or jobs > 1:  # a worker's messages, said when it is done
+            if ray is not None:  # an actor's messages, said when it is done (Ray does not forward its stderr)
                 for message in outcome.messages:
                     say(f"[{finished_count}/{len(units)}] {message}")
+            elif jobs > 1:  # a local worker said its messages as they came
+                say(f"[{finished_count}/{len(units)}] {outcome.error or outcome.unit + ': done'}")
             if outcome.run is not None and outcome.iterations is not None:
                 iterations[outcome.run] = outcome.iterations
                 trained.extend([outcome.run] if outcome.trained else [])

@@ -170,7 +170,7 @@ def _run(
 ) -> TrainResult:
     cfg_t = config.training
     state, resumed_from = open_run(learner, config, paths, resume, say, from_scratch)
-    run = RunLogs.open(learner, config, paths, state, hooks, progress)
+    run = RunLogs.open(learner, config, paths, state, hooks, progress, say)
     env = None
     try:
         if state.episode_open:  # re-create the open episode's scene by re-executing its actions
@@ -270,6 +270,9 @@ class RunLogs:
     evaluations: list[dict[str, float]] = field(default_factory=list)
     checkpoint_seconds: list[float] = field(default_factory=list)
     seconds_total: float = 0.0
+    say: Callable[[str], None] | None = None
+    """Without a progress bar: where a line goes at the checkpoints that close each tenth of the run."""
+    said_at: int = 0
 
     @classmethod
     def open(
@@ -280,10 +283,29 @@ class RunLogs:
         state: LoopState,
         hooks: Callable[[int], dict[str, float] | None] | None,
         progress: bool,
+        say: Callable[[str], None] | None = None,
     ) -> RunLogs:
         csv_log, tb = open_logs(paths, config, state)
         bar = progress_bar(config, state, learner.name, progress)
-        return cls(learner, config, paths, hooks, csv_log, tb, bar, state.iteration, newest_checkpoint(paths))
+        return cls(learner, config, paths, hooks, csv_log, tb, bar, state.iteration, newest_checkpoint(paths),
+                   say=None if progress else say, said_at=state.iteration)  # fmt: skip
+
+    def _say_progress(self, state: LoopState) -> None:
+        """One line for a log (a study's worker, ``--no-progress``): iteration, recent grasp success, pace."""
+        total = self.config.training.iterations
+        if self.say is None or (
+            state.iteration - self.said_at < max(1, total // 10) and state.iteration < total
+        ):
+            return
+        self.said_at = state.iteration
+        attempts = sum(a for _, a, _ in self.recent)
+        success = f"{100 * sum(s for _, _, s in self.recent) / attempts:.0f} %" if attempts else "–"
+        pace = self.seconds_total / max(1, state.iteration - self.start_iteration)
+        self.say(
+            f"{self.paths.root.name}: iteration {state.iteration:,} of {total:,}, grasp success {success} over "
+            f"the last {len(self.recent)} iterations, {pace:.2f} s an iteration, about "
+            f"{pace * (total - state.iteration) / 60:.0f} min to go"
+        )
 
     def end_iteration(
         self,
@@ -321,6 +343,7 @@ class RunLogs:
                 "iterations": state.iteration,
             }
             write_vpg_session(self.paths.vpg, session_from_training_log(self.paths.csv), about)
+            self._say_progress(state)
 
     def close(self) -> None:
         close_run(self.bar, self.csv, self.tb, None)

@@ -1,7 +1,8 @@
 """Demo benchmark: ``pushgrasp demo`` and a short ``pushgrasp evaluate`` of the shipped model as a newcomer
 runs them, timed end to end in fresh processes.
 
-    python -m benchmarks.speed.bench_demo [--repeats 3] [--evaluate-trials 10] [--out benchmarks/results/demo.json]
+    python -m benchmarks.speed.bench_demo [--repeats 3] [--evaluate-trials 10] [--checkpoint default]
+        [--out benchmarks/results/demo.json]
 
 Each repeat runs ``python -m pushgrasp demo --out TMP`` (imports, loading the shipped model, building the
 simulator, clearing the table, writing the GIF and Q-map pictures) and records its wall time and what it
@@ -29,7 +30,7 @@ EVALUATE_TARGET_SECONDS = 60.0
 """The 10-trial evaluation's target, seconds."""
 
 
-def run_once(seed: int) -> dict:
+def run_once(seed: int, checkpoint: str = "default") -> dict:
     with tempfile.TemporaryDirectory(prefix="pushgrasp-demo-") as tmp:
         out = Path(tmp) / "pushgrasp-demo"
         start = time.perf_counter()
@@ -39,6 +40,8 @@ def run_once(seed: int) -> dict:
                 "-m",
                 "pushgrasp",
                 "demo",
+                "--checkpoint",
+                checkpoint,
                 "--out",
                 str(out),
                 "--seed",
@@ -63,11 +66,11 @@ def run_once(seed: int) -> dict:
         }
 
 
-def evaluate_once(trials: int) -> dict:
-    """Wall seconds and figures of ``pushgrasp evaluate --checkpoint default --trials N``."""
+def evaluate_once(trials: int, checkpoint: str = "default") -> dict:
+    """Wall seconds and figures of ``pushgrasp evaluate --checkpoint CHECKPOINT --trials N``."""
     with tempfile.TemporaryDirectory(prefix="pushgrasp-evaluate-") as tmp:
         out = Path(tmp) / "result.json"
-        command = ["evaluate", "--checkpoint", "default", "--trials", str(trials), "--no-progress", "--out"]
+        command = ["evaluate", "--checkpoint", checkpoint, "--trials", str(trials), "--no-progress", "--out"]
         start = time.perf_counter()
         subprocess.run(
             [sys.executable, "-m", "pushgrasp", *command, str(out)], check=True, capture_output=True
@@ -93,13 +96,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--evaluate-trials", type=int, default=10, help="trials of the timed evaluate (0: skip)"
     )
+    parser.add_argument(
+        "--checkpoint",
+        default="default",
+        help="the model (default: the shipped one; a candidate before it ships)",
+    )
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/demo.json"))
     args = parser.parse_args(argv)
     if args.repeats < 1:
         parser.error(f"--repeats must be >= 1, got {args.repeats}")
     if args.evaluate_trials < 0:
         parser.error(f"--evaluate-trials must be >= 0, got {args.evaluate_trials}")
-    runs = [run_once(seed) for seed in range(args.repeats)]
+    runs = [run_once(seed, args.checkpoint) for seed in range(args.repeats)]
     worst = max(r["wall_s"] for r in runs)
     print("| seed | wall (s) | cleared | actions | grasps | pushes | Q-map pictures |")
     print("|---|---|---|---|---|---|---|")
@@ -111,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
     median = statistics.median(r["wall_s"] for r in runs)
     verdict = "met" if median <= TARGET_SECONDS else "MISSED"
     print(f"\nmedian {median:.1f} s, worst {worst:.1f} s (target ≤ {TARGET_SECONDS:.0f} s: {verdict})")
-    evaluation = evaluate_once(args.evaluate_trials) if args.evaluate_trials else None
+    evaluation = evaluate_once(args.evaluate_trials, args.checkpoint) if args.evaluate_trials else None
     if evaluation is not None:
         target = evaluation["target_s"]
         met = (
@@ -128,6 +136,7 @@ def main(argv: list[str] | None = None) -> int:
         args.out,
         {
             "machine": machine(),
+            "checkpoint": args.checkpoint,
             "target_s": TARGET_SECONDS,
             "median_s": median,
             "worst_s": worst,

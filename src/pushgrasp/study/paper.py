@@ -47,9 +47,9 @@ __all__ = [
 
 PRESET = "fast"
 ITERATIONS = 4000
-"""The study's training budget, the paper's: with the `fast` preset's narrower trunks an iteration takes
-0.5-0.7 s on one core here, so two units of 4,000 train side by side in about an hour (2,500 on simulator 2,
-where it took 1.6 s)."""
+"""The study's training budget, the paper's: with the `fast` preset's narrower trunks a ME-DQN iteration takes
+0.62 s on one core here, so two units of 4,000 train side by side in 41 min (2,500 on simulator 2, where it
+took 1.6 s)."""
 OVERRIDES = ("training.torch_threads=1", "training.eval_every=0")
 
 TRANSFER_SEED = 1000

@@ -7,7 +7,7 @@ from __future__ import annotations
 from typing import Any
 
 from pushgrasp.sim.appearance import HELD_OUT, NOMINAL
-from pushgrasp.study.units import Groups, cell, seeds_text, spread
+from pushgrasp.study.units import Groups, cell, section_head, seeds_text, spread
 
 __all__ = ["TRANSFER_PREFIX", "transfer_table"]
 
@@ -26,17 +26,14 @@ def transfer_table(groups: Groups) -> tuple[list[str], dict[str, Any]]:
     gap mean ± sd over seeds (range) and the tables cleared over all seeds."""
     units = [u for us in groups.values() for u in us if OWN in u["results"]]
     settings = units[0].get("evaluations", {}).get(OWN, {}) if units else {}
-    lines = [
-        "## Transfer: the same tables in looks training never draws",
-        "",
+    lines = section_head(
+        "Transfer: the same tables in looks training never draws",
         f"{settings.get('trials', '–')} clutter tables of 10 unknown objects (evaluation seed "
         f"{settings.get('seed', '–')}), each observation's depth through `{settings.get('depth_filter')}`. "
         "Own: grasp success (%) in the nominal look; per look: grasp success minus each seed's own (points), "
         "mean ± sd over seeds (range), and the tables cleared over all seeds.",
-        "",
-        "| Agent | Seeds | Own GS (%) | " + " | ".join(f"`{look}`" for look in HELD_OUT) + " |",
-        "| --- | --- | --- |" + " --- |" * len(HELD_OUT),
-    ]
+        " | ".join(["Agent", "Seeds", "Own GS (%)", *(f"`{look}`" for look in HELD_OUT)]),
+    )
     data: dict[str, Any] = {}
     for agent, members in groups.items():
         done = [u for u in members if OWN in u["results"]]

@@ -172,8 +172,9 @@ def test_the_shipped_model_is_small_self_describing_and_loads_by_name(shipped):
 # places, 12 cells apart, is grasped within 1.9 cm of its centre; a 4.8 × 9.6 cm bar at each of 25 places,
 # both ways round, is grasped across its narrow side, within 0.2 cm of its long axis and 3.0 cm of its
 # centre along it; each pair below at one of its blocks). A loader that gets the weights wrong (a fresh
-# network pushes, its grasp Q-values are ≈ 1.5), or transposes the image (the blocks below lie off the
-# diagonal: it would grasp 27 cm away, or along a bar), or swaps the colour channels fails.
+# network pushes, its grasp Q-values are ≈ 1.1), or transposes the image (the blocks below lie off the
+# diagonal: it would grasp 27 cm away, or along a bar) fails them. Trained in randomised looks, the model
+# acts alike on swapped colour channels, so only its exact values (the last test here) catch that.
 
 
 @pytest.mark.parametrize("block", [(32, 80, 6, 6), (80, 32, 6, 6), (44, 68, 6, 6), (24, 56, 6, 6)])
@@ -231,6 +232,17 @@ def test_the_shipped_model_values_an_empty_table_below_a_block(shipped):
     empty = shipped.q_maps(tabletop())[1].max()
     block = shipped.q_maps(tabletop((32, 80, 6, 6)))[1].max()
     assert empty < block - 3.0  # measured 6.5 against 10.8: nothing there to grasp
+
+
+def test_the_shipped_model_gives_its_measured_values_on_one_table():
+    """The fp32 values measured on one hand-made table (a block and a bar): a loader that swaps the colour
+    channels moves the grasp maximum by 0.13, one that transposes the image by 0.30, 25 and 60 times the
+    tolerance; another CPU's fp32 arithmetic moves them by less than 1e-4."""
+    policy = load_policy("default", precision="fp32")
+    q = policy.q_maps(tabletop((32, 80, 6, 6), (72, 40, 12, 6)))
+    measured = [float(q[0].max()), float(q[1].max()), float(q[0].mean()), float(q[1].mean())]
+    np.testing.assert_allclose(measured, [9.2246, 16.509, 7.4449, 6.7144], atol=0.005)
+    assert np.unravel_index(q[1].argmax(), q[1].shape) == (0, 64, 40)  # on the bar, across it
 
 
 def test_a_local_path_named_like_a_shipped_model_wins(tmp_path, monkeypatch, trained_run):

@@ -1,4 +1,5 @@
-"""The learning criteria (docs/results/history/benchmarks-sim1.md, *Learning that holds*), from training runs and evaluation results.
+"""The learning criteria (docs/results/history/benchmarks-sim1.md, *Learning that holds*), from training runs
+and evaluation results.
 
     python -m benchmarks.study.learning_criteria --runs RUN [RUN ...] [--results R.json ...] [--probes P.json ...]
         [--out benchmarks/results/learning_criteria.json]

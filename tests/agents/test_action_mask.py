@@ -208,7 +208,8 @@ def test_config_checks_the_action_set() -> None:
 
 
 def test_vpg_variants_keep_every_pixel_and_medqn_variants_keep_the_presets() -> None:
-    # The fast preset's action set (docs/results/history/benchmarks-sim1.md, *Learning that holds*); the other presets': every pixel.
+    # The fast preset's action set (docs/results/history/benchmarks-sim1.md, *Learning that holds*); the other
+    # presets': every pixel.
     masked = make_config("fast", "medqn")
     assert masked.agent.action_mask == "occupied"
     assert make_config("cpu", "medqn").agent.action_mask == "none"

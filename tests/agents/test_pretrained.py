@@ -237,7 +237,7 @@ def test_the_shipped_model_values_an_empty_table_below_a_block(shipped):
 def test_the_shipped_model_gives_its_measured_values_on_one_table():
     """The fp32 values measured on one hand-made table (a block and a bar): a loader that swaps the colour
     channels moves the grasp maximum by 0.13, one that transposes the image by 0.30, 25 and 60 times the
-    tolerance; another CPU's fp32 arithmetic moves them by less than 1e-4."""
+    tolerance, which leaves room for another CPU's fp32 rounding."""
     policy = load_policy("default", precision="fp32")
     q = policy.q_maps(tabletop((32, 80, 6, 6), (72, 40, 12, 6)))
     measured = [float(q[0].max()), float(q[1].max()), float(q[0].mean()), float(q[1].mean())]

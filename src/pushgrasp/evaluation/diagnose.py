@@ -8,14 +8,17 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from pushgrasp.checks import positive_int_arg, seed_arg
 from pushgrasp.evaluation.cli import check_outputs
 from pushgrasp.numerics import add_precision_argument
 from pushgrasp.perception.action_masks import ACTION_MASKS
 
-__all__ = ["add_diagnose_parser", "cmd_diagnose", "probe_checkpoint"]
+if TYPE_CHECKING:  # the simulator is imported when a probe runs, not for --help
+    from pushgrasp.sim.settings import EnvConfig
+
+__all__ = ["add_diagnose_parser", "cmd_diagnose", "probe_checkpoint", "probe_env_config"]
 
 
 def add_diagnose_parser(subparsers) -> argparse.ArgumentParser:
@@ -121,22 +124,12 @@ def probe_checkpoint(
     """The value probe (:func:`~pushgrasp.agents.probe.probe_values`) of ``checkpoint`` (any ``--checkpoint``
     source) in the simulator it was trained in, with the reward it was trained with: the probe's figures plus
     the policy's name, γ and that reward. ``objects``: the probe's scene sizes (``None``: its own)."""
-    from pushgrasp.agents.medqn import MEDQN_VARIANTS
     from pushgrasp.agents.probe import PROBE_OBJECTS, probe_values
     from pushgrasp.runs.loading import load_policy
-    from pushgrasp.sim.settings import EnvConfig
 
     objects = PROBE_OBJECTS if objects is None else objects
     policy = load_policy(checkpoint, action_mask=action_mask, precision=precision)
-    defaults = policy.env_defaults
-    variant = MEDQN_VARIANTS.get(policy.name)
-    env = EnvConfig(
-        robot=defaults.get("robot", "floating"),
-        object_set=object_set or defaults.get("object_set", "blocks"),
-        resolution=defaults.get("resolution", 0.004),
-        heightmap_source=defaults.get("heightmap", "ortho"),
-        reward=variant.reward if variant is not None else "paper",  # the reward it was trained with
-    )
+    env = probe_env_config(policy, object_set)
     if report is not None:
         report(
             f"probing {len(objects) * scenes_per_size} scenes of {', '.join(map(str, objects))} objects greedily"
@@ -145,6 +138,24 @@ def probe_checkpoint(
         policy.agent, env, objects=objects, scenes_per_size=scenes_per_size, seed=seed, on_scene=on_scene
     )
     return {"policy": policy.name, "gamma": policy.agent.config.gamma, "reward": env.reward, **result}
+
+
+def probe_env_config(policy: Any, object_set: str | None = None) -> EnvConfig:
+    """The simulator ``policy`` (a loaded :class:`~pushgrasp.agents.greedy.GreedyAgentPolicy`) was trained in,
+    with the reward it was trained with, as an :class:`~pushgrasp.sim.settings.EnvConfig` (``object_set``
+    replaces the training set)."""
+    from pushgrasp.agents.medqn import MEDQN_VARIANTS
+    from pushgrasp.sim.settings import EnvConfig
+
+    defaults = policy.env_defaults
+    variant = MEDQN_VARIANTS.get(policy.name)
+    return EnvConfig(
+        robot=defaults.get("robot", "floating"),
+        object_set=object_set or defaults.get("object_set", "blocks"),
+        resolution=defaults.get("resolution", 0.004),
+        heightmap_source=defaults.get("heightmap", "ortho"),
+        reward=variant.reward if variant is not None else "paper",  # the reward it was trained with
+    )
 
 
 PROBE_KEYS = ("iteration", "rows", "steps", "mean_error", "mean_abs_error", "above_bound")

@@ -1,12 +1,17 @@
 """Subprocess smoke tests of the ``pushgrasp`` command line, as a user runs it."""
 
 import json
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
 from cli_helpers import pushgrasp
 from pushgrasp.sim.objects import BLOCKS_DIR
 from pushgrasp.sim.testcases import VPG_TEST_CASES_DIR
+
+REPO = Path(__file__).resolve().parents[1]
 
 HEURISTIC_RUN = ["run", "--policy", "heuristic", "--objects", "3", "--episodes", "2", "--resolution", "0.004"]
 HEURISTIC_RUN += ["--max-actions", "8", "--json", "--seed", "1"]
@@ -85,3 +90,12 @@ def test_no_command_prints_pybullets_build_banner():
     for args in (["--help"], ["evaluate", "--help"], HEURISTIC_RUN):
         result = pushgrasp(*args)
         assert "pybullet build time" not in result.stderr + result.stdout, args
+
+
+def test_a_benchmark_starts_without_pybullets_banner():
+    done = subprocess.run(
+        [sys.executable, "-c", "import benchmarks.transfer.bench_transfer"],
+        cwd=REPO, capture_output=True, text=True, timeout=120, check=False,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert "pybullet build time" not in done.stderr + done.stdout

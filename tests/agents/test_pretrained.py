@@ -166,6 +166,9 @@ def test_the_shipped_model_is_small_self_describing_and_loads_by_name(shipped):
     assert provenance["iteration"] >= 500 and provenance["command"].startswith("pushgrasp train")
     assert shipped.name == "medqn" and shipped.heightmap_shape == (112, 112) and shipped.num_rotations == 16
     assert shipped.env_defaults["resolution"] == CELL
+    # Deployed as docs/results/sim3/criteria-depth-filter.txt chose on validation tables: as trained, unfiltered.
+    assert document["env"]["depth_filter"] == "none" == provenance["trained_depth_filter"]
+    assert shipped.env_defaults["depth_filter"] == "none"
 
 
 # What the shipped model reliably does on hand-made tables (measured: a lone 4.8 cm block at each of 49

@@ -58,13 +58,12 @@ def with_copy(color: np.ndarray, depth: np.ndarray, box, occupied: np.ndarray, s
     return color, depth
 
 
-def measure(source: str, scenes: int, seed: int) -> dict:
+def measure(source: str, policy, scenes: int, seed: int) -> dict:
+    """The lone-block values of ``policy`` (loaded from ``source``) on ``scenes`` one-object tables."""
     from pushgrasp.evaluation.diagnose import probe_env_config
-    from pushgrasp.runs.loading import load_policy
     from pushgrasp.sim.rewards import make_reward, return_bounds
     from pushgrasp.sim.settings import env_from
 
-    policy = load_policy(source, precision="fp32")
     agent = policy.agent
     config = probe_env_config(policy)
     one = dataclasses.replace(config, num_objects=1, scene="random", arranged_fraction=0.0)
@@ -124,7 +123,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.scenes < 1:
         parser.error(f"--scenes must be >= 1, got {args.scenes}")
     torch.set_num_threads(1)
-    models = [measure(source, args.scenes, args.seed) for source in args.models]
+    from pushgrasp.runs.loading import load_policy
+
+    policies = {}
+    for source in args.models:  # every model loads before any is measured: a bad one stops nothing half done
+        try:
+            policies[source] = load_policy(source, precision="fp32")
+        except (ValueError, KeyError, FileNotFoundError) as error:
+            parser.error(f"--models {source!r}: {error}")
+    models = [measure(source, policy, args.scenes, args.seed) for source, policy in policies.items()]
     columns = [
         "model",
         "policy",

@@ -57,3 +57,14 @@ def test_the_script_on_the_shipped_model(tmp_path):
         "copy_20cm_change",
     }
     assert "| default | medqn | 10.07 / 15.04 |" in done.stdout
+
+
+def test_a_model_that_is_not_there_is_refused_before_any_work(tmp_path):
+    out = tmp_path / "aliasing.json"
+    done = subprocess.run(
+        [sys.executable, "-m", "benchmarks.study.value_aliasing", "--models", "default", str(tmp_path / "nope"),
+         "--out", str(out)],
+        cwd=REPO, capture_output=True, text=True, timeout=120, check=False,
+    )  # fmt: skip
+    assert done.returncode == 2 and "--models" in done.stderr and "nope" in done.stderr
+    assert "Traceback" not in done.stderr and not out.exists()

@@ -18,7 +18,6 @@ surroundings alone gives the lone block the value of a block among others.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 from pathlib import Path
 
@@ -26,6 +25,7 @@ import numpy as np
 import torch
 
 from benchmarks.common import write_report
+from pushgrasp.checks import positive_int_arg, seed_arg
 
 DISTANCES = (0.09, 0.12, 0.16, 0.20)
 """Metres between the block and its copy."""
@@ -60,16 +60,15 @@ def with_copy(color: np.ndarray, depth: np.ndarray, box, occupied: np.ndarray, s
 
 def measure(source: str, policy, scenes: int, seed: int) -> dict:
     """The lone-block values of ``policy`` (loaded from ``source``) on ``scenes`` one-object tables."""
+    from pushgrasp.agents.probe import probe_env
     from pushgrasp.evaluation.diagnose import probe_env_config
     from pushgrasp.sim.rewards import make_reward, return_bounds
-    from pushgrasp.sim.settings import env_from
 
     agent = policy.agent
     config = probe_env_config(policy)
-    one = dataclasses.replace(config, num_objects=1, scene="random", arranged_fraction=0.0)
     rows = []
     for i in range(scenes):
-        env = env_from(one, agent.num_rotations, max_actions=7)
+        env = probe_env(config, agent.num_rotations, 1, max_actions=7)
         try:
             obs, _ = env.reset(seed=seed + i)
         finally:
@@ -116,12 +115,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--models", nargs="+", required=True, help="run directories, checkpoints or .pt files"
     )
-    parser.add_argument("--scenes", type=int, default=12, help="one-object scenes per model (default 12)")
-    parser.add_argument("--seed", type=int, default=2_001_000, help="first scene seed (default 2001000)")
+    parser.add_argument(
+        "--scenes", type=positive_int_arg, default=12, help="one-object scenes per model (default 12)"
+    )
+    parser.add_argument("--seed", type=seed_arg, default=2_001_000, help="first scene seed (default 2001000)")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/value-aliasing.json"))
     args = parser.parse_args(argv)
-    if args.scenes < 1:
-        parser.error(f"--scenes must be >= 1, got {args.scenes}")
     torch.set_num_threads(1)
     from pushgrasp.runs.loading import load_policy
 

@@ -28,14 +28,15 @@ from pushgrasp.sim.env import PushGraspEnv
 from pushgrasp.sim.rewards import make_reward, return_bounds
 from pushgrasp.sim.settings import EnvConfig, env_from
 
-__all__ = ["PROBE_OBJECTS", "format_probe", "probe_values"]
+__all__ = ["PROBE_OBJECTS", "format_probe", "probe_env", "probe_values"]
 
 PROBE_OBJECTS: tuple[int, ...] = (1, 2, 3, 5, 10)
 """Objects per probe scene: sparse scenes, where over-estimation showed first, and clutter."""
 
 
-def _probe_env(env: EnvConfig, rotations: int, objects: int, max_actions: int) -> PushGraspEnv:
-    # Random drops of ``objects`` objects whatever the training scenes are: the probe set stays fixed.
+def probe_env(env: EnvConfig, rotations: int, objects: int, max_actions: int) -> PushGraspEnv:
+    """A probe scene's environment: random drops of ``objects`` objects in ``env``'s simulator, whatever its
+    training scenes are, so the probe set stays fixed."""
     probe = replace(env, num_objects=objects, scene="random", arranged_fraction=0.0)
     return env_from(probe, rotations, max_actions=max_actions)
 
@@ -69,7 +70,7 @@ def probe_values(
     with torch.random.fork_rng(devices=[]):  # training's torch stream stays untouched
         for n in objects:
             for i in range(scenes_per_size):
-                env = _probe_env(env_config, agent.num_rotations, n, min(2 * n + 5, 30))
+                env = probe_env(env_config, agent.num_rotations, n, min(2 * n + 5, 30))
                 try:
                     obs, info = env.reset(seed=seed + 1000 * n + i)
                     left = int(info["objects_left"])
